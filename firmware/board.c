@@ -399,3 +399,13 @@ int fw_board_parse(const char *text, size_t len, const char *name, struct fw_boa
     fclose(fp);
     return rc;
 }
+
+void fw_board_settings(const struct fw_board *b, pc_settings *s)
+{
+    pc_settings_default(s);
+    s->depth_mm = b->depth_mm;
+    s->pixel_mm = b->pixel_mm;
+    s->bins = b->bins;
+    if (b->gain_dn_per_e > 0.0)
+        s->gain_dn_per_e = b->gain_dn_per_e * b->analogue_gain;
+}

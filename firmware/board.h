@@ -6,6 +6,7 @@
 #include <stdint.h>
 #include "fw_config.h"
 #include "fw_util.h"
+#include "pc.h"
 
 enum fw_camera_kind { FW_CAMERA_SIM = 0, FW_CAMERA_LIBCAMERA, FW_CAMERA_REPLAY, FW_CAMERA_KINDS };
 enum fw_light_kind { FW_LIGHT_SIM = 0, FW_LIGHT_GPIOD, FW_LIGHT_RECORD, FW_LIGHT_KINDS };
@@ -53,6 +54,9 @@ FW_MUST_CHECK int fw_board_load(const char *path, struct fw_board *b, char *err,
 /* The same from memory; name is used in messages. */
 FW_MUST_CHECK int fw_board_parse(const char *text, size_t len, const char *name, struct fw_board *b,
                                  char *err, size_t err_len);
+
+/* The pipeline's settings a board implies (defaults for the rest): the one place they are made. */
+void fw_board_settings(const struct fw_board *b, pc_settings *s);
 
 /* The key table, for docs and tests. */
 size_t fw_board_key_count(void);

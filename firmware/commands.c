@@ -15,22 +15,6 @@
 #include "serve.h"
 #include "sim/sim.h"
 
-#define EXIT_OK 0
-#define EXIT_FAIL 1
-#define EXIT_USAGE 2
-
-/* Bad input (a path, a file, a setting) is 2; the rest (devices, disks, our bugs) is 1. */
-static int exit_for(int rc)
-{
-    switch (-rc) {
-    case 0: return EXIT_OK;
-    case EINVAL: case ENOTSUP: case ENOENT: case EACCES: case ENOTDIR: case EISDIR:
-    case ENAMETOOLONG: case E2BIG: case EROFS: case ELOOP:
-        return EXIT_USAGE;
-    default: return EXIT_FAIL;
-    }
-}
-
 static int fail(FILE *errs, int code, const char *msg)
 {
     fprintf(errs, "phasecam: %s\n", msg);
@@ -43,7 +27,7 @@ static int write_results(FILE *out, FILE *errs, const pc_result *r, const pc_set
                          const char *svg)
 {
     char err[FW_ERR_MAX], wrote[3 * PATH_MAX + 16] = "";
-    int code = EXIT_OK, rc;
+    int code = FW_EXIT_OK, rc;
     const char *paths[3] = {csv, json, svg};
     for (int i = 0; i < 3; i++) {
         if (!paths[i])
@@ -55,9 +39,9 @@ static int write_results(FILE *out, FILE *errs, const pc_result *r, const pc_set
         else
             rc = fw_report_svg(paths[i], r, err, sizeof err);
         if (rc) {
-            fail(errs, exit_for(rc), err);
-            if (code == EXIT_OK || exit_for(rc) == EXIT_FAIL)
-                code = exit_for(rc);
+            fail(errs, fw_exit_status(rc, FW_ORIGIN_INPUT), err);
+            if (code == FW_EXIT_OK || fw_exit_status(rc, FW_ORIGIN_INPUT) == FW_EXIT_FAIL)
+                code = fw_exit_status(rc, FW_ORIGIN_INPUT);
             continue;
         }
         fw_join(wrote, sizeof wrote, ", ", paths[i]);
@@ -72,16 +56,16 @@ static int write_extras(FILE *out, FILE *errs, const pc_result *r, const char *t
                         const char *beta)
 {
     char err[FW_ERR_MAX];
-    int code = EXIT_OK, rc;
+    int code = FW_EXIT_OK, rc;
     if (tabphase) {
         if ((rc = fw_report_tabphase(tabphase, r, err, sizeof err)))
-            code = fail(errs, exit_for(rc), err);
+            code = fail(errs, fw_exit_status(rc, FW_ORIGIN_INPUT), err);
         else
             fprintf(out, "wrote %s\n", tabphase);
     }
     if (beta) {
         if ((rc = fw_report_beta_csv(beta, r, err, sizeof err)))
-            code = fail(errs, exit_for(rc), err);
+            code = fail(errs, fw_exit_status(rc, FW_ORIGIN_INPUT), err);
         else
             fprintf(out, "wrote %s\n", beta);
     }
@@ -184,12 +168,12 @@ int fw_cmd_measure(const struct fw_measure_args *a, FILE *out, FILE *errs)
     struct fw_pgm_info fi;
     int rc = fw_pgm_read(a->frame_path, fw_frame_buffer(), FW_FRAME_MAX_SAMPLES, &fi, err, sizeof err);
     if (rc)
-        return fail(errs, rc == -EIO ? EXIT_FAIL : EXIT_USAGE, err);
+        return fail(errs, fw_exit_status(rc, FW_ORIGIN_INPUT), err);
     if (a->center_given && (a->center_px[0] > fi.width || a->center_px[1] > fi.height)) {
         snprintf(err, sizeof err, "--center %g,%g is outside the %ux%u frame %s, expected 0..%u,0..%u",
                  a->center_px[0], a->center_px[1], fi.width, fi.height, a->frame_path, fi.width,
                  fi.height);
-        return fail(errs, EXIT_USAGE, err);
+        return fail(errs, FW_EXIT_USAGE, err);
     }
     pc_settings s;
     pc_settings_default(&s);
@@ -207,7 +191,7 @@ int fw_cmd_measure(const struct fw_measure_args *a, FILE *out, FILE *errs)
     char msg[256];
     if (pc_settings_check(&s, msg, sizeof msg) != PC_OK) {
         snprintf(err, sizeof err, "settings: %s", msg);
-        return fail(errs, EXIT_USAGE, err);
+        return fail(errs, FW_EXIT_USAGE, err);
     }
     static struct fw_reference ref;
     memset(&ref, 0, sizeof ref);
@@ -218,21 +202,21 @@ int fw_cmd_measure(const struct fw_measure_args *a, FILE *out, FILE *errs)
         if ((rc = protocol_from_inputs(&a->references, "reference", &p, err, sizeof err)) ||
             (rc = fw_protocol_run(&src, &p, &s, NULL, &ref, fw_workspace(), fw_result(), err,
                                   sizeof err)))
-            return fail(errs, rc == -EIO ? EXIT_FAIL : EXIT_USAGE, err);
+            return fail(errs, fw_exit_status(rc, FW_ORIGIN_INPUT), err);
         if (a->reference_out && (rc = fw_reference_save(a->reference_out, &ref, err, sizeof err)))
-            return fail(errs, exit_for(rc), err);
+            return fail(errs, fw_exit_status(rc, FW_ORIGIN_INPUT), err);
         if (a->reference_out) fprintf(out, "wrote reference %s\n", a->reference_out);
     } else if (a->reference_in && (rc = fw_reference_load(a->reference_in, &ref, err, sizeof err))) {
-        return fail(errs, exit_for(rc), err);
+        return fail(errs, fw_exit_status(rc, FW_ORIGIN_INPUT), err);
     }
     struct file_source fs = {&a->frames, &a->darks, {0}, NULL, 0};
     struct fw_pair_source src = {file_pair, &fs};
     if ((rc = protocol_from_inputs(&a->frames, "frame", &p, err, sizeof err)))
-        return fail(errs, EXIT_USAGE, err);
+        return fail(errs, FW_EXIT_USAGE, err);
     pc_result *r = fw_result();
     rc = fw_protocol_run(&src, &p, &s, ref.valid ? &ref : NULL, NULL, fw_workspace(), r, err, sizeof err);
     if (rc) /* from files, a frame without beam or data is bad input */
-        return fail(errs, rc == -EIO ? EXIT_FAIL : EXIT_USAGE, err);
+        return fail(errs, fw_exit_status(rc, FW_ORIGIN_INPUT), err);
     fw_report_table(out, r, FW_TABLE_MAX_ROWS);
     struct fw_report_meta meta = {"measure", a->frame_path, a->dark_path, NULL, NULL,
                                   fs.shape.width, fs.shape.height, (double)fs.shape.maxval};
@@ -268,7 +252,7 @@ int fw_cmd_simulate(const struct fw_simulate_args *a, FILE *out, FILE *errs)
     struct fw_session ses;
     int rc = fw_devices_open(&board, &env, &ses, err, sizeof err);
     if (rc)
-        return fail(errs, exit_for(rc), err);
+        return fail(errs, fw_exit_status(rc, FW_ORIGIN_INPUT), err);
     const struct sim_scene *sc = fw_session_scene(&ses);
     struct fw_capture_plan plan = {
         .width_px = sc->width_px,
@@ -286,14 +270,14 @@ int fw_cmd_simulate(const struct fw_simulate_args *a, FILE *out, FILE *errs)
         rc = fw_mkdir_p(a->out_dir, err, sizeof err);
     if (rc) {
         fw_devices_close(&ses);
-        return fail(errs, exit_for(rc), err);
+        return fail(errs, fw_exit_status(rc, FW_ORIGIN_INPUT), err);
     }
     char frame_path[PATH_MAX], dark_path[PATH_MAX], truth_path[PATH_MAX], comment[PATH_MAX + 128];
     if (fw_path_join(frame_path, sizeof frame_path, a->out_dir, "frame.pgm") ||
         fw_path_join(dark_path, sizeof dark_path, a->out_dir, "dark.pgm") ||
         fw_path_join(truth_path, sizeof truth_path, a->out_dir, "truth.csv")) {
         fw_devices_close(&ses);
-        return fail(errs, EXIT_USAGE, "--out: directory name too long");
+        return fail(errs, FW_EXIT_USAGE, "--out: directory name too long");
     }
     uint32_t maxval = (1u << plan.bit_depth) - 1u;
     const char *light[2] = {"off", "on"};
@@ -312,9 +296,9 @@ int fw_cmd_simulate(const struct fw_simulate_args *a, FILE *out, FILE *errs)
     fw_devices_close(&ses);
     /* -EINVAL here is a sample above maxval: the simulator's fault, not the user's */
     if (rc)
-        return fail(errs, rc == -EINVAL ? EXIT_FAIL : exit_for(rc), err);
+        return fail(errs, rc == -EINVAL ? FW_EXIT_FAIL : fw_exit_status(rc, FW_ORIGIN_INPUT), err);
     fprintf(out, "wrote %s, %s, %s\n", frame_path, dark_path, truth_path);
-    return EXIT_OK;
+    return FW_EXIT_OK;
 }
 
 /* The board and the scene describe one bench twice; say where they disagree. */
@@ -337,19 +321,16 @@ int fw_cmd_run(const struct fw_run_args *a, FILE *out, FILE *errs)
     struct fw_board board;
     int rc = fw_board_load(a->board_path, &board, err, sizeof err);
     if (rc)
-        return fail(errs, exit_for(rc), err);
+        return fail(errs, fw_exit_status(rc, FW_ORIGIN_INPUT), err);
 
     pc_settings s;
-    pc_settings_default(&s);
-    s.depth_mm = board.depth_mm;
-    s.pixel_mm = board.pixel_mm;
-    s.bins = a->bins_given ? a->bins : board.bins;
-    if (board.gain_dn_per_e > 0.0)
-        s.gain_dn_per_e = board.gain_dn_per_e * board.analogue_gain;
+    fw_board_settings(&board, &s);
+    if (a->bins_given)
+        s.bins = a->bins;
     char msg[256];
     if (pc_settings_check(&s, msg, sizeof msg) != PC_OK) {
         snprintf(err, sizeof err, "%s: settings: %s", a->board_path, msg);
-        return fail(errs, EXIT_USAGE, err);
+        return fail(errs, FW_EXIT_USAGE, err);
     }
 
     const char *dir = a->out_dir ? a->out_dir : board.output_dir;
@@ -357,23 +338,23 @@ int fw_cmd_run(const struct fw_run_args *a, FILE *out, FILE *errs)
     if (fw_path_join(csv, sizeof csv, dir, "result.csv") ||
         fw_path_join(json, sizeof json, dir, "result.json") ||
         fw_path_join(svg, sizeof svg, dir, "result.svg"))
-        return fail(errs, EXIT_USAGE, "output directory name too long");
+        return fail(errs, FW_EXIT_USAGE, "output directory name too long");
 
     static struct fw_reference ref;
     memset(&ref, 0, sizeof ref);
     struct fw_capture_plan plan;
     fw_capture_plan_from_board(&board, &plan);
     if (a->reference_in && (rc = fw_reference_load(a->reference_in, &ref, err, sizeof err)))
-        return fail(errs, exit_for(rc), err);
+        return fail(errs, fw_exit_status(rc, FW_ORIGIN_INPUT), err);
     if (a->reference_scene) { /* sim: the clear-water tank first, as an operator would */
         struct fw_backend_env renv = {a->board_path, a->reference_scene, 0, 0};
         struct fw_session rses;
         if ((rc = fw_devices_open(&board, &renv, &rses, err, sizeof err)))
-            return fail(errs, exit_for(rc), err);
+            return fail(errs, fw_exit_status(rc, FW_ORIGIN_INPUT), err);
         rc = fw_capture_reference(&rses.dev, &plan, &s, &ref, err, sizeof err);
         fw_devices_close(&rses);
         if (rc)
-            return fail(errs, rc == -EINVAL ? EXIT_USAGE : EXIT_FAIL,
+            return fail(errs, fw_exit_status(rc, FW_ORIGIN_DEVICE),
                         fw_session_explain(&rses, err, sizeof err));
         fprintf(out, "reference: clear water from %s, direct spot %.6g DN/us\n", a->reference_scene,
                 ref.spot_total_dn_per_us);
@@ -382,18 +363,18 @@ int fw_cmd_run(const struct fw_run_args *a, FILE *out, FILE *errs)
     struct fw_session ses;
     rc = fw_devices_open(&board, &env, &ses, err, sizeof err);
     if (rc)
-        return fail(errs, exit_for(rc), err);
+        return fail(errs, fw_exit_status(rc, FW_ORIGIN_INPUT), err);
     warn_scene_mismatch(errs, &board, a->board_path, fw_session_scene(&ses));
     pc_result *r = fw_result();
     rc = fw_measure_protocol(&ses.dev, &plan, &s, ref.valid ? &ref : NULL, fw_workspace(), r, err,
                              sizeof err);
     fw_devices_close(&ses);
     if (rc)
-        return fail(errs, rc == -EINVAL ? EXIT_USAGE : EXIT_FAIL,
+        return fail(errs, fw_exit_status(rc, FW_ORIGIN_DEVICE),
                     fw_session_explain(&ses, err, sizeof err));
     rc = fw_mkdir_p(dir, err, sizeof err);
     if (rc)
-        return fail(errs, exit_for(rc), err);
+        return fail(errs, fw_exit_status(rc, FW_ORIGIN_INPUT), err);
 
     fw_report_table(out, r, FW_TABLE_MAX_ROWS);
     struct fw_report_meta meta = {"run", NULL, NULL, a->board_path, a->scene_path,
@@ -402,7 +383,7 @@ int fw_cmd_run(const struct fw_run_args *a, FILE *out, FILE *errs)
     char tab[PATH_MAX], beta[PATH_MAX];
     if (fw_path_join(tab, sizeof tab, dir, "result.tabphase.xml") ||
         fw_path_join(beta, sizeof beta, dir, "result_beta.csv"))
-        return fail(errs, EXIT_USAGE, "output directory name too long");
+        return fail(errs, FW_EXIT_USAGE, "output directory name too long");
     int code = write_results(out, errs, r, &s, &meta, csv, json, svg);
     int code2 = write_extras(out, errs, r, tab, r->absolute_ok ? beta : NULL);
     return code ? code : code2;
@@ -414,32 +395,27 @@ int fw_cmd_reference(const struct fw_reference_args *a, FILE *out, FILE *errs)
     struct fw_board board;
     int rc = fw_board_load(a->board_path, &board, err, sizeof err);
     if (rc)
-        return fail(errs, exit_for(rc), err);
+        return fail(errs, fw_exit_status(rc, FW_ORIGIN_INPUT), err);
     pc_settings s;
-    pc_settings_default(&s);
-    s.depth_mm = board.depth_mm;
-    s.pixel_mm = board.pixel_mm;
-    s.bins = board.bins;
-    if (board.gain_dn_per_e > 0.0)
-        s.gain_dn_per_e = board.gain_dn_per_e * board.analogue_gain;
+    fw_board_settings(&board, &s);
     struct fw_backend_env env = {a->board_path, a->scene_path, 0, 0};
     struct fw_session ses;
     if ((rc = fw_devices_open(&board, &env, &ses, err, sizeof err)))
-        return fail(errs, exit_for(rc), err);
+        return fail(errs, fw_exit_status(rc, FW_ORIGIN_INPUT), err);
     struct fw_capture_plan plan;
     fw_capture_plan_from_board(&board, &plan);
     static struct fw_reference ref;
     rc = fw_capture_reference(&ses.dev, &plan, &s, &ref, err, sizeof err);
     fw_devices_close(&ses);
     if (rc)
-        return fail(errs, rc == -EINVAL ? EXIT_USAGE : EXIT_FAIL,
+        return fail(errs, fw_exit_status(rc, FW_ORIGIN_DEVICE),
                     fw_session_explain(&ses, err, sizeof err));
     if ((rc = fw_reference_save(a->out_path, &ref, err, sizeof err)))
-        return fail(errs, exit_for(rc), err);
+        return fail(errs, fw_exit_status(rc, FW_ORIGIN_INPUT), err);
     fprintf(out, "reference: direct spot %.6g +- %.2g DN/us at %u us, aperture %.1f px\nwrote %s\n",
             ref.spot_total_dn_per_us, ref.spot_total_err, ref.spot_exposure_us, ref.aperture_px,
             a->out_path);
-    return EXIT_OK;
+    return FW_EXIT_OK;
 }
 
 
@@ -449,17 +425,17 @@ static int cmd_light(int n, char *const *rest, FILE *out, FILE *errs)
 {
     const char *board_path = NULL;
     if (n >= 1 && (!strcmp(rest[0], "--help") || !strcmp(rest[0], "-h")))
-        return fw_cli_usage(out, "light"), EXIT_OK;
+        return fw_cli_usage(out, "light"), FW_EXIT_OK;
     if (n < 1 || strcmp(rest[0], "off"))
         return fprintf(errs, "phasecam light: '%.60s', expected off\n", n < 1 ? "" : rest[0]),
-               EXIT_USAGE;
+               FW_EXIT_USAGE;
     if (n == 3 && !strcmp(rest[1], "--board"))
         board_path = rest[2];
     else if (n == 2 && !strncmp(rest[1], "--board=", 8))
         board_path = rest[1] + 8;
     if (!board_path || !board_path[0])
         return fprintf(errs, "phasecam light off: expected --board B.conf and nothing else\n"),
-               EXIT_USAGE;
+               FW_EXIT_USAGE;
     char err[FW_ERR_MAX];
     struct fw_board board;
     int rc = fw_board_load(board_path, &board, err, sizeof err);
@@ -468,21 +444,21 @@ static int cmd_light(int n, char *const *rest, FILE *out, FILE *errs)
         rc = fw_light_off(&board, &env, err, sizeof err);
     }
     if (rc)
-        return fail(errs, exit_for(rc), err);
+        return fail(errs, fw_exit_status(rc, FW_ORIGIN_INPUT), err);
     if (board.light == FW_LIGHT_GPIOD)
         fprintf(out, "light off: %s line %d switched off and released\n", board.gpio_chip,
                 (int)board.beam_line);
     else
         fprintf(out, "light off: light = %s has no beam line to switch\n",
                 fw_light_kind_name(board.light));
-    return EXIT_OK;
+    return FW_EXIT_OK;
 }
 
 /* Parser messages already start with "phasecam CMD:". */
 static int usage_error(FILE *errs, const char *msg, const char *cmd)
 {
     fprintf(errs, "%s\n(phasecam %s --help for its usage)\n", msg, cmd);
-    return EXIT_USAGE;
+    return FW_EXIT_USAGE;
 }
 
 int fw_main(int argc, char *const argv[], FILE *out, FILE *errs)
@@ -490,7 +466,7 @@ int fw_main(int argc, char *const argv[], FILE *out, FILE *errs)
     char err[FW_ERR_MAX];
     if (argc < 2 || !argv || !argv[1]) {
         fw_cli_usage(errs, NULL);
-        return EXIT_USAGE;
+        return FW_EXIT_USAGE;
     }
     const char *cmd = argv[1];
     int n = argc - 2;
@@ -498,24 +474,24 @@ int fw_main(int argc, char *const argv[], FILE *out, FILE *errs)
     if (!strcmp(cmd, "--help") || !strcmp(cmd, "-h") ||
         (!strcmp(cmd, "help") && (n < 1 || !rest[0]))) {
         fw_cli_usage(out, NULL);
-        return EXIT_OK;
+        return FW_EXIT_OK;
     }
     if (!strcmp(cmd, "help")) {
         if (fw_cli_usage(out, rest[0]) == 0)
-            return EXIT_OK;
+            return FW_EXIT_OK;
         fprintf(errs, "phasecam help: no command '%.60s', expected one of: " FW_COMMANDS "\n", rest[0]);
-        return EXIT_USAGE;
+        return FW_EXIT_USAGE;
     }
     if (!strcmp(cmd, "--version") || !strcmp(cmd, "version")) {
         fprintf(out, "phasecam %s\n", FW_VERSION);
-        return EXIT_OK;
+        return FW_EXIT_OK;
     }
     if (!strcmp(cmd, "measure")) {
         struct fw_measure_args a;
         if (fw_cli_parse_measure(n, rest, &a, err, sizeof err))
             return usage_error(errs, err, "measure");
         if (a.help)
-            return fw_cli_usage(out, "measure"), EXIT_OK;
+            return fw_cli_usage(out, "measure"), FW_EXIT_OK;
         return fw_cmd_measure(&a, out, errs);
     }
     if (!strcmp(cmd, "simulate")) {
@@ -523,7 +499,7 @@ int fw_main(int argc, char *const argv[], FILE *out, FILE *errs)
         if (fw_cli_parse_simulate(n, rest, &a, err, sizeof err))
             return usage_error(errs, err, "simulate");
         if (a.help)
-            return fw_cli_usage(out, "simulate"), EXIT_OK;
+            return fw_cli_usage(out, "simulate"), FW_EXIT_OK;
         return fw_cmd_simulate(&a, out, errs);
     }
     if (!strcmp(cmd, "reference")) {
@@ -531,7 +507,7 @@ int fw_main(int argc, char *const argv[], FILE *out, FILE *errs)
         if (fw_cli_parse_reference(n, rest, &a, err, sizeof err))
             return usage_error(errs, err, "reference");
         if (a.help)
-            return fw_cli_usage(out, "reference"), EXIT_OK;
+            return fw_cli_usage(out, "reference"), FW_EXIT_OK;
         return fw_cmd_reference(&a, out, errs);
     }
     if (!strcmp(cmd, "run")) {
@@ -539,7 +515,7 @@ int fw_main(int argc, char *const argv[], FILE *out, FILE *errs)
         if (fw_cli_parse_run(n, rest, &a, err, sizeof err))
             return usage_error(errs, err, "run");
         if (a.help)
-            return fw_cli_usage(out, "run"), EXIT_OK;
+            return fw_cli_usage(out, "run"), FW_EXIT_OK;
         return fw_cmd_run(&a, out, errs);
     }
     if (!strcmp(cmd, "serve")) {
@@ -547,12 +523,12 @@ int fw_main(int argc, char *const argv[], FILE *out, FILE *errs)
         if (fw_cli_parse_serve(n, rest, &a, err, sizeof err))
             return usage_error(errs, err, "serve");
         if (a.help)
-            return fw_cli_usage(out, "serve"), EXIT_OK;
+            return fw_cli_usage(out, "serve"), FW_EXIT_OK;
         return fw_cmd_serve(&a, out, errs);
     }
     if (!strcmp(cmd, "light"))
         return cmd_light(n, rest, out, errs);
     fprintf(errs, "phasecam: unknown command '%.60s', expected one of: " FW_COMMANDS ", help, --version "
                   "(phasecam --help)\n", cmd);
-    return EXIT_USAGE;
+    return FW_EXIT_USAGE;
 }

@@ -21,6 +21,22 @@ int fw_errf(int rc, char *err, size_t err_len, const char *fmt, ...)
     return rc;
 }
 
+int fw_exit_status(int rc, enum fw_rc_origin origin)
+{
+    if (rc == 0)
+        return FW_EXIT_OK;
+    if (origin == FW_ORIGIN_DEVICE)
+        return rc == -EINVAL ? FW_EXIT_USAGE : FW_EXIT_FAIL;
+    switch (-rc) {
+    case EINVAL: case ENOTSUP: case ENOENT: case EACCES: case ENOTDIR: case EISDIR:
+    case ENAMETOOLONG: case E2BIG: case EROFS: case ELOOP: case ENODATA: case ERANGE:
+    case EADDRINUSE: case EADDRNOTAVAIL:
+        return FW_EXIT_USAGE;
+    default:
+        return FW_EXIT_FAIL;
+    }
+}
+
 void fw_join(char *buf, size_t n, const char *sep, const char *item)
 {
     size_t len = strlen(buf);

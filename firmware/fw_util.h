@@ -16,6 +16,17 @@
 /* Formats into err (if err and err_len are set) and returns rc, so `return fw_errf(...)` works. */
 int fw_errf(int rc, char *err, size_t err_len, const char *fmt, ...) FW_PRINTF(4, 5);
 
+/* Exit statuses of every subcommand: 0 ok, 2 bad usage or input, 1 a device or internal failure. */
+#define FW_EXIT_OK 0
+#define FW_EXIT_FAIL 1
+#define FW_EXIT_USAGE 2
+
+/* Where a failure came from: what the user gave (flags, paths, files, board, addresses), where a
+ * missing beam is bad input too, or a device, where only a refused setting is. */
+enum fw_rc_origin { FW_ORIGIN_INPUT = 0, FW_ORIGIN_DEVICE = 1 };
+/* The exit status for 0 / -errno rc: the one mapping every subcommand uses. */
+int fw_exit_status(int rc, enum fw_rc_origin origin);
+
 /* Appends item to the string in buf, after sep unless buf is empty; cuts at n bytes. */
 void fw_join(char *buf, size_t n, const char *sep, const char *item);
 

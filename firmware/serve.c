@@ -28,9 +28,6 @@
 #include "protocol.h"
 #include "regmap.h"
 
-#define EXIT_OK 0
-#define EXIT_FAIL 1
-#define EXIT_USAGE 2
 
 /* fw_protocol_run reports 0..90 while it captures and bins frames, 100 once it has inverted
  * (firmware/protocol.c): from 90 on the state is processing. */
@@ -198,18 +195,6 @@ static void *worker_main(void *arg)
 }
 
 /* ---- settings: the holding registers, latched when a command starts ---- */
-static pc_settings base_settings(const struct fw_board *b)
-{
-    pc_settings s;
-    pc_settings_default(&s);
-    s.depth_mm = b->depth_mm;
-    s.pixel_mm = b->pixel_mm;
-    s.bins = b->bins;
-    if (b->gain_dn_per_e > 0.0)
-        s.gain_dn_per_e = b->gain_dn_per_e * b->analogue_gain;
-    return s;
-}
-
 static void settings_to_image(struct mb_image *img, const struct fw_board *b)
 {
     mb_image_set_f32(img, MB_R_DEPTH_MM, 0, b->depth_mm);
@@ -243,7 +228,7 @@ static int latch_job(const struct serve *s, const struct mb_image *img, int comm
     const struct fw_board *b = s->board;
     memset(job, 0, sizeof *job);
     job->command = command;
-    job->settings = base_settings(b);
+    fw_board_settings(b, &job->settings);
     job->settings.depth_mm = latched(img, MB_R_DEPTH_MM, b->depth_mm);
     job->settings.pixel_mm = latched(img, MB_R_PIXEL_MM, b->pixel_mm);
     job->settings.bins = mb_image_get_u16(img, MB_R_BIN_COUNT, 0);
@@ -367,17 +352,6 @@ static void hook_written(void *ctx, struct mb_image *img, const struct mb_reques
 }
 
 /* ---- the subcommand ---- */
-static int exit_for(int rc)
-{
-    switch (-rc) {
-    case 0: return EXIT_OK;
-    case EINVAL: case ENOTSUP: case ENOENT: case EACCES: case ENOTDIR: case EISDIR:
-    case ENAMETOOLONG: case EADDRINUSE: case EADDRNOTAVAIL:
-        return EXIT_USAGE;
-    default: return EXIT_FAIL;
-    }
-}
-
 static int fail(FILE *errs, int code, const char *msg)
 {
     fprintf(errs, "phasecam serve: %s\n", msg);
@@ -441,27 +415,28 @@ int fw_cmd_serve(const struct fw_serve_args *a, FILE *out, FILE *errs)
     char err[FW_ERR_MAX];
     int rc = fw_board_load(a->board_path, &board, err, sizeof err);
     if (rc)
-        return fail(errs, exit_for(rc), err);
+        return fail(errs, fw_exit_status(rc, FW_ORIGIN_INPUT), err);
     struct mb_server_config cfg;
     if ((rc = server_config(a, &board, &cfg, err, sizeof err)))
-        return fail(errs, exit_for(rc), err);
-    pc_settings check = base_settings(&board);
+        return fail(errs, fw_exit_status(rc, FW_ORIGIN_INPUT), err);
+    pc_settings check;
+    fw_board_settings(&board, &check);
     char msg[256];
     if (pc_settings_check(&check, msg, sizeof msg) != PC_OK) {
         snprintf(err, sizeof err, "%s: settings: %s", a->board_path, msg);
-        return fail(errs, EXIT_USAGE, err);
+        return fail(errs, FW_EXIT_USAGE, err);
     }
 
     memset(&sv, 0, sizeof sv);
     memset(refs, 0, sizeof refs);
     if (a->reference_in) {
         if ((rc = fw_reference_load(a->reference_in, &refs[0], err, sizeof err)))
-            return fail(errs, exit_for(rc), err);
+            return fail(errs, fw_exit_status(rc, FW_ORIGIN_INPUT), err);
         sv.ref_valid = refs[0].valid;
     }
     struct fw_backend_env env = {a->board_path, a->scene_path, 0, 0};
     if ((rc = fw_devices_open(&board, &env, &session, err, sizeof err)))
-        return fail(errs, exit_for(rc), err);
+        return fail(errs, fw_exit_status(rc, FW_ORIGIN_INPUT), err);
     /* a stopped server leaves the light off, whatever state it was started in */
     (void)hal_light_set(&session.dev.light, 0);
 
@@ -475,7 +450,7 @@ int fw_cmd_serve(const struct fw_serve_args *a, FILE *out, FILE *errs)
     struct mb_hooks hooks = {&sv, hook_refresh, hook_check_write, hook_written};
     if ((rc = mb_server_open(&server, &cfg, &hooks, err, sizeof err))) {
         fw_devices_close(&session);
-        return fail(errs, exit_for(rc), err);
+        return fail(errs, fw_exit_status(rc, FW_ORIGIN_INPUT), err);
     }
     settings_to_image(mb_server_image(&server), &board);
     hook_refresh(&sv, mb_server_image(&server));
@@ -487,7 +462,7 @@ int fw_cmd_serve(const struct fw_serve_args *a, FILE *out, FILE *errs)
         mb_server_close(&server);
         fw_devices_close(&session);
         snprintf(err, sizeof err, "cannot start the measurement thread: %s", strerror(rc));
-        return fail(errs, EXIT_FAIL, err);
+        return fail(errs, FW_EXIT_FAIL, err);
     }
 
     struct sigaction sa;
@@ -510,11 +485,11 @@ int fw_cmd_serve(const struct fw_serve_args *a, FILE *out, FILE *errs)
                 (unsigned)cfg.unit_id, mb_de_name(server.rtu.de_used));
     fflush(out);
 
-    int code = EXIT_OK;
+    int code = FW_EXIT_OK;
     while (!stop_signal) {
         if ((rc = mb_server_step(&server, TURN_MS))) {
             snprintf(err, sizeof err, "poll failed: %s", strerror(-rc));
-            code = fail(errs, EXIT_FAIL, err);
+            code = fail(errs, FW_EXIT_FAIL, err);
             break;
         }
     }
@@ -536,7 +511,7 @@ int fw_cmd_serve(const struct fw_serve_args *a, FILE *out, FILE *errs)
     if (off) {
         snprintf(err, sizeof err, "light '%s': cannot switch off: %s", session.dev.light.name ?
                  session.dev.light.name : "?", strerror(-off));
-        code = fail(errs, EXIT_FAIL, err);
+        code = fail(errs, FW_EXIT_FAIL, err);
     }
     fprintf(errs, "phasecam serve: stopped%s%s: light off, %u connection%s closed; %llu requests, "
             "%llu exceptions, %llu connections accepted, %llu refused\n",

@@ -7,6 +7,8 @@
 #include <stddef.h>
 #include <stdint.h>
 #include "pc_config.h"
+#include "pc_phase.h"
+#include "pc_result.h"
 
 #if defined(__GNUC__)
 #define PC_MUST_CHECK __attribute__((warn_unused_result))
@@ -35,24 +37,6 @@ typedef struct {
     double saturation_dn;  /* a sample at or above this is saturated and never used */
 } pc_frame;
 
-/* ---- phase-function models (shared with the simulator; PHYSICS.md "Geometry") ---- */
-typedef enum { PC_PHASE_HG = 0, PC_PHASE_TTHG = 1, PC_PHASE_TABLE = 2 } pc_phase_kind;
-
-/* p is normalised so that its integral over the sphere is 4*pi. Two-term HG:
- * p = w * HG(g) + (1 - w) * HG(g2). A table holds n points (theta_rad ascending, p > 0),
- * interpolated linearly in log p; the caller owns both arrays and normalises them. */
-typedef struct {
-    pc_phase_kind kind;
-    double g, g2, w;
-    const double *table_theta_rad, *table_p;
-    uint32_t table_n;
-} pc_phase;
-
-double pc_hg(double g, double cos_theta);
-double pc_phase_eval(const pc_phase *ph, double theta_rad);
-/* Integral of p over the sphere (4*pi for a normalised model); 2000-node Gauss-Legendre in theta. */
-double pc_phase_sphere_integral(const pc_phase *ph);
-
 /* ---- settings ---- */
 typedef struct {
     double depth_mm;            /* beam path in the medium, > 0 */
@@ -79,32 +63,6 @@ void pc_settings_default(pc_settings *s);
 /* PC_OK, or PC_ERR_ARGUMENT with a message naming the setting and its range. */
 PC_MUST_CHECK pc_status pc_settings_check(const pc_settings *s, char *msg, size_t msg_len);
 
-/* ---- per-bin flags ---- */
-enum {
-    PC_FLAG_IN_SPOT = 1u << 0,      /* inside the direct spot (or its saturated halo) */
-    PC_FLAG_BEYOND_FRAME = 1u << 1, /* past the largest full circle inside the frame */
-    PC_FLAG_LOW_SNR = 1u << 2,      /* p / p_err below snr_min */
-    PC_FLAG_FEW_PIXELS = 1u << 3,   /* too few usable pixels for a mean and a spread */
-    PC_FLAG_NOT_POSITIVE = 1u << 4, /* p <= 0 (noise or a bad dark) */
-    PC_FLAG_SATURATED = 1u << 5,    /* more than a few of its pixels saturated */
-    PC_FLAG_EDGE_OF_FIT = 1u << 6   /* derivative window reaches an unusable bin */
-};
-
-/* ---- global flags ---- */
-enum {
-    PC_GFLAG_NO_BEAM = 1u << 0,        /* no direct spot found */
-    PC_GFLAG_CENTER_OUTSIDE = 1u << 1, /* centre given or found outside the frame */
-    PC_GFLAG_ALL_SATURATED = 1u << 2,  /* most of the frame saturated */
-    PC_GFLAG_NO_HALO = 1u << 3,        /* no bin with usable signal */
-    PC_GFLAG_FIT_FAILED = 1u << 4,     /* HG fit had too few bins or did not converge */
-    PC_GFLAG_TOO_FEW_RADII = 1u << 5,  /* fewer pixels of radius than bins requested */
-    PC_GFLAG_TOO_CLEAR = 1u << 6,      /* transmission against the reference near 1: st not usable */
-    PC_GFLAG_TOO_TURBID = 1u << 7,     /* transmission too low: st and single scattering not usable */
-    PC_GFLAG_MS_THICK = 1u << 8,       /* ss Z too large for single scattering: p is broadened */
-    PC_GFLAG_MS_CORRECTED = 1u << 9,   /* second-order scattering removed (moderate thickness) */
-    PC_GFLAG_SPOT_SATURATED = 1u << 10 /* no exposure left the direct spot unsaturated: no absolute */
-};
-
 /* Per-bin accumulators of the annular binning (the hot path's only output). */
 typedef struct {
     uint32_t bins;
@@ -119,74 +77,6 @@ typedef struct {
     uint32_t saturated[PC_MAX_BINS];  /* rejected: saturated */
     uint32_t outliers[PC_MAX_BINS];   /* rejected: hot or dead */
 } pc_annuli;
-
-typedef struct {
-    double x_px, y_px;      /* beam centre, pixel-corner frame of PHYSICS.md */
-    double err_px;          /* its estimated 1-sigma uncertainty */
-    double spot_radius_px;  /* radius of the direct spot, saturated part included */
-    double spot_peak_dn;    /* brightest eroded sample of the spot */
-    double spot_total_dn;   /* the spot's dark-subtracted total (valid if not saturated) */
-    uint32_t spot_saturated_px;
-    int found;              /* 0: no spot (flag PC_GFLAG_NO_BEAM) */
-} pc_center;
-
-typedef struct {
-    double g, g_err;        /* HG asymmetry and its 1-sigma uncertainty */
-    double scale;           /* data = scale * HG(g) in the pipeline's raw units */
-    double scale_err;       /* its 1-sigma uncertainty at fixed g */
-    double chi2_red;        /* reduced chi-square of the fit; >> 1: HG does not describe p */
-    uint32_t n_bins;        /* bins used */
-    int ok;
-} pc_hg_fit;
-
-/* Two-term HG: p = scale * (w HG(g1) + (1 - w) HG(g2)), each with its 1-sigma uncertainty. */
-typedef struct {
-    double g1, g1_err, g2, g2_err, w, w_err;
-    double scale;
-    double chi2_red;
-    uint32_t n_bins;
-    int ok;
-    int improves_on_hg;     /* chi^2 lower than HG's by more than 11.8 (2 more parameters, 3 sigma);
-                               if 0 the data do not need a second term and its parameters are
-                               not determined */
-} pc_tthg_fit;
-
-/* Everything a measurement reports. Arrays hold `bins` entries. */
-typedef struct {
-    uint32_t bins;
-    double dr_px, r_max_px;
-    double r_px[PC_MAX_BINS];        /* bin centre radius */
-    double theta_deg[PC_MAX_BINS];   /* scattering angle of the bin centre */
-    double psi_dn[PC_MAX_BINS];      /* mean dark-subtracted sample, DN per pixel */
-    double psi_err_dn[PC_MAX_BINS];
-    double dphi[PC_MAX_BINS];        /* -dPhi/dr, DN per px^2 */
-    double dphi_err[PC_MAX_BINS];
-    double p[PC_MAX_BINS];           /* phase function, integral over the sphere 4*pi (via the fit) */
-    double p_err[PC_MAX_BINS];
-    uint16_t flags[PC_MAX_BINS];
-    uint8_t valid[PC_MAX_BINS];
-    uint32_t pixels_used, pixels_saturated, pixels_outlier;
-    uint32_t n_valid;
-    double r_full_circle_px;         /* largest circle about the centre inside the frame */
-    double read_noise_dn;            /* used by the outlier test */
-    pc_center center;
-    pc_hg_fit fit;
-    pc_tthg_fit fit2;                /* two-term HG on the same bins */
-    uint32_t global_flags;
-    /* Absolute scattering (PHYSICS.md "Absolute scattering"), when the direct spot was measured */
-    int absolute_ok;
-    double spot_dn_per_us, spot_err_dn_per_us;  /* direct-spot total D per microsecond */
-    double beta_per_mm_sr[PC_MAX_BINS];          /* volume scattering function ss p / (4 pi) */
-    double beta_err_per_mm_sr[PC_MAX_BINS];
-    double ss_per_mm, ss_err_per_mm;             /* ss implied by p's normalisation */
-    double ss_cone_per_mm, ss_cone_err_per_mm;   /* Int beta dOmega over the valid bins only */
-    double cone_min_deg, cone_max_deg;
-    /* Extinction from the reference (PHYSICS.md "A reference frame of clear water") */
-    int st_measured;
-    double transmission, transmission_err;
-    double st_per_mm, st_err_per_mm;             /* beyond water's own */
-    double tau_s;                                /* ss Z used for the multiple-scattering decision */
-} pc_result;
 
 /* A binned profile normalised per microsecond of exposure: one exposure, a merged bracket, or
  * the clear-water reference. Linear in the light, so it can be merged and subtracted. */
