@@ -115,8 +115,8 @@ bench: deps
 	@$(MAKE) --no-print-directory all $(BENCH_PROGRAMS)
 	@for b in $(BENCH_PROGRAMS); do echo "== $$b"; $$b || exit 1; done
 
-$(BUILD)/tests/bench_pipeline: $(BUILD)/tests/bench_pipeline.o $(ALL_LIBS)
-	$(LINK) $(LDFLAGS) -o $@ $< $(ALL_LIBS) $(LDLIBS)
+$(BUILD)/tests/bench_pipeline: $(BUILD)/tests/bench_pipeline.o $(BUILD)/tests/testutil.o $(ALL_LIBS)
+	$(LINK) $(LDFLAGS) -o $@ $< $(BUILD)/tests/testutil.o $(ALL_LIBS) $(LDLIBS)
 $(BUILD)/tests/bench_knobs: $(BUILD)/tests/bench_knobs.o $(BUILD)/tests/testutil.o $(ALL_LIBS)
 	$(LINK) $(LDFLAGS) -o $@ $< $(BUILD)/tests/testutil.o $(ALL_LIBS) $(LDLIBS)
 

@@ -1,4 +1,5 @@
-/* The subcommands: files in, devices in, results out. The big buffers are measurement.c's. */
+/* The subcommands: files in, devices in, results out. The frame buffers, the measurement and
+ * its result are measurement.c's statics; the reference buffers here are static too. */
 #include "commands.h"
 
 #include <errno.h>
@@ -10,7 +11,7 @@
 #include "fw_config.h"
 #include "measurement.h"
 #include "pgm.h"
-#include "protocol.h"
+#include "reference_file.h"
 #include "report.h"
 #include "serve.h"
 #include "sim/sim.h"
@@ -128,10 +129,10 @@ static int file_pair(void *ctx, uint32_t exposure_us, uint32_t index, pc_frame *
 }
 
 /* The bracket a list of inputs describes: its exposures and frames per exposure. */
-static int protocol_from_inputs(const struct fw_input_list *l, const char *flag,
-                                struct fw_protocol *p, char *err, size_t err_len)
+static int bracket_from_inputs(const struct fw_input_list *l, const char *flag,
+                                pc_bracket *p, char *err, size_t err_len)
 {
-    fw_protocol_default(p);
+    pc_bracket_single(p, 1);
     p->n_exposures = 0;
     uint32_t with = 0;
     for (uint32_t i = 0; i < l->n; i++) with += l->item[i].exposure_us != 0;
@@ -193,15 +194,15 @@ int fw_cmd_measure(const struct fw_measure_args *a, FILE *out, FILE *errs)
         snprintf(err, sizeof err, "settings: %s", msg);
         return fail(errs, FW_EXIT_USAGE, err);
     }
-    static struct fw_reference ref;
+    static pc_reference ref;
     memset(&ref, 0, sizeof ref);
-    struct fw_protocol p;
+    const struct fw_capture_plan no_hooks = {0};
+    pc_bracket b;
     if (a->references.n > 0) {
         struct file_source rs = {&a->references, &a->darks, {0}, NULL, 0};
         struct fw_pair_source src = {file_pair, &rs};
-        if ((rc = protocol_from_inputs(&a->references, "reference", &p, err, sizeof err)) ||
-            (rc = fw_protocol_run(&src, &p, &s, NULL, &ref, fw_workspace(), fw_result(), err,
-                                  sizeof err)))
+        if ((rc = bracket_from_inputs(&a->references, "reference", &b, err, sizeof err)) ||
+            (rc = fw_measure_pairs(&src, &no_hooks, &b, &s, NULL, &ref, fw_result(), err, sizeof err)))
             return fail(errs, fw_exit_status(rc, FW_ORIGIN_INPUT), err);
         if (a->reference_out && (rc = fw_reference_save(a->reference_out, &ref, err, sizeof err)))
             return fail(errs, fw_exit_status(rc, FW_ORIGIN_INPUT), err);
@@ -211,10 +212,10 @@ int fw_cmd_measure(const struct fw_measure_args *a, FILE *out, FILE *errs)
     }
     struct file_source fs = {&a->frames, &a->darks, {0}, NULL, 0};
     struct fw_pair_source src = {file_pair, &fs};
-    if ((rc = protocol_from_inputs(&a->frames, "frame", &p, err, sizeof err)))
+    if ((rc = bracket_from_inputs(&a->frames, "frame", &b, err, sizeof err)))
         return fail(errs, FW_EXIT_USAGE, err);
     pc_result *r = fw_result();
-    rc = fw_protocol_run(&src, &p, &s, ref.valid ? &ref : NULL, NULL, fw_workspace(), r, err, sizeof err);
+    rc = fw_measure_pairs(&src, &no_hooks, &b, &s, ref.valid ? &ref : NULL, NULL, r, err, sizeof err);
     if (rc) /* from files, a frame without beam or data is bad input */
         return fail(errs, fw_exit_status(rc, FW_ORIGIN_INPUT), err);
     fw_report_table(out, r, FW_TABLE_MAX_ROWS);
@@ -340,7 +341,7 @@ int fw_cmd_run(const struct fw_run_args *a, FILE *out, FILE *errs)
         fw_path_join(svg, sizeof svg, dir, "result.svg"))
         return fail(errs, FW_EXIT_USAGE, "output directory name too long");
 
-    static struct fw_reference ref;
+    static pc_reference ref;
     memset(&ref, 0, sizeof ref);
     struct fw_capture_plan plan;
     fw_capture_plan_from_board(&board, &plan);
@@ -351,13 +352,13 @@ int fw_cmd_run(const struct fw_run_args *a, FILE *out, FILE *errs)
         struct fw_session rses;
         if ((rc = fw_devices_open(&board, &renv, &rses, err, sizeof err)))
             return fail(errs, fw_exit_status(rc, FW_ORIGIN_INPUT), err);
-        rc = fw_capture_reference(&rses.dev, &plan, &s, &ref, err, sizeof err);
+        rc = fw_reference_devices(&rses.dev, &plan, &s, &ref, err, sizeof err);
         fw_devices_close(&rses);
         if (rc)
             return fail(errs, fw_exit_status(rc, FW_ORIGIN_DEVICE),
                         fw_session_explain(&rses, err, sizeof err));
         fprintf(out, "reference: clear water from %s, direct spot %.6g DN/us\n", a->reference_scene,
-                ref.spot_total_dn_per_us);
+                ref.spot_dn_per_us);
     }
     struct fw_backend_env env = {a->board_path, a->scene_path, 0, 0};
     struct fw_session ses;
@@ -366,8 +367,7 @@ int fw_cmd_run(const struct fw_run_args *a, FILE *out, FILE *errs)
         return fail(errs, fw_exit_status(rc, FW_ORIGIN_INPUT), err);
     warn_scene_mismatch(errs, &board, a->board_path, fw_session_scene(&ses));
     pc_result *r = fw_result();
-    rc = fw_measure_protocol(&ses.dev, &plan, &s, ref.valid ? &ref : NULL, fw_workspace(), r, err,
-                             sizeof err);
+    rc = fw_measure_devices(&ses.dev, &plan, &s, ref.valid ? &ref : NULL, r, err, sizeof err);
     fw_devices_close(&ses);
     if (rc)
         return fail(errs, fw_exit_status(rc, FW_ORIGIN_DEVICE),
@@ -404,8 +404,8 @@ int fw_cmd_reference(const struct fw_reference_args *a, FILE *out, FILE *errs)
         return fail(errs, fw_exit_status(rc, FW_ORIGIN_INPUT), err);
     struct fw_capture_plan plan;
     fw_capture_plan_from_board(&board, &plan);
-    static struct fw_reference ref;
-    rc = fw_capture_reference(&ses.dev, &plan, &s, &ref, err, sizeof err);
+    static pc_reference ref;
+    rc = fw_reference_devices(&ses.dev, &plan, &s, &ref, err, sizeof err);
     fw_devices_close(&ses);
     if (rc)
         return fail(errs, fw_exit_status(rc, FW_ORIGIN_DEVICE),
@@ -413,7 +413,7 @@ int fw_cmd_reference(const struct fw_reference_args *a, FILE *out, FILE *errs)
     if ((rc = fw_reference_save(a->out_path, &ref, err, sizeof err)))
         return fail(errs, fw_exit_status(rc, FW_ORIGIN_INPUT), err);
     fprintf(out, "reference: direct spot %.6g +- %.2g DN/us at %u us, aperture %.1f px\nwrote %s\n",
-            ref.spot_total_dn_per_us, ref.spot_total_err, ref.spot_exposure_us, ref.aperture_px,
+            ref.spot_dn_per_us, ref.spot_err_dn_per_us, ref.spot_exposure_us, ref.aperture_px,
             a->out_path);
     return FW_EXIT_OK;
 }

@@ -1,14 +1,19 @@
 /* Capture sequence and the static buffers it fills. */
 #include "measurement.h"
 
+#include <errno.h>
 #include <string.h>
 
 static uint16_t frame_buf[FW_FRAME_MAX_SAMPLES];
 static uint16_t dark_buf[FW_FRAME_MAX_SAMPLES];
+static pc_measurement measurement;
 static pc_workspace workspace;
 static pc_result result;
 _Static_assert(sizeof frame_buf == (size_t)4056 * 3040 * sizeof(uint16_t),
                "frame buffers hold one 4056x3040 MONO16 frame each");
+_Static_assert(FW_MAX_EXPOSURES == PC_MAX_EXPOSURES, "firmware and pipeline brackets differ");
+_Static_assert(FW_MAX_FRAMES_PER_EXPOSURE == PC_MAX_FRAMES_PER_EXPOSURE,
+               "firmware and pipeline frame averaging differ");
 _Static_assert(FW_MAX_WIDTH_PX <= PC_MAX_FRAME_SIDE && FW_MAX_HEIGHT_PX <= PC_MAX_FRAME_SIDE,
                "the pipeline cannot bin a frame this large");
 
@@ -146,26 +151,75 @@ int fw_capture_pair(const struct fw_devices *dev, const struct fw_capture_plan *
     return 0;
 }
 
-int fw_measure(const struct fw_devices *dev, const struct fw_capture_plan *plan,
-               const pc_settings *s, pc_workspace *ws, pc_result *out, char *err, size_t err_len)
+void fw_bracket_from_plan(const struct fw_capture_plan *plan, pc_bracket *b)
 {
-    char msg[256];
-    if (pc_settings_check(s, msg, sizeof msg) != PC_OK)
-        return fw_errf(-EINVAL, err, err_len, "settings: %s", msg);
-    struct fw_capture cap;
-    int rc = fw_capture_pair(dev, plan, &cap, err, err_len);
-    if (rc)
-        return rc;
-    pc_status st = pc_measure(&cap.frame, &cap.dark, s, ws, out);
-    if (st != PC_OK)
-        return fw_errf(fw_errno_from_pc(st), err, err_len, "pipeline: %s (%ux%u frame, %u bins)",
-                       pc_status_str(st), cap.frame.width, cap.frame.height, s->bins);
-    return 0;
+    pc_bracket_single(b, plan->exposure_us);
+    if (plan->n_exposures > 0 && plan->n_exposures <= PC_MAX_EXPOSURES) {
+        memcpy(b->exposures_us, plan->exposures_us, plan->n_exposures * sizeof(uint32_t));
+        b->n_exposures = plan->n_exposures;
+    }
+    b->frames_per_exposure = plan->frames_per_exposure ? plan->frames_per_exposure : 1;
 }
 
-/* ---- the protocol through the HAL (firmware/protocol.h) ---- */
-#include "protocol.h"
+static void progress(const struct fw_capture_plan *p, int pct)
+{
+    if (p->progress) p->progress(p->progress_ctx, pct);
+}
 
+int fw_measure_pairs(const struct fw_pair_source *src, const struct fw_capture_plan *plan,
+                     const pc_bracket *b, const pc_settings *s, const pc_reference *ref,
+                     pc_reference *ref_out, pc_result *out, char *err, size_t err_len)
+{
+    char msg[256];
+    pc_measurement *m = &measurement;
+    if (pc_measurement_init(m, s, b, ref_out ? NULL : ref, &workspace, msg, sizeof msg) != PC_OK)
+        return fw_errf(-EINVAL, err, err_len, "settings: %s", msg);
+    const uint32_t total = pc_measurement_pairs_left(m);
+    uint32_t done = 0;
+    progress(plan, 0);
+    for (uint32_t i = 0; i < b->n_exposures; i++) {
+        const uint32_t exposure_us = pc_measurement_exposure_us(m, i);
+        for (uint32_t j = 0; j < b->frames_per_exposure; j++) {
+            if (plan->abort_flag && *plan->abort_flag)
+                return fw_errf(-ECANCELED, err, err_len, "measurement aborted after %u of %u frames",
+                               done, total);
+            pc_frame f, d;
+            int rc = src->get(src->ctx, exposure_us, j, &f, &d, err, err_len);
+            if (rc) return rc;
+            pc_status st = pc_measurement_add_pair(m, &f, &d, exposure_us);
+            if (st == PC_ERR_NO_BEAM) break;
+            if (st != PC_OK)
+                return fw_errf(-EINVAL, err, err_len, "frame and dark at %u us: %s (%ux%u), expected "
+                               "the size of the first frame and a dark of the same size and format",
+                               exposure_us, pc_status_str(st), f.width, f.height);
+            done++;
+            progress(plan, (int)(90 * done / total));
+        }
+        if (m->failed != PC_OK) break;
+    }
+    const uint32_t shortest_us = pc_measurement_exposure_us(m, b->n_exposures - 1);
+    pc_status st = ref_out ? pc_measurement_finish_reference(m, ref_out, out)
+                           : pc_measurement_finish(m, out);
+    progress(plan, 100);
+    switch (st) {
+    case PC_OK: return 0;
+    case PC_ERR_NO_BEAM: /* clear water still shows the spot; without it a reference is useless */
+        return fw_errf(-ENODATA, err, err_len, "%s: no direct spot found in the %u us frame "
+                       "(no_beam), expected the beam's spot in the frame or --center",
+                       ref_out ? "reference" : "pipeline", pc_measurement_exposure_us(m, 0));
+    case PC_ERR_NO_DATA:
+        if (ref_out)
+            return fw_errf(-ENODATA, err, err_len, "reference: the direct spot saturated even at %u "
+                           "us (spot_saturated), expected an exposure short enough to leave it "
+                           "unsaturated", shortest_us);
+        return fw_errf(-ENODATA, err, err_len, "pipeline: no valid bin (no_halo; %u bins, %u "
+                       "exposures)", out->bins, b->n_exposures);
+    default:
+        return fw_errf(fw_errno_from_pc(st), err, err_len, "pipeline: %s", pc_status_str(st));
+    }
+}
+
+/* ---- the devices as the source of pairs ---- */
 struct hal_source {
     const struct fw_devices *dev;
     const struct fw_capture_plan *plan;
@@ -186,27 +240,28 @@ static int hal_pair(void *ctx, uint32_t exposure_us, uint32_t index, pc_frame *f
     return 0;
 }
 
-int fw_measure_protocol(const struct fw_devices *dev, const struct fw_capture_plan *plan,
-                        const pc_settings *s, const struct fw_reference *ref, pc_workspace *ws,
-                        pc_result *out, char *err, size_t err_len)
+static int on_devices(const struct fw_devices *dev, const struct fw_capture_plan *plan,
+                      const pc_settings *s, const pc_reference *ref, pc_reference *ref_out,
+                      pc_result *out, char *err, size_t err_len)
 {
     struct hal_source h = {dev, plan};
     struct fw_pair_source src = {hal_pair, &h};
-    struct fw_protocol p;
-    fw_protocol_from_plan(plan, &p);
-    int rc = fw_protocol_run(&src, &p, s, ref, NULL, ws, out, err, err_len);
+    pc_bracket b;
+    fw_bracket_from_plan(plan, &b);
+    int rc = fw_measure_pairs(&src, plan, &b, s, ref, ref_out, out, err, err_len);
     (void)hal_light_set(&dev->light, 0);
     return rc;
 }
 
-int fw_capture_reference(const struct fw_devices *dev, const struct fw_capture_plan *plan,
-                         const pc_settings *s, struct fw_reference *ref, char *err, size_t err_len)
+int fw_measure_devices(const struct fw_devices *dev, const struct fw_capture_plan *plan,
+                       const pc_settings *s, const pc_reference *ref, pc_result *out, char *err,
+                       size_t err_len)
 {
-    struct hal_source h = {dev, plan};
-    struct fw_pair_source src = {hal_pair, &h};
-    struct fw_protocol p;
-    fw_protocol_from_plan(plan, &p);
-    int rc = fw_protocol_run(&src, &p, s, NULL, ref, &workspace, &result, err, err_len);
-    (void)hal_light_set(&dev->light, 0);
-    return rc;
+    return on_devices(dev, plan, s, ref, NULL, out, err, err_len);
+}
+
+int fw_reference_devices(const struct fw_devices *dev, const struct fw_capture_plan *plan,
+                         const pc_settings *s, pc_reference *ref, char *err, size_t err_len)
+{
+    return on_devices(dev, plan, s, NULL, ref, &result, err, err_len);
 }

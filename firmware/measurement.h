@@ -1,6 +1,6 @@
-/* One measurement through the HAL: dark (light off), frame (light on), light off, pipeline.
- * This file owns the firmware's big static buffers: two frames of the largest sensor, the
- * pipeline's workspace and its result. Nothing here allocates. */
+/* A measurement through the HAL: per pair, dark (light off), frame (light on), light off; the
+ * pairs into the pipeline's measurement instance. This file owns the frame buffers (two of the
+ * largest sensor), the instance, its workspace and the result. Nothing here allocates. */
 #ifndef MEASUREMENT_H
 #define MEASUREMENT_H
 
@@ -38,20 +38,6 @@ struct fw_capture_plan {
     const volatile int *abort_flag; /* non-zero: stop at the next capture, light off, -ECANCELED */
 };
 
-/* The stored clear-water reference (PHYSICS.md "A reference frame of clear water"): its merged
- * profile per microsecond, its direct-spot total and the centre it was binned about. */
-struct fw_reference {
-    int valid;
-    pc_profile profile;
-    double spot_total_dn_per_us, spot_total_err;
-    int spot_measured;          /* 0: the spot saturated in every exposure */
-    double aperture_px;         /* radius the spot was summed in; measurements reuse it */
-    uint32_t spot_exposure_us;  /* the exposure the spot was measured in */
-    double center_x_px, center_y_px;
-    uint32_t bins;
-    double r_max_px;
-};
-
 /* A captured pair: views into the static buffers plus what the camera reported. */
 struct fw_capture {
     pc_frame frame, dark;
@@ -71,27 +57,39 @@ pc_result *fw_result(void);
 FW_MUST_CHECK int fw_capture_pair(const struct fw_devices *dev, const struct fw_capture_plan *plan,
                                   struct fw_capture *out, char *err, size_t err_len);
 
-/* fw_capture_pair, then pc_measure with s. -EINVAL for settings out of range (checked before
- * any capture), -ENODATA when the pipeline finds no beam or no valid bin, else -errno from the
- * devices. */
-FW_MUST_CHECK int fw_measure(const struct fw_devices *dev, const struct fw_capture_plan *plan,
-                             const pc_settings *s, pc_workspace *ws, pc_result *out, char *err,
-                             size_t err_len);
+/* A dark/frame pair at an exposure; index counts the frames averaged at that exposure. The
+ * views point into buffers the source owns, valid until the next call. */
+struct fw_pair_source {
+    int (*get)(void *ctx, uint32_t exposure_us, uint32_t index, pc_frame *frame, pc_frame *dark,
+               char *err, size_t err_len);
+    void *ctx;
+};
 
-/* Captures the clear-water reference with the plan's bracket into ref (valid = 1 on success). */
-FW_MUST_CHECK int fw_capture_reference(const struct fw_devices *dev,
+/* The plan's bracket for the pipeline: its exposures (or the single one), its frames averaged,
+ * glare subtraction and the multiple-scattering correction on. */
+void fw_bracket_from_plan(const struct fw_capture_plan *plan, pc_bracket *b);
+
+/* The measurement loop: every pair the bracket asks for, longest exposure first, from src into
+ * the pipeline (pc_measurement.h), with the plan's progress and abort hooks between pairs; then
+ * the result. With ref_out the pairs are clear water and make the reference (ref is ignored).
+ * 0 or -errno with err set: -EINVAL bad settings or bracket (before any capture), -ENODATA no
+ * beam, no valid bin or (reference) a saturated spot, -ECANCELED aborted, else the source's. */
+FW_MUST_CHECK int fw_measure_pairs(const struct fw_pair_source *src,
+                                   const struct fw_capture_plan *plan, const pc_bracket *b,
+                                   const pc_settings *s, const pc_reference *ref,
+                                   pc_reference *ref_out, pc_result *out, char *err, size_t err_len);
+
+/* fw_measure_pairs with the devices as the source (fw_capture_pair per pair) and the plan's
+ * bracket; the light is off afterwards whatever happened. ref may be NULL. */
+FW_MUST_CHECK int fw_measure_devices(const struct fw_devices *dev,
+                                     const struct fw_capture_plan *plan, const pc_settings *s,
+                                     const pc_reference *ref, pc_result *out, char *err,
+                                     size_t err_len);
+/* The same with clear water in the tank: the reference into ref (valid = 1 on success). */
+FW_MUST_CHECK int fw_reference_devices(const struct fw_devices *dev,
                                        const struct fw_capture_plan *plan, const pc_settings *s,
-                                       struct fw_reference *ref, char *err, size_t err_len);
-
-/* The full protocol: the plan's bracket with frames averaged, merged per bin; with a valid
- * reference, st from the direct-spot ratio, glare subtracted, absolute scattering. ref may be
- * NULL. Same returns as fw_measure, plus -ECANCELED when aborted. */
-FW_MUST_CHECK int fw_measure_protocol(const struct fw_devices *dev,
-                                      const struct fw_capture_plan *plan, const pc_settings *s,
-                                      const struct fw_reference *ref, pc_workspace *ws,
-                                      pc_result *out, char *err, size_t err_len);
-
-/* pc_measure's status as 0 / -errno (see fw_measure). */
+                                       pc_reference *ref, char *err, size_t err_len);
+/* A pipeline status as 0 / -errno: bad settings or frames -EINVAL, no beam or data -ENODATA. */
 int fw_errno_from_pc(pc_status st);
 
 #endif

@@ -25,12 +25,12 @@
 #include "fw_config.h"
 #include "mb_server.h"
 #include "measurement.h"
-#include "protocol.h"
+#include "reference_file.h"
 #include "regmap.h"
 
 
-/* fw_protocol_run reports 0..90 while it captures and bins frames, 100 once it has inverted
- * (firmware/protocol.c): from 90 on the state is processing. */
+/* fw_measure_pairs reports 0..90 while it captures and bins frames, 100 once it has inverted
+ * (firmware/measurement.c): from 90 on the state is processing. */
 #define CAPTURES_DONE_PCT 90
 /* Longest wait of one loop turn: the loop checks its stop flag at least this often. */
 #define TURN_MS 100
@@ -75,7 +75,7 @@ struct serve {
 };
 
 static pc_result results[2];
-static struct fw_reference refs[2];
+static pc_reference refs[2];
 static struct mb_server server;
 static struct fw_session session;
 static struct fw_board board;
@@ -135,7 +135,7 @@ static void *worker_main(void *arg)
             break;
         struct job job = s->job;
         int back = 1 - s->front, ref_back = 1 - s->ref_front;
-        const struct fw_reference *ref = s->ref_valid ? &refs[s->ref_front] : NULL;
+        const pc_reference *ref = s->ref_valid ? &refs[s->ref_front] : NULL;
         s->pending = 0;
         pthread_mutex_unlock(&s->lock);
 
@@ -143,11 +143,11 @@ static void *worker_main(void *arg)
         int rc;
         err[0] = '\0';
         if (job.command == MB_CMD_MEASURE) {
-            rc = fw_measure_protocol(&s->ses->dev, &job.plan, &job.settings, ref, fw_workspace(),
-                                     &results[back], err, sizeof err);
+            rc = fw_measure_devices(&s->ses->dev, &job.plan, &job.settings, ref, &results[back],
+                                    err, sizeof err);
         } else {
             memset(&refs[ref_back], 0, sizeof refs[ref_back]);
-            rc = fw_capture_reference(&s->ses->dev, &job.plan, &job.settings, &refs[ref_back], err,
+            rc = fw_reference_devices(&s->ses->dev, &job.plan, &job.settings, &refs[ref_back], err,
                                       sizeof err);
             if (!rc && !refs[ref_back].valid)
                 rc = fw_errf(-ENODATA, err, sizeof err, "the reference capture gave no reference");

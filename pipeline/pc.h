@@ -1,6 +1,6 @@
 /* phasecam pipeline: from a frame (and its dark) to a phase function in fixed-size bins.
  * No heap, no I/O, no globals: every buffer is the caller's, every size is in pc_config.h.
- * The physics follows ../shared/PHYSICS.md; section names are cited where it is implemented. */
+ * The physics follows docs/PHYSICS.md; section names are cited where it is implemented. */
 #ifndef PC_H
 #define PC_H
 
@@ -93,7 +93,6 @@ typedef struct {
 
 /* Working memory: a few bin-length arrays, whatever the frame size. */
 typedef struct {
-    pc_annuli annuli;
     pc_profile profile;
     pc_profile merged;
     double scratch_a[PC_MAX_BINS];
@@ -132,13 +131,9 @@ void pc_profile_merge(pc_profile *merged, const pc_profile *p);
 /* p -= scale * ref (reference subtraction, PHYSICS.md "A reference frame of clear water"). */
 void pc_profile_subtract(pc_profile *p, const pc_profile *ref, double scale, double scale_err);
 
-/* From a profile to p: Phi, derivative, inversion, flags, fit (the second half of pc_measure). */
+/* From a profile to p: Phi, derivative, inversion, flags, fit (the end of pc_measurement_finish). */
 PC_MUST_CHECK pc_status pc_invert(const pc_profile *p, const pc_settings *s, const pc_center *c,
                                   double r_full_circle_px, pc_workspace *ws, pc_result *out);
-
-/* The whole measurement: centre, binning, profile, derivative, inversion, flags, fit. */
-PC_MUST_CHECK pc_status pc_measure(const pc_frame *frame, const pc_frame *dark,
-                                   const pc_settings *s, pc_workspace *ws, pc_result *out);
 
 /* Henyey-Greenstein fit of p over the valid bins (weights 1/p_err^2). */
 void pc_fit_hg(const double *theta_deg, const double *p, const double *p_err,
@@ -198,5 +193,7 @@ static inline double pc_full_circle_px(double cx, double cy, uint32_t w, uint32_
 /* Two-term HG fit (Levenberg-Marquardt from several starts), same weights as pc_fit_hg. */
 void pc_fit_tthg(const double *theta_deg, const double *p, const double *p_err,
                  const uint8_t *valid, uint32_t n, pc_tthg_fit *out);
+
+#include "pc_measurement.h"
 
 #endif

@@ -13,6 +13,8 @@
 
 /* Largest number of exposures in a bracket and of reference frames. */
 #define PC_MAX_EXPOSURES 8
+/* Largest number of frames averaged at one exposure. */
+#define PC_MAX_FRAMES_PER_EXPOSURE 64
 
 /* Largest frame side, in pixels: bounds the integer arithmetic of the binning. */
 #define PC_MAX_FRAME_SIDE 16384

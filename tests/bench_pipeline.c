@@ -10,6 +10,8 @@
 #include "pc.h"
 #include "sim/sim.h"
 #include "bench_util.h"
+#include "testutil.h"
+static pc_annuli tu_annuli; /* the binning stage on its own */
 
 #define RUNS 9
 static uint16_t frame[2028 * 1520], dark[2028 * 1520];
@@ -72,14 +74,14 @@ int main(void)
         double t0 = bu_now_s();
         bin_naive(&f, &d, cx, cy, r_max, 256, &naive);
         double t1 = bu_now_s();
-        pc_bin_annuli(&f, &d, cx, cy, r_max, 256, 6.0, 1.0, 2.5, &ws.annuli);
+        pc_bin_annuli(&f, &d, cx, cy, r_max, 256, 6.0, 1.0, 2.5, &tu_annuli);
         double t2 = bu_now_s();
-        pc_bin_annuli(&f, &d, cx, cy, r_max, 256, 0.0, 1.0, 2.5, &ws.annuli);
+        pc_bin_annuli(&f, &d, cx, cy, r_max, 256, 0.0, 1.0, 2.5, &tu_annuli);
         double t3 = bu_now_s();
         pc_center c;
         if (pc_find_center(&f, &d, &s, &ws, &c) != PC_OK) return 1;
         double t4 = bu_now_s();
-        if (pc_measure(&f, &d, &s, &ws, &res) != PC_OK) return 1;
+        if (pc_measure(tu_measurement(), &f, &d, &s, &ws, &res) != PC_OK) return 1;
         double t5 = bu_now_s();
         t_naive[r] = t1 - t0; t_bin[r] = t2 - t1; t_bin_noout[r] = t3 - t2;
         t_center[r] = t4 - t3; t_measure[r] = t5 - t4;
@@ -93,7 +95,7 @@ int main(void)
     printf("| pc_bin_annuli, outlier test off | %.1f | %.2f |\n", 1e3 * mo, mo / mn);
     printf("| pc_bin_annuli, hot/dead test on (default) | %.1f | %.2f |\n", 1e3 * mb, mb / mn);
     printf("| pc_find_center (search + halo refinement) | %.1f | %.2f |\n", 1e3 * mc, mc / mn);
-    printf("| pc_measure, whole | %.1f | %.2f |\n", 1e3 * mm, mm / mn);
+    printf("| pc_measure (pc_measurement, one pair), whole | %.1f | %.2f |\n", 1e3 * mm, mm / mn);
     printf("(result: g = %.4f +- %.4f, %u valid bins)\n", res.fit.g, res.fit.g_err, res.n_valid);
     sim_bench_destroy(b);
     return 0;

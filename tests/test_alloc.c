@@ -12,6 +12,7 @@
 #include "measurement.h"
 #include "pc.h"
 #include "sim/sim.h"
+#include "testutil.h"
 
 static volatile long allocations;
 void *__real_malloc(size_t n);
@@ -71,18 +72,18 @@ static void test_no_allocation_in_steady_state(void **state)
     pc_settings_default(&s);
     s.depth_mm = scene.depth_mm;
     s.pixel_mm = scene.pixel_mm;
-    static struct fw_reference ref;
-    assert_int_equal(fw_capture_reference(&wdev, &plan, &s, &ref, err, sizeof err), 0);
-    assert_int_equal(fw_measure_protocol(&dev, &plan, &s, &ref, fw_workspace(), &res, err, sizeof err), 0);
+    static pc_reference ref;
+    assert_int_equal(fw_reference_devices(&wdev, &plan, &s, &ref, err, sizeof err), 0);
+    assert_int_equal(fw_measure_devices(&dev, &plan, &s, &ref, &res, err, sizeof err), 0);
     long warm = allocations;
     for (int i = 0; i < 3; i++) {
-        assert_int_equal(fw_capture_reference(&wdev, &plan, &s, &ref, err, sizeof err), 0);
-        assert_int_equal(fw_measure_protocol(&dev, &plan, &s, &ref, fw_workspace(), &res, err, sizeof err), 0);
+        assert_int_equal(fw_reference_devices(&wdev, &plan, &s, &ref, err, sizeof err), 0);
+        assert_int_equal(fw_measure_devices(&dev, &plan, &s, &ref, &res, err, sizeof err), 0);
         /* and the single-frame pipeline on the last frame in the firmware's buffers */
         pc_frame f = {fw_frame_buffer(), PC_PIXFMT_U16, scene.width_px, scene.height_px, scene.width_px, 4095};
         pc_frame d = f;
         d.data = fw_dark_buffer();
-        pc_status st = pc_measure(&f, &d, &s, fw_workspace(), &res); /* the 5 us frame: faint */
+        pc_status st = pc_measure(tu_measurement(), &f, &d, &s, fw_workspace(), &res); /* the 5 us frame: faint */
         assert_true(st == PC_OK || st == PC_ERR_NO_DATA);
     }
     print_message("  allocations: %ld during initialisation and the first measurement, %ld in the next three\n",

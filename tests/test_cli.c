@@ -452,9 +452,9 @@ static void test_fw_measure_sequence(void **state)
 {
     (void)state;
     bench_up();
-    int rc = fw_measure(&dev, &plan, &settings, fw_workspace(), fw_result(), err, sizeof err);
+    int rc = fw_measure_devices(&dev, &plan, &settings, NULL, fw_result(), err, sizeof err);
     if (rc)
-        fail_msg("fw_measure: %d %s", rc, err);
+        fail_msg("fw_measure_devices: %d %s", rc, err);
     assert_int_equal(spy.captures, 2);
     assert_int_equal(spy.light_at_capture[0], 0); /* the dark, light off */
     assert_int_equal(spy.light_at_capture[1], 1); /* the frame, light on */
@@ -490,7 +490,7 @@ static void test_fw_measure_light_off_on_every_failure(void **state)
         if (cases[i].set_bins_bad)
             settings.bins = 3;
         err[0] = '\0';
-        int rc = fw_measure(&dev, &plan, &settings, fw_workspace(), fw_result(), err, sizeof err);
+        int rc = fw_measure_devices(&dev, &plan, &settings, NULL, fw_result(), err, sizeof err);
         if (rc != cases[i].rc || !strstr(err, cases[i].needle))
             fail_msg("case %zu: got %d '%s', expected %d '%s'", i, rc, err, cases[i].rc, cases[i].needle);
         assert_int_equal(spy.captures, cases[i].captures);
@@ -500,7 +500,7 @@ static void test_fw_measure_light_off_on_every_failure(void **state)
     /* the simulator's own fault knob, through the same path */
     bench_up();
     sim_bench_fail_next_capture(bench, -EBUSY);
-    assert_int_equal(fw_measure(&dev, &plan, &settings, fw_workspace(), fw_result(), err, sizeof err), -EBUSY);
+    assert_int_equal(fw_measure_devices(&dev, &plan, &settings, NULL, fw_result(), err, sizeof err), -EBUSY);
     assert_int_equal(light_now(), 0);
     bench_down();
 }

@@ -60,7 +60,7 @@ static double recover(const char *dir, double cx, double cy, double st, int use_
     s.st_per_mm = use_st ? st : -1;
     s.exact_geometry = exact;
     s.read_noise_dn = 0;
-    assert_int_equal(pc_measure(&fr, NULL, &s, &ws, &res), PC_OK);
+    assert_int_equal(pc_measure(tu_measurement(), &fr, NULL, &s, &ws, &res), PC_OK);
     assert_true(fabs(res.center.x_px - cx) < 0.05);
     assert_true(fabs(res.center.y_px - cy) < 0.05);
     static double tp[PC_MAX_BINS];

@@ -195,13 +195,10 @@ static int measure(const struct fw_board *b, const char *board_path, const char 
         dev.camera = recorder;
     }
     pc_settings s;
-    pc_settings_default(&s);
-    s.depth_mm = b->depth_mm;
-    s.pixel_mm = b->pixel_mm;
-    s.bins = b->bins;
+    fw_board_settings(b, &s);
     struct fw_capture_plan plan;
     fw_capture_plan_from_board(b, &plan);
-    rc = fw_measure_protocol(&dev, &plan, &s, NULL, fw_workspace(), out, err, sizeof err);
+    rc = fw_measure_devices(&dev, &plan, &s, NULL, out, err, sizeof err);
     if (record)
         fclose(tee.index);
     fw_devices_close(&ses);

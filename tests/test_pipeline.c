@@ -10,6 +10,8 @@
 #include <stdlib.h>
 #include <string.h>
 #include "pc.h"
+#include "testutil.h"
+static pc_annuli tu_annuli; /* the binning stage on its own */
 
 static pc_workspace ws;
 static pc_result res;
@@ -95,7 +97,7 @@ static void test_settings_refuse_bad_values(void **state)
     /* pc_measure refuses them too, without touching the frame */
     pc_settings_default(&s); s.depth_mm = 0;
     pc_frame f = frame_f32(fbuf, W, H, 1e9);
-    assert_int_equal(pc_measure(&f, NULL, &s, &ws, &res), PC_ERR_ARGUMENT);
+    assert_int_equal(pc_measure(tu_measurement(), &f, NULL, &s, &ws, &res), PC_ERR_ARGUMENT);
 }
 
 static void test_frames_check(void **state)
@@ -136,7 +138,7 @@ static void test_binning_counts_and_sums(void **state)
     const uint32_t bins = 16;
     for (int i = 0; i < W * H; i++) { fbuf[i] = 107.0f; dbuf[i] = 7.0f; }
     pc_frame f = frame_f32(fbuf, W, H, 1e9), d = frame_f32(dbuf, W, H, 1e9);
-    pc_bin_annuli(&f, &d, cx, cy, r_max, bins, 6.0, 1.0, 1.0, &ws.annuli);
+    pc_bin_annuli(&f, &d, cx, cy, r_max, bins, 6.0, 1.0, 1.0, &tu_annuli);
     uint32_t expect[16] = {0};
     for (uint32_t y = 0; y < H; y++)
         for (uint32_t x = 0; x < W; x++) {
@@ -144,10 +146,10 @@ static void test_binning_counts_and_sums(void **state)
             if (r < r_max) expect[(int)floor(r / (r_max / bins))]++;
         }
     for (uint32_t k = 0; k < bins; k++) {
-        assert_int_equal(ws.annuli.count[k], expect[k]);
-        assert_true(fabs(ws.annuli.sum[k] - 100.0 * expect[k]) < 1e-6);
-        assert_int_equal(ws.annuli.outliers[k], 0);
-        assert_int_equal(ws.annuli.saturated[k], 0);
+        assert_int_equal(tu_annuli.count[k], expect[k]);
+        assert_true(fabs(tu_annuli.sum[k] - 100.0 * expect[k]) < 1e-6);
+        assert_int_equal(tu_annuli.outliers[k], 0);
+        assert_int_equal(tu_annuli.saturated[k], 0);
     }
 }
 
@@ -165,15 +167,15 @@ static void test_binning_rejects_hot_dead_saturated(void **state)
     fbuf[50 * W + 70] = 4095;   /* a saturated pair: saturation, r = 14.1 */
     fbuf[50 * W + 71] = 4095;
     pc_frame f = frame_f32(fbuf, W, H, 4095);
-    pc_bin_annuli(&f, NULL, cx, cy, 50.0, 10, 6.0, 1.0, 2.0, &ws.annuli);
+    pc_bin_annuli(&f, NULL, cx, cy, 50.0, 10, 6.0, 1.0, 2.0, &tu_annuli);
     uint32_t out = 0, sat = 0;
-    for (uint32_t k = 0; k < 10; k++) { out += ws.annuli.outliers[k]; sat += ws.annuli.saturated[k]; }
+    for (uint32_t k = 0; k < 10; k++) { out += tu_annuli.outliers[k]; sat += tu_annuli.saturated[k]; }
     assert_int_equal(out, 3);
     assert_int_equal(sat, 2);
-    assert_int_equal(ws.annuli.outliers[4], 2); /* r = 20.5 with bins of 5 px */
+    assert_int_equal(tu_annuli.outliers[4], 2); /* r = 20.5 with bins of 5 px */
     /* with the test off, the hot and dead pixels are kept */
-    pc_bin_annuli(&f, NULL, cx, cy, 50.0, 10, 0.0, 1.0, 2.0, &ws.annuli);
-    assert_int_equal(ws.annuli.outliers[4], 0);
+    pc_bin_annuli(&f, NULL, cx, cy, 50.0, 10, 0.0, 1.0, 2.0, &tu_annuli);
+    assert_int_equal(tu_annuli.outliers[4], 0);
 }
 
 /* A u16 frame bins exactly like the same samples as floats. */
@@ -358,48 +360,48 @@ static void test_measure_hard_inputs(void **state)
     pc_frame f = frame_f32(fbuf, W, H, 4095);
     /* all dark */
     for (int i = 0; i < W * H; i++) fbuf[i] = 0;
-    assert_int_equal(pc_measure(&f, NULL, &s, &ws, &res), PC_ERR_NO_BEAM);
+    assert_int_equal(pc_measure(tu_measurement(), &f, NULL, &s, &ws, &res), PC_ERR_NO_BEAM);
     assert_true(res.global_flags & PC_GFLAG_NO_BEAM);
     assert_result_finite(&res);
     /* all saturated */
     for (int i = 0; i < W * H; i++) fbuf[i] = 4095;
-    assert_int_not_equal(pc_measure(&f, NULL, &s, &ws, &res), PC_OK);
+    assert_int_not_equal(pc_measure(tu_measurement(), &f, NULL, &s, &ws, &res), PC_OK);
     assert_result_finite(&res);
     s.center_given = 1; s.center_x_px = 80; s.center_y_px = 60;
-    assert_int_not_equal(pc_measure(&f, NULL, &s, &ws, &res), PC_OK);
+    assert_int_not_equal(pc_measure(tu_measurement(), &f, NULL, &s, &ws, &res), PC_OK);
     assert_true(res.global_flags & PC_GFLAG_ALL_SATURATED);
     assert_int_equal(res.n_valid, 0);
     assert_result_finite(&res);
     /* centre outside the frame */
     render_spot_halo(fbuf, W, H, 80, 60, 3, 1e6, 8000, 4095, 1.0);
     s.center_x_px = -500; s.center_y_px = 3000;
-    assert_int_not_equal(pc_measure(&f, NULL, &s, &ws, &res), PC_OK);
+    assert_int_not_equal(pc_measure(tu_measurement(), &f, NULL, &s, &ws, &res), PC_OK);
     assert_true(res.global_flags & PC_GFLAG_CENTER_OUTSIDE);
     assert_int_equal(res.n_valid, 0);
     assert_result_finite(&res);
     /* more bins than pixels of radius */
     s.center_given = 0;
     s.bins = PC_MAX_BINS;
-    pc_status st = pc_measure(&f, NULL, &s, &ws, &res);
+    pc_status st = pc_measure(tu_measurement(), &f, NULL, &s, &ws, &res);
     assert_true(st == PC_OK || st == PC_ERR_NO_DATA);
     assert_true(res.global_flags & PC_GFLAG_TOO_FEW_RADII);
     assert_result_finite(&res);
     /* 1x1 and 2x3 images */
     pc_frame one = frame_f32(fbuf, 1, 1, 4095);
     s.bins = 8;
-    assert_int_not_equal(pc_measure(&one, NULL, &s, &ws, &res), PC_OK);
+    assert_int_not_equal(pc_measure(tu_measurement(), &one, NULL, &s, &ws, &res), PC_OK);
     assert_result_finite(&res);
     s.center_given = 1; s.center_x_px = 0.5; s.center_y_px = 0.5;
-    assert_int_not_equal(pc_measure(&one, NULL, &s, &ws, &res), PC_OK);
+    assert_int_not_equal(pc_measure(tu_measurement(), &one, NULL, &s, &ws, &res), PC_OK);
     assert_result_finite(&res);
     pc_frame tiny = frame_f32(fbuf, 2, 3, 4095);
-    assert_int_not_equal(pc_measure(&tiny, NULL, &s, &ws, &res), PC_OK);
+    assert_int_not_equal(pc_measure(tu_measurement(), &tiny, NULL, &s, &ws, &res), PC_OK);
     assert_result_finite(&res);
     /* NaN and infinite samples in a float frame */
     render_spot_halo(fbuf, W, H, 80, 60, 3, 1e6, 8000, 4095, 1.0);
     fbuf[5000] = NAN; fbuf[6000] = INFINITY; fbuf[7000] = -INFINITY;
     s.center_given = 0; s.bins = 32;
-    st = pc_measure(&f, NULL, &s, &ws, &res);
+    st = pc_measure(tu_measurement(), &f, NULL, &s, &ws, &res);
     assert_true(st == PC_OK || st == PC_ERR_NO_DATA);
     assert_result_finite(&res);
 }

@@ -84,7 +84,7 @@ static outcome run_scene(const char *path, int f32, const pc_settings *override,
     if (!override) s.st_per_mm = scene.st_per_mm;
     s.gain_dn_per_e = scene.gain_dn_per_e * scene.analogue_gain;
     outcome o = {0};
-    o.status = pc_measure(&fr, &dk, &s, &ws, &res);
+    o.status = pc_measure(tu_measurement(), &fr, &dk, &s, &ws, &res);
     o.center_err_px = hypot(res.center.x_px - scene.beam_x_px, res.center.y_px - scene.beam_y_px);
     static double truth[PC_MAX_BINS];
     static uint8_t use[PC_MAX_BINS];

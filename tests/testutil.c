@@ -151,9 +151,15 @@ int tu_sh(const char *fmt, ...)
 #include <time.h>
 #include "hal.h"
 #include "measurement.h"
-#include "protocol.h"
+#include "reference_file.h"
 #include "sim/sim.h"
 #include "bench_util.h"
+
+pc_measurement *tu_measurement(void)
+{
+    static pc_measurement m;
+    return &m;
+}
 
 void tu_run_default(tu_run *run, const char *scene)
 {
@@ -216,18 +222,46 @@ static int tu_pair(void *ctx, uint32_t exposure_us, uint32_t index, pc_frame *fr
     return 0;
 }
 
+/* The ideal camera: noise-free float frames rendered at the exposure asked for. */
+struct float_source_ctx { const struct fw_devices *dev; const struct sim_scene *sc; };
+static int tu_float_pair(void *ctx, uint32_t exposure_us, uint32_t index, pc_frame *frame,
+                         pc_frame *dark, char *err, size_t err_len)
+{
+    (void)index;
+    const struct float_source_ctx *h = ctx;
+    const struct sim_scene *sc = h->sc;
+    struct hal_frame_info fi;
+    size_t bytes = (size_t)sc->width_px * sc->height_px * sizeof(float);
+    double t0 = bu_now_s();
+    if (bytes > sizeof tu_f32[0] || hal_camera_configure(&h->dev->camera, sc->width_px, sc->height_px, HAL_PIXFMT_F32) ||
+        hal_camera_set_exposure_us(&h->dev->camera, exposure_us) || hal_light_set(&h->dev->light, 0) ||
+        hal_camera_capture(&h->dev->camera, tu_f32[1], bytes, 0, &fi) || hal_light_set(&h->dev->light, 1) ||
+        hal_camera_capture(&h->dev->camera, tu_f32[0], bytes, 0, &fi) || hal_light_set(&h->dev->light, 0)) {
+        snprintf(err, err_len, "float capture of %ux%u at %u us failed", sc->width_px, sc->height_px, exposure_us);
+        return -EIO;
+    }
+    tu_render_s += bu_now_s() - t0;
+    *frame = (pc_frame){tu_f32[0], PC_PIXFMT_F32, sc->width_px, sc->height_px, sc->width_px, fi.saturation_dn};
+    *dark = *frame;
+    dark->data = tu_f32[1];
+    return 0;
+}
+
+/* The shipped measurement loop (fw_measure_pairs) on the simulated bench, with the run's knobs. */
 static int protocol_on(const tu_run *run, const struct fw_devices *dev, const struct fw_capture_plan *plan,
-                       const pc_settings *s, const struct fw_reference *ref, struct fw_reference *ref_out,
-                       pc_result *res)
+                       const pc_settings *s, const pc_reference *ref, pc_reference *ref_out,
+                       pc_result *res, const struct sim_scene *float_scene)
 {
     struct hal_source_ctx h = {dev, plan};
+    struct float_source_ctx fh = {dev, float_scene};
     struct fw_pair_source src = {tu_pair, &h};
-    struct fw_protocol p;
-    fw_protocol_from_plan(plan, &p);
-    p.reference_subtraction = run->reference_subtraction;
-    p.ms_correction = run->ms_correction;
+    if (float_scene) src = (struct fw_pair_source){tu_float_pair, &fh};
+    pc_bracket b;
+    fw_bracket_from_plan(plan, &b);
+    b.reference_subtraction = run->reference_subtraction;
+    b.ms_correction = run->ms_correction;
     char err[512];
-    int rc = fw_protocol_run(&src, &p, s, ref, ref_out, fw_workspace(), res, err, sizeof err);
+    int rc = fw_measure_pairs(&src, plan, &b, s, ref, ref_out, res, err, sizeof err);
     if (rc && rc != -ENODATA) fprintf(stderr, "tu_run_scene: %s\n", err);
     return rc;
 }
@@ -251,7 +285,7 @@ int tu_run_scene(const tu_run *run, pc_result *res, tu_outcome *o)
     double capture_us = 0;
     for (uint32_t i = 0; i < n_exp; i++)
         capture_us += 2.0 * plan.frames_per_exposure * (plan.n_exposures ? plan.exposures_us[i] : plan.exposure_us);
-    static struct fw_reference ref;
+    static pc_reference ref;
     memset(&ref, 0, sizeof ref);
     tu_render_s = 0;
     double t0 = bu_now_s(), t_ref = 0;
@@ -262,37 +296,25 @@ int tu_run_scene(const tu_run *run, pc_result *res, tu_outcome *o)
             sim_bench_destroy(b);
             return o->rc = rc;
         }
-        rc = protocol_on(run, &rdev, &plan, &s, NULL, &ref, res);
+        rc = protocol_on(run, &rdev, &plan, &s, NULL, &ref, res, NULL);
         sim_bench_destroy(rb);
         capture_us *= 2;
         if (rc) { sim_bench_destroy(b); return o->rc = rc; }
     }
     t_ref = bu_now_s() - t0;
-    double t1 = bu_now_s(), t_capture_sim = 0;
-    if (ideal) {
-        struct hal_frame_info fi;
-        size_t bytes = (size_t)tu_scene.width_px * tu_scene.height_px * sizeof(float);
-        if (bytes > sizeof tu_f32[0] || hal_camera_configure(&dev.camera, tu_scene.width_px, tu_scene.height_px, HAL_PIXFMT_F32) ||
-            hal_camera_set_exposure_us(&dev.camera, tu_scene.exposure_us) || hal_light_set(&dev.light, 0) ||
-            hal_camera_capture(&dev.camera, tu_f32[1], bytes, 0, &fi) || hal_light_set(&dev.light, 1) ||
-            hal_camera_capture(&dev.camera, tu_f32[0], bytes, 0, &fi)) {
-            sim_bench_destroy(b);
-            return o->rc = -EIO;
-        }
-        t_capture_sim = bu_now_s() - t1;
-        pc_frame f = {tu_f32[0], PC_PIXFMT_F32, tu_scene.width_px, tu_scene.height_px, tu_scene.width_px, fi.saturation_dn};
-        pc_frame d = f;
-        d.data = tu_f32[1];
-        double t2 = bu_now_s();
-        pc_status st = pc_measure(&f, &d, &s, fw_workspace(), res);
-        o->compute_s = bu_now_s() - t2;
-        rc = st == PC_OK ? 0 : -ENODATA;
+    double t1 = bu_now_s();
+    if (ideal) { /* one noise-free float pair at the scene's exposure, as a bench never sees */
+        struct fw_capture_plan one = plan;
+        one.n_exposures = 0;
+        one.exposure_us = tu_scene.exposure_us;
+        one.frames_per_exposure = 1;
+        rc = protocol_on(run, &dev, &one, &s, NULL, NULL, res, &tu_scene);
+        o->compute_s = bu_now_s() - t1 - tu_render_s;
     } else {
-        rc = protocol_on(run, &dev, &plan, &s, ref.valid ? &ref : NULL, NULL, res);
+        rc = protocol_on(run, &dev, &plan, &s, ref.valid ? &ref : NULL, NULL, res, NULL);
         /* the simulator's render time is not the instrument's: count compute only */
         o->compute_s = bu_now_s() - t1 + t_ref - tu_render_s;
     }
-    (void)t_capture_sim;
     o->capture_s = capture_us * 1e-6;
     o->rc = rc;
     static double truth[PC_MAX_BINS];

@@ -63,8 +63,11 @@ typedef struct {
     double g, g_err, ss_per_mm, st_per_mm;
 } tu_outcome;
 
-/* Float frames through pc_measure when the scene has no quantisation (ideal scenes),
- * else the firmware's protocol through the simulated HAL. */
+/* The shipped measurement loop (fw_measure_pairs, pc_measurement) on the simulated bench: one
+ * noise-free float pair when the scene has no quantisation (ideal scenes), else the run's
+ * bracket of 16-bit pairs captured through the HAL. */
+/* A measurement instance for tests that call the pipeline directly (pc_measure). */
+pc_measurement *tu_measurement(void);
 int tu_run_scene(const tu_run *run, pc_result *res, tu_outcome *o);
 void tu_run_default(tu_run *run, const char *scene);
 #endif

@@ -1,0 +1,118 @@
+/* The clear-water reference as a text file, format 1 (README "The measurement protocol"): a
+ * header of `key = value` lines, then one CSV row per bin of its merged profile. Written whole or
+ * not at all; read back with every value checked. */
+#include "reference_file.h"
+
+#include <errno.h>
+#include <math.h>
+#include <stdio.h>
+#include <string.h>
+#include "atomic_file.h"
+
+static int write_ref(FILE *fp, void *ctx, char *err, size_t err_len)
+{
+    (void)err;
+    (void)err_len;
+    const pc_reference *r = ctx;
+    fprintf(fp, "# phasecam clear-water reference, format 1\n");
+    fprintf(fp, "bins = %u\nr_max_px = %.17g\nspot_total_dn_per_us = %.17g\n", r->bins, r->r_max_px,
+            r->spot_dn_per_us);
+    fprintf(fp, "spot_total_err = %.17g\naperture_px = %.17g\nspot_exposure_us = %u\n",
+            r->spot_err_dn_per_us, r->aperture_px, r->spot_exposure_us);
+    fprintf(fp, "center_x_px = %.17g\ncenter_y_px = %.17g\n", r->center_x_px, r->center_y_px);
+    fprintf(fp, "bin,psi_dn_per_us,psi_err_dn_per_us,exposure_us,count,flags\n");
+    for (uint32_t k = 0; k < r->bins; k++)
+        fprintf(fp, "%u,%.17g,%.17g,%u,%u,%u\n", k, r->profile.psi[k], r->profile.psi_err[k],
+                r->profile.exposure_us[k], r->profile.count[k], (unsigned)r->profile.flags[k]);
+    return 0;
+}
+
+int fw_reference_save(const char *path, const pc_reference *ref, char *err, size_t err_len)
+{
+    if (!ref->valid)
+        return fw_errf(-EINVAL, err, err_len, "no valid reference to write to %s", path);
+    return fw_atomic_write_file(path, write_ref, (void *)ref, err, err_len);
+}
+
+static int header_value(FILE *fp, const char *path, unsigned *line, const char *key, double lo,
+                        double hi, double *v, char *err, size_t err_len)
+{
+    char buf[256], name[64];
+    if (!fgets(buf, sizeof buf, fp))
+        return fw_errf(-EINVAL, err, err_len, "%s:%u: file ends before '%s'", path, *line + 1, key);
+    (*line)++;
+    char val[128];
+    if (sscanf(buf, "%63s = %127s", name, val) != 2 || strcmp(name, key) != 0 ||
+        fw_parse_double(val, v) || !(*v >= lo && *v <= hi))
+        return fw_errf(-EINVAL, err, err_len, "%s:%u: expected '%s = <a number from %g to %g>'",
+                       path, *line, key, lo, hi);
+    return 0;
+}
+
+int fw_reference_load(const char *path, pc_reference *ref, char *err, size_t err_len)
+{
+    FILE *fp = fopen(path, "r");
+    if (!fp)
+        return fw_errf(-errno, err, err_len, "cannot read reference %s: %s", path, strerror(errno));
+    memset(ref, 0, sizeof *ref);
+    char buf[512];
+    unsigned line = 1;
+    int rc = 0;
+    double bins, v[8];
+    if (!fgets(buf, sizeof buf, fp) || strncmp(buf, "# phasecam clear-water reference, format 1", 42)) {
+        rc = fw_errf(-EINVAL, err, err_len, "%s:1: not a phasecam reference (format 1)", path);
+        goto out;
+    }
+    static const char *keys[] = {"r_max_px", "spot_total_dn_per_us", "spot_total_err",
+                                 "aperture_px", "spot_exposure_us", "center_x_px", "center_y_px"};
+    static const double lo[] = {1, 1e-300, 0, 0.5, 1, -1e6, -1e6};
+    static const double hi[] = {PC_MAX_FRAME_SIDE, 1e30, 1e30, 1e4, 6e7, 1e6, 1e6};
+    if ((rc = header_value(fp, path, &line, "bins", PC_MIN_BINS, PC_MAX_BINS, &bins, err, err_len)))
+        goto out;
+    for (int i = 0; i < 7; i++)
+        if ((rc = header_value(fp, path, &line, keys[i], lo[i], hi[i], &v[i], err, err_len)))
+            goto out;
+    ref->bins = (uint32_t)bins;
+    ref->r_max_px = v[0];
+    ref->spot_dn_per_us = v[1];
+    ref->spot_err_dn_per_us = v[2];
+    ref->aperture_px = v[3];
+    ref->spot_exposure_us = (uint32_t)v[4];
+    ref->center_x_px = v[5];
+    ref->center_y_px = v[6];
+    if (!fgets(buf, sizeof buf, fp) || strncmp(buf, "bin,psi_dn_per_us,", 18)) {
+        rc = fw_errf(-EINVAL, err, err_len, "%s:%u: expected the column header line", path, line + 1);
+        goto out;
+    }
+    line++;
+    ref->profile.bins = ref->bins;
+    ref->profile.dr_px = ref->r_max_px / ref->bins;
+    for (uint32_t k = 0; k < ref->bins; k++) {
+        unsigned idx, e, cnt, fl;
+        double psi, pe;
+        line++;
+        if (!fgets(buf, sizeof buf, fp) ||
+            sscanf(buf, "%u,%lf,%lf,%u,%u,%u", &idx, &psi, &pe, &e, &cnt, &fl) != 6 || idx != k ||
+            !isfinite(psi) || !isfinite(pe) || pe < 0 || fl > 0xffff) {
+            rc = fw_errf(-EINVAL, err, err_len,
+                         "%s:%u: expected 'bin,psi,psi_err,exposure_us,count,flags' for bin %u",
+                         path, line, k);
+            goto out;
+        }
+        ref->profile.psi[k] = psi;
+        ref->profile.psi_err[k] = pe;
+        ref->profile.exposure_us[k] = e;
+        ref->profile.count[k] = cnt;
+        ref->profile.saturated[k] = 0;
+        ref->profile.flags[k] = (uint16_t)fl;
+    }
+    if (fgets(buf, sizeof buf, fp)) {
+        rc = fw_errf(-EINVAL, err, err_len, "%s:%u: data after the last bin", path, line + 1);
+        goto out;
+    }
+    ref->valid = 1;
+out:
+    fclose(fp);
+    if (rc) memset(ref, 0, sizeof *ref);
+    return rc;
+}

@@ -1,0 +1,337 @@
+/* The measurement as an instance: pairs in, one result out (pc_measurement.h). */
+#include <math.h>
+#include <stdio.h>
+#include <string.h>
+#include "pc_internal.h"
+
+#define FAIL(...)                                                                                  \
+    do {                                                                                           \
+        if (msg && msg_len) snprintf(msg, msg_len, __VA_ARGS__);                                   \
+        return PC_ERR_ARGUMENT;                                                                    \
+    } while (0)
+
+void pc_bracket_single(pc_bracket *b, uint32_t exposure_us)
+{
+    memset(b, 0, sizeof *b);
+    b->exposures_us[0] = exposure_us;
+    b->n_exposures = 1;
+    b->frames_per_exposure = 1;
+    b->reference_subtraction = 1;
+    b->ms_correction = 1;
+}
+
+static pc_status check_reference(const pc_reference *r, char *msg, size_t msg_len)
+{
+    if (r->bins < PC_MIN_BINS || r->bins > PC_MAX_BINS || r->profile.bins != r->bins)
+        FAIL("reference has %u bins (profile %u), expected %d to %d in both", r->bins,
+             r->profile.bins, PC_MIN_BINS, PC_MAX_BINS);
+    if (!(r->r_max_px >= 1.0 && r->r_max_px <= PC_MAX_FRAME_SIDE))
+        FAIL("reference r_max_px is %g, expected 1 to %d", r->r_max_px, PC_MAX_FRAME_SIDE);
+    if (!(r->spot_dn_per_us > 0) || !isfinite(r->spot_dn_per_us) || !(r->spot_err_dn_per_us >= 0) ||
+        !isfinite(r->spot_err_dn_per_us))
+        FAIL("reference spot is %g +- %g DN/us, expected a positive total with a finite error",
+             r->spot_dn_per_us, r->spot_err_dn_per_us);
+    if (!(r->aperture_px >= 0) || !isfinite(r->aperture_px))
+        FAIL("reference aperture_px is %g, expected 0 or more", r->aperture_px);
+    return PC_OK;
+}
+
+pc_status pc_measurement_init(pc_measurement *m, const pc_settings *s, const pc_bracket *b,
+                              const pc_reference *ref, pc_workspace *ws, char *msg, size_t msg_len)
+{
+    if (pc_settings_check(s, msg, msg_len) != PC_OK) return PC_ERR_ARGUMENT;
+    if (b->n_exposures < 1 || b->n_exposures > PC_MAX_EXPOSURES)
+        FAIL("%u exposures in the bracket, expected 1 to %d", b->n_exposures, PC_MAX_EXPOSURES);
+    if (b->frames_per_exposure < 1 || b->frames_per_exposure > PC_MAX_FRAMES_PER_EXPOSURE)
+        FAIL("%u frames per exposure, expected 1 to %d", b->frames_per_exposure,
+             PC_MAX_FRAMES_PER_EXPOSURE);
+    if (ref && !ref->valid) ref = NULL;
+    if (ref && check_reference(ref, msg, msg_len) != PC_OK) return PC_ERR_ARGUMENT;
+    memset(m, 0, offsetof(pc_measurement, annuli));
+    m->settings = *s;
+    m->bracket = *b;
+    m->reference = ref;
+    m->ws = ws;
+    /* longest first: the first pair finds the centre, and the longest shows the halo best */
+    uint32_t *e = m->bracket.exposures_us;
+    for (uint32_t i = 1; i < b->n_exposures; i++)
+        for (uint32_t j = i; j > 0 && e[j] > e[j - 1]; j--) {
+            uint32_t t = e[j];
+            e[j] = e[j - 1];
+            e[j - 1] = t;
+        }
+    for (uint32_t i = 0; i < b->n_exposures; i++)
+        if (e[i] == 0 || (i + 1 < b->n_exposures && e[i] == e[i + 1]))
+            FAIL("exposure %u us is listed twice or is 0, expected distinct exposures above 0", e[i]);
+    if (ref) m->settings.bins = ref->bins; /* the reference fixes the bins: profiles must line up */
+    return PC_OK;
+}
+
+uint32_t pc_measurement_exposure_us(const pc_measurement *m, uint32_t i)
+{
+    return i < m->bracket.n_exposures ? m->bracket.exposures_us[i] : 0;
+}
+
+uint32_t pc_measurement_pairs_left(const pc_measurement *m)
+{
+    return m->bracket.n_exposures * m->bracket.frames_per_exposure - m->pairs_added;
+}
+
+/* Spot aperture: twice the unsaturated spot's half-maximum radius plus 3 px; 0 if saturated. */
+static double aperture_from(const pc_frame *f, const pc_frame *d, const pc_settings *s,
+                            pc_workspace *ws)
+{
+    pc_settings q = *s;
+    q.refine_center = 0;
+    pc_center c;
+    if (pc_find_center(f, d, &q, ws, &c) != PC_OK || c.spot_saturated_px > 0) return 0;
+    return 2.0 * c.spot_radius_px + 3.0;
+}
+
+/* The first pair: read noise, centre (found, or given), the bins' geometry. */
+static pc_status first_pair(pc_measurement *m, const pc_frame *f, const pc_frame *d)
+{
+    const pc_settings *s = &m->settings;
+    m->width_px = f->width;
+    m->height_px = f->height;
+    m->read_noise_dn = s->read_noise_dn;
+    if (m->read_noise_dn < 0) {
+        double mean = 0, spread = 0;
+        if (d) pc_dark_stats(d, &mean, &spread);
+        m->read_noise_dn = d ? spread : 2.0;
+    }
+    pc_center *c = &m->center;
+    pc_status st = pc_find_center(f, d, s, m->ws, c);
+    if (st != PC_OK) m->global_flags |= PC_GFLAG_NO_BEAM;
+    if (s->center_given) {
+        /* keep the found spot's size only if it is where the caller says the beam is */
+        double dx = s->center_x_px - c->x_px, dy = s->center_y_px - c->y_px;
+        double near = 2.0 * (c->spot_radius_px + 3.0);
+        if (!c->found || dx * dx + dy * dy > near * near) {
+            c->spot_radius_px = 0;
+            c->found = 0;
+        }
+        c->x_px = s->center_x_px;
+        c->y_px = s->center_y_px;
+        c->err_px = 0;
+    } else if (st != PC_OK) {
+        return PC_ERR_NO_BEAM;
+    }
+    m->r_full_circle_px = pc_full_circle_px(c->x_px, c->y_px, f->width, f->height);
+    if (c->x_px < 0 || c->y_px < 0 || c->x_px > (double)f->width || c->y_px > (double)f->height ||
+        m->r_full_circle_px < 0)
+        m->global_flags |= PC_GFLAG_CENTER_OUTSIDE;
+    double r_max = m->reference ? m->reference->r_max_px
+                                : (s->r_max_px > 0 ? s->r_max_px : m->r_full_circle_px);
+    if (!(r_max >= 1.0)) r_max = 1.0;
+    m->r_max_px = r_max;
+    if (r_max < (double)s->bins) m->global_flags |= PC_GFLAG_TOO_FEW_RADII;
+    m->aperture_px = m->reference ? m->reference->aperture_px : 0;
+    return PC_OK;
+}
+
+pc_status pc_measurement_add_pair(pc_measurement *m, const pc_frame *f, const pc_frame *d,
+                                  uint32_t exposure_us)
+{
+    if (m->failed != PC_OK) return m->failed;
+    uint32_t e = 0;
+    while (e < m->bracket.n_exposures && m->bracket.exposures_us[e] != exposure_us) e++;
+    if (e == m->bracket.n_exposures || m->frames_added[e] >= m->bracket.frames_per_exposure)
+        return PC_ERR_ARGUMENT;
+    if (pc_frames_check(f, d) != PC_OK) return PC_ERR_FRAME;
+    if (m->pairs_added > 0 && (f->width != m->width_px || f->height != m->height_px))
+        return PC_ERR_FRAME;
+    const pc_settings *s = &m->settings;
+    const int first_of_exposure = m->frames_added[e] == 0;
+    if (m->pairs_added == 0) {
+        pc_status st = first_pair(m, f, d);
+        if (st != PC_OK) return m->failed = st;
+    } else if (first_of_exposure && !s->center_given) {
+        /* the direct spot is what saturates in the shortest exposure, not the longest */
+        pc_settings q = *s;
+        q.refine_center = 0;
+        pc_center c2;
+        if (pc_find_center(f, d, &q, m->ws, &c2) == PC_OK &&
+            c2.spot_radius_px < m->center.spot_radius_px)
+            m->center.spot_radius_px = c2.spot_radius_px;
+    }
+    pc_annuli *a = &m->annuli[e];
+    if (first_of_exposure) pc_annuli_reset(a, m->r_max_px, s->bins);
+    pc_bin_annuli_add(f, d, m->center.x_px, m->center.y_px, s->outlier_sigma, s->gain_dn_per_e,
+                      m->read_noise_dn, a);
+    if (e + 1 == m->bracket.n_exposures) { /* the shortest exposure: the direct spot */
+        if (m->aperture_px <= 0) m->aperture_px = aperture_from(f, d, s, m->ws);
+        if (m->aperture_px > 0) {
+            pc_spot_sum sp;
+            pc_spot_total(f, d, m->center.x_px, m->center.y_px, m->aperture_px, m->read_noise_dn,
+                          s->gain_dn_per_e, &sp);
+            double t = (double)exposure_us;
+            m->spot_sum_dn_per_us += sp.total_dn / t;
+            m->spot_var += (sp.err_dn / t) * (sp.err_dn / t);
+            m->spot_saturated_px += sp.saturated;
+            m->spot_frames++;
+        }
+    }
+    m->frames_added[e]++;
+    m->pairs_added++;
+    return PC_OK;
+}
+
+static uint32_t clamp_u32(uint64_t v) { return v < UINT32_MAX ? (uint32_t)v : UINT32_MAX; }
+
+/* Each exposure's profile, merged per bin into ws->merged; pixel counts and all_saturated. */
+static void merge_exposures(pc_measurement *m, pc_result *out)
+{
+    pc_workspace *ws = m->ws;
+    uint64_t used = 0, sat = 0, outl = 0;
+    int all_saturated = 1;
+    for (uint32_t i = 0; i < m->bracket.n_exposures; i++) {
+        const pc_annuli *a = &m->annuli[i];
+        uint64_t u = 0, st = 0, o = 0;
+        for (uint32_t k = 0; k < a->bins; k++) {
+            u += a->count[k];
+            st += a->saturated[k];
+            o += a->outliers[k];
+        }
+        used += u;
+        sat += st;
+        outl += o;
+        /* most of the frame clipped even in this exposure: no exposure saw it */
+        if (!(st > 0 && (double)st > 0.5 * (double)(u + st + o))) all_saturated = 0;
+        pc_profile_from_annuli(a, m->bracket.exposures_us[i], &ws->profile);
+        if (i == 0) ws->merged = ws->profile;
+        else pc_profile_merge(&ws->merged, &ws->profile);
+    }
+    out->pixels_used = clamp_u32(used);
+    out->pixels_saturated = clamp_u32(sat);
+    out->pixels_outlier = clamp_u32(outl);
+    if (all_saturated) out->global_flags |= PC_GFLAG_ALL_SATURATED;
+}
+
+static pc_status ready(const pc_measurement *m, pc_result *out)
+{
+    memset(out, 0, sizeof *out);
+    if (m->failed == PC_ERR_NO_BEAM) {
+        out->bins = m->settings.bins;
+        for (uint32_t k = 0; k < out->bins; k++) out->flags[k] = PC_FLAG_FEW_PIXELS;
+        out->center = m->center;
+        out->global_flags = m->global_flags;
+        out->read_noise_dn = m->read_noise_dn;
+        return PC_ERR_NO_BEAM;
+    }
+    return pc_measurement_pairs_left(m) == 0 ? PC_OK : PC_ERR_ARGUMENT;
+}
+
+/* The direct spot, D per microsecond; 0 if it saturated or was never summed. */
+static int spot(const pc_measurement *m, double *d_us, double *d_err)
+{
+    const int ok = m->spot_frames > 0 && m->spot_saturated_px == 0;
+    *d_us = ok ? m->spot_sum_dn_per_us / m->spot_frames : 0;
+    *d_err = ok ? sqrt(m->spot_var) / m->spot_frames : 0;
+    return ok;
+}
+
+pc_status pc_measurement_finish_reference(pc_measurement *m, pc_reference *ref, pc_result *out)
+{
+    memset(ref, 0, sizeof *ref);
+    pc_status st = ready(m, out);
+    if (st != PC_OK) return st;
+    merge_exposures(m, out);
+    double d_us, d_err;
+    const int spot_ok = spot(m, &d_us, &d_err);
+    ref->profile = m->ws->merged;
+    ref->spot_dn_per_us = d_us;
+    ref->spot_err_dn_per_us = d_err;
+    ref->aperture_px = m->aperture_px;
+    ref->spot_exposure_us = m->bracket.exposures_us[m->bracket.n_exposures - 1];
+    ref->center_x_px = m->center.x_px;
+    ref->center_y_px = m->center.y_px;
+    ref->bins = m->settings.bins;
+    ref->r_max_px = m->r_max_px;
+    ref->valid = spot_ok;
+    out->center = m->center;
+    out->spot_dn_per_us = d_us;
+    out->spot_err_dn_per_us = d_err;
+    out->bins = m->settings.bins;
+    out->global_flags = m->global_flags;
+    if (!spot_ok) out->global_flags |= PC_GFLAG_SPOT_SATURATED;
+    return spot_ok ? PC_OK : PC_ERR_NO_DATA;
+}
+
+pc_status pc_measurement_finish(pc_measurement *m, pc_result *out)
+{
+    pc_status st = ready(m, out);
+    if (st != PC_OK) return st;
+    merge_exposures(m, out);
+    out->global_flags |= m->global_flags;
+    pc_workspace *ws = m->ws;
+    const pc_reference *ref = m->reference;
+    const pc_center *c = &m->center;
+    const double r_full = m->r_full_circle_px;
+    pc_settings s = m->settings;
+    double d_us, d_err;
+    const int spot_ok = spot(m, &d_us, &d_err);
+
+    if (ref) {
+        pc_extinction(d_us, d_err, ref->spot_dn_per_us, ref->spot_err_dn_per_us, s.depth_mm, out);
+        double t = spot_ok ? out->transmission : 1.0, t_err = spot_ok ? out->transmission_err : 0.0;
+        if (out->st_measured && s.st_per_mm < 0) s.st_per_mm = out->st_per_mm;
+        if (m->bracket.reference_subtraction && spot_ok)
+            pc_profile_subtract(&ws->merged, &ref->profile, t, t_err);
+    }
+    st = pc_invert(&ws->merged, &s, c, r_full, ws, out);
+    /* the halo inside the spot's aperture adds to D in the frame, not in clear water: take it
+     * out, then redo the extinction and the slant correction that used D */
+    if (spot_ok && st == PC_OK && out->fit.ok) {
+        double halo, halo_err;
+        pc_spot_halo(&s, out, m->aperture_px, &halo, &halo_err);
+        if (halo > 0 && halo < d_us) {
+            d_us -= halo;
+            d_err = sqrt(d_err * d_err + halo_err * halo_err);
+            if (ref) {
+                out->global_flags &= ~(uint32_t)(PC_GFLAG_TOO_CLEAR | PC_GFLAG_TOO_TURBID);
+                pc_extinction(d_us, d_err, ref->spot_dn_per_us, ref->spot_err_dn_per_us, s.depth_mm,
+                              out);
+                if (out->st_measured && m->settings.st_per_mm < 0) {
+                    s.st_per_mm = out->st_per_mm;
+                    st = pc_invert(&ws->merged, &s, c, r_full, ws, out);
+                }
+            }
+        }
+    }
+    out->center = *c;
+    out->r_full_circle_px = r_full > 0 ? r_full : 0;
+    out->read_noise_dn = m->read_noise_dn;
+    if (!spot_ok) out->global_flags |= PC_GFLAG_SPOT_SATURATED;
+    else pc_absolute(&s, d_us, d_err, out);
+    /* multiple scattering: ss Z from the absolute scale, else st Z as its upper bound */
+    double st_used = s.st_per_mm > 0 ? s.st_per_mm : 0;
+    out->tau_s = out->absolute_ok ? out->ss_per_mm * s.depth_mm : st_used * s.depth_mm;
+    if (out->tau_s > PC_TAU_THICK) out->global_flags |= PC_GFLAG_MS_THICK;
+    else if (m->bracket.ms_correction && out->absolute_ok && out->tau_s > PC_TAU_MS_CORRECT &&
+             pc_ms_correct(&ws->merged, &s, c, r_full, d_us, ws, out) == PC_OK) {
+        out->global_flags |= PC_GFLAG_MS_CORRECTED;
+        pc_absolute(&s, d_us, d_err, out);
+    }
+    if (!out->fit.ok) out->global_flags |= PC_GFLAG_FIT_FAILED;
+    if (st != PC_OK || out->n_valid == 0) {
+        out->global_flags |= PC_GFLAG_NO_HALO;
+        return PC_ERR_NO_DATA;
+    }
+    return PC_OK;
+}
+
+pc_status pc_measure(pc_measurement *m, const pc_frame *frame, const pc_frame *dark,
+                     const pc_settings *s, pc_workspace *ws, pc_result *out)
+{
+    pc_bracket b;
+    pc_bracket_single(&b, 1);
+    b.ms_correction = 0;
+    pc_status st = pc_measurement_init(m, s, &b, NULL, ws, NULL, 0);
+    if (st == PC_OK) st = pc_measurement_add_pair(m, frame, dark, 1);
+    if (st != PC_OK && st != PC_ERR_NO_BEAM) {
+        memset(out, 0, sizeof *out);
+        return st;
+    }
+    return pc_measurement_finish(m, out);
+}
