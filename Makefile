@@ -13,9 +13,9 @@ WARN      := -Wall -Wextra -Werror
 CSTD      := -std=c11 -D_POSIX_C_SOURCE=200809L -D_DEFAULT_SOURCE
 OPT       ?= -O2 -g
 CFLAGS    ?=
-CPPFLAGS  += -I. -Ipipeline -Ihal -Iproto -Ifirmware
 BASE_CFLAGS := $(CSTD) $(OPT) $(WARN) $(CFLAGS)
 PIPE_CFLAGS := $(BASE_CFLAGS) -Wconversion
+CXX_FLAGS    = -std=c++17 $(OPT) $(WARN) $(CXXFLAGS)
 LDLIBS    += -lm
 
 # Debian packages the build and the tests need (installed by `make deps` when missing).
@@ -45,24 +45,46 @@ LIBPROTO    := $(BUILD)/libproto.a
 LIBFW       := $(BUILD)/libfirmware.a
 ALL_LIBS    := $(LIBFW) $(LIBPROTO) $(LIBHAL) $(LIBPIPELINE)
 
+# Include paths per layer (issue 9): a folder sees its own headers and, of the pipeline's, only
+# those listed, through symlinks in $(INC_DIR)/<layer>. `make check-includes` proves it.
+INC_DIR           := $(BUILD)/include
+INC_HEADERS_hal   := pc_phase.h
+INC_HEADERS_proto := pc_result.h pc_config.h
+INC_pipeline := -Ipipeline
+INC_hal      := -Ihal -I$(INC_DIR)/hal
+INC_proto    := -Iproto -I$(INC_DIR)/proto $(MODBUS_CFLAGS)
+INC_firmware := -Ipipeline -Ihal -Iproto -Ifirmware $(MODBUS_CFLAGS)
+INC_tests    := $(INC_firmware) -Itests
+INC_STAMPS   := $(INC_DIR)/hal/.stamp $(INC_DIR)/proto/.stamp
+# the include flags of the folder a source (or probe) path starts with
+layer_inc = $(or $(INC_$(firstword $(subst /, ,$(1)))),$(error $(1): no include paths for its folder))
+
 include tests/tests.mk
 -include tests/bench.mk
 
-.PHONY: all deps test run bench clean install check-nomalloc
+.PHONY: all deps test run bench clean install check-nomalloc check-includes
 BENCH_PROGRAMS += $(BUILD)/tests/bench_pipeline $(BUILD)/tests/bench_knobs
 all: $(BUILD)/phasecam
 
 $(BUILD)/pipeline/%.o: pipeline/%.c
 	@mkdir -p $(dir $@)
-	$(CC) $(CPPFLAGS) $(PIPE_CFLAGS) -MMD -MP -c $< -o $@
+	$(CC) $(INC_pipeline) $(CPPFLAGS) $(PIPE_CFLAGS) -MMD -MP -c $< -o $@
 
-$(BUILD)/%.o: %.c
+$(BUILD)/%.o: %.c | $(INC_STAMPS)
 	@mkdir -p $(dir $@)
-	$(CC) $(CPPFLAGS) $(BASE_CFLAGS) $(EXTRA_CFLAGS_$(subst /,_,$(dir $<))) -MMD -MP -c $< -o $@
+	$(CC) $(call layer_inc,$<) $(CPPFLAGS) $(BASE_CFLAGS) $(EXTRA_CFLAGS_$(subst /,_,$(dir $<))) -MMD -MP -c $< -o $@
 
-$(BUILD)/%.o: %.cpp
+$(BUILD)/%.o: %.cpp | $(INC_STAMPS)
 	@mkdir -p $(dir $@)
-	$(CXX) $(CPPFLAGS) -std=c++17 $(OPT) $(WARN) $(CXXFLAGS) -MMD -MP -c $< -o $@
+	$(CXX) $(call layer_inc,$<) $(CPPFLAGS) $(CXX_FLAGS) -MMD -MP -c $< -o $@
+
+# A layer's allowed pipeline headers: relative symlinks (a header's edits rebuild through them);
+# a header taken off the list loses its link.
+$(INC_DIR)/%/.stamp: Makefile
+	@mkdir -p $(@D)
+	@rm -f $(filter-out $(addprefix $(@D)/,$(INC_HEADERS_$*)),$(wildcard $(@D)/*.h))
+	@for h in $(INC_HEADERS_$*); do ln -sfr pipeline/$$h $(@D)/$$h || exit 1; done
+	@touch $@
 
 $(LIBPIPELINE): $(PIPELINE_OBJS)
 	@mkdir -p $(dir $@)
@@ -90,6 +112,38 @@ check-nomalloc: $(PIPELINE_OBJS)
 	if [ -n "$$bad$$io$$glob" ]; then echo "check-nomalloc: pipeline/ references heap [$$bad] I/O [$$io] or has writable data [$$glob]"; exit 1; fi; \
 	echo "check-nomalloc: pipeline/ has no heap, no I/O and no writable globals ($(words $(PIPELINE_OBJS)) objects)"
 space := $(subst ,, )
+
+# Include directions: each layer's flags must reject the headers it may not use. One probe per
+# header, compiled with exactly the layer's flags (ALLOW must compile, FORBID must not find
+# its header); no source may climb out with "../".
+INC_ALLOW_pipeline  := pc.h pc_internal.h
+INC_FORBID_pipeline := hal.h sim/sim.h mb_server.h regmap.h measurement.h
+INC_ALLOW_hal       := hal.h sim/sim.h replay/replay.h $(INC_HEADERS_hal)
+INC_FORBID_hal      := pc.h pc_internal.h pc_result.h pc_config.h mb_server.h regmap.h measurement.h board.h
+INC_ALLOW_proto     := mb_server.h regmap.h $(INC_HEADERS_proto)
+INC_FORBID_proto    := pc.h pc_internal.h pc_phase.h hal.h sim/sim.h measurement.h board.h
+PROBE_DIR := $(BUILD)/include-probes
+probe_cflags = $(call layer_inc,$(1)/) $(CPPFLAGS) $(if $(filter pipeline,$(1)),$(PIPE_CFLAGS),$(BASE_CFLAGS))
+# $(1) layer, $(2) header, $(3) compiler and flags, $(4) file suffix, $(5) allow or forbid
+define probe_one
+f=$(PROBE_DIR)/$(1)/$(subst /,_,$(2))$(4); printf '#include "%s"\n' '$(2)' >$$f; \
+if $(3) -fsyntax-only $$f >$$f.log 2>&1; then ok=1; else ok=0; fi; \
+case "$(5):$$ok" in \
+  allow:0) echo "check-includes: $(1)/ cannot include \"$(2)\" it may use:"; cat $$f.log; bad=1 ;; \
+  forbid:1) echo "check-includes: $(1)/ can include \"$(2)\", which it may not"; bad=1 ;; \
+  forbid:0) grep -q "$(2): No such file" $$f.log || { echo "check-includes: $(1)/ probe of \"$(2)\" failed for another reason:"; cat $$f.log; bad=1; } ;; \
+esac; n=$$((n + 1));
+endef
+check-includes: $(INC_STAMPS)
+	@rm -rf $(PROBE_DIR) && mkdir -p $(addprefix $(PROBE_DIR)/,pipeline hal proto); bad=0; n=0; \
+	$(foreach l,pipeline hal proto,$(foreach h,$(INC_ALLOW_$(l)),$(call probe_one,$(l),$(h),$(CC) $(call probe_cflags,$(l)),.c,allow)) \
+	  $(foreach h,$(INC_FORBID_$(l)),$(call probe_one,$(l),$(h),$(CC) $(call probe_cflags,$(l)),.c,forbid))) \
+	$(foreach h,$(INC_FORBID_hal),$(call probe_one,hal,$(h),$(CXX) $(call layer_inc,hal/) $(CPPFLAGS) $(CXX_FLAGS),.cpp,forbid)) \
+	up=$$(grep -rnE '^[[:space:]]*#[[:space:]]*include[[:space:]]*[<"][^">]*\.\./' pipeline hal proto firmware tests \
+	  --include='*.c' --include='*.h' --include='*.cpp' --include='*.hpp' || true); \
+	if [ -n "$$up" ]; then echo "check-includes: includes that climb out with ../:"; echo "$$up"; bad=1; fi; \
+	[ $$bad = 0 ] || exit 1; \
+	echo "check-includes: pipeline/, hal/ and proto/ reach only their allowed headers ($$n probes), no ../ includes"
 
 deps:
 	@missing=""; for p in $(DEB_PACKAGES); do dpkg-query -W -f='$${Status}' $$p 2>/dev/null | grep -q "install ok installed" || missing="$$missing $$p"; done; \

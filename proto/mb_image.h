@@ -7,7 +7,7 @@
 
 #include <modbus.h>
 #include <stdint.h>
-#include "pc.h"
+#include "pc_result.h"
 #include "regmap.h"
 
 struct mb_image {

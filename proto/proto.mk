@@ -2,7 +2,7 @@
 # gen/ holds the generator of registers.csv, commands.csv and REGISTERS.md (not in the library).
 PROTO_SRCS += $(wildcard proto/*.c)
 LDLIBS     += $(shell pkg-config --libs libmodbus 2>/dev/null || echo -lmodbus)
-CPPFLAGS   += $(shell pkg-config --cflags libmodbus 2>/dev/null || echo -I/usr/include/modbus)
+MODBUS_CFLAGS := $(shell pkg-config --cflags libmodbus 2>/dev/null || echo -I/usr/include/modbus)
 LDLIBS     += -lpthread
 DEB_PACKAGES += libmodbus-dev mbpoll socat python3-pymodbus python3-serial
 

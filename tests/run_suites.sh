@@ -1,14 +1,16 @@
 #!/usr/bin/env bash
-# Runs every cmocka suite given as an argument (and the no-heap check), reads cmocka's
+# Runs every cmocka suite given as an argument (and the no-heap and include checks), reads cmocka's
 # summary from stderr, and ends with one line: "N passed, N failed".
 set -u
 passed=0; failed=0; logdir=${BUILD:-build}/test-logs
 mkdir -p "$logdir"
-if make --no-print-directory -s check-nomalloc >"$logdir/check-nomalloc.log" 2>&1; then
-    passed=$((passed + 1)); echo "suite check-nomalloc: 1 passed"
-else
-    failed=$((failed + 1)); echo "suite check-nomalloc: FAILED"; cat "$logdir/check-nomalloc.log"
-fi
+for check in check-nomalloc check-includes; do
+    if make --no-print-directory -s $check >"$logdir/$check.log" 2>&1; then
+        passed=$((passed + 1)); echo "suite $check: 1 passed"
+    else
+        failed=$((failed + 1)); echo "suite $check: FAILED"; cat "$logdir/$check.log"
+    fi
+done
 for bin in "$@"; do
     name=$(basename "$bin")
     log="$logdir/$name.log"

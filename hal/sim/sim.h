@@ -7,7 +7,7 @@
 #include <stddef.h>
 #include <stdint.h>
 #include "hal.h"
-#include "pc.h"
+#include "pc_phase.h"
 
 /* Effects a scene may list; an effect not listed is never computed (tests/scenes/README.md
  * gives each stage's model, keys and order). */

@@ -24,7 +24,7 @@
 #include <sys/wait.h>
 #include <time.h>
 #include <unistd.h>
-#include "../testutil.h"
+#include "testutil.h"
 
 /* every helper may go unused in a suite */
 #define MH_FN static __attribute__((unused))
