@@ -385,7 +385,11 @@ int fw_cmd_run(const struct fw_run_args *a, FILE *out, FILE *errs)
         fw_path_join(beta, sizeof beta, dir, "result_beta.csv"))
         return fail(errs, FW_EXIT_USAGE, "output directory name too long");
     int code = write_results(out, errs, r, &s, &meta, csv, json, svg);
-    int code2 = write_extras(out, errs, r, tab, r->absolute_ok ? beta : NULL);
+    /* a flagged result is still a result: the exports that need a fit or D are left out, said so */
+    if (!r->fit.ok)
+        fprintf(errs, "phasecam: note: no %s: the HG fit failed (fit_failed), and the renderer "
+                "export needs it outside the valid bins\n", tab);
+    int code2 = write_extras(out, errs, r, r->fit.ok ? tab : NULL, r->absolute_ok ? beta : NULL);
     return code ? code : code2;
 }
 

@@ -1,8 +1,9 @@
-/* Capture sequence and the static buffers it fills. */
+/* The capture sequence, the measurement loop over the pipeline, and the static buffers. */
 #include "measurement.h"
 
 #include <errno.h>
 #include <string.h>
+#include "report.h"
 
 static uint16_t frame_buf[FW_FRAME_MAX_SAMPLES];
 static uint16_t dark_buf[FW_FRAME_MAX_SAMPLES];
@@ -201,19 +202,24 @@ int fw_measure_pairs(const struct fw_pair_source *src, const struct fw_capture_p
     pc_status st = ref_out ? pc_measurement_finish_reference(m, ref_out, out)
                            : pc_measurement_finish(m, out);
     progress(plan, 100);
+    if (st == PC_OK) return 0;
+    char flags[256];
+    fw_flag_list(flags, sizeof flags, out->global_flags, 1);
     switch (st) {
-    case PC_OK: return 0;
     case PC_ERR_NO_BEAM: /* clear water still shows the spot; without it a reference is useless */
-        return fw_errf(-ENODATA, err, err_len, "%s: no direct spot found in the %u us frame "
-                       "(no_beam), expected the beam's spot in the frame or --center",
-                       ref_out ? "reference" : "pipeline", pc_measurement_exposure_us(m, 0));
+        return fw_errf(-ENODATA, err, err_len, "%s: no beam found (no direct spot in the %u us frame), "
+                       "expected the beam's spot in the frame or a centre given (flags: %s)",
+                       ref_out ? "reference" : "pipeline", pc_measurement_exposure_us(m, 0), flags);
     case PC_ERR_NO_DATA:
         if (ref_out)
             return fw_errf(-ENODATA, err, err_len, "reference: the direct spot saturated even at %u "
-                           "us (spot_saturated), expected an exposure short enough to leave it "
-                           "unsaturated", shortest_us);
-        return fw_errf(-ENODATA, err, err_len, "pipeline: no valid bin (no_halo; %u bins, %u "
-                       "exposures)", out->bins, b->n_exposures);
+                           "us, expected an exposure short enough to leave it unsaturated (flags: "
+                           "%s)", shortest_us, flags);
+        return fw_errf(-ENODATA, err, err_len, "pipeline: no valid bin in %u bins over %u "
+                       "exposure%s (flags: %s)%s", out->bins, b->n_exposures,
+                       b->n_exposures == 1 ? "" : "s", flags,
+                       out->global_flags & PC_GFLAG_CENTER_OUTSIDE
+                           ? ": the beam's centre is outside the frame, expected it inside" : "");
     default:
         return fw_errf(fw_errno_from_pc(st), err, err_len, "pipeline: %s", pc_status_str(st));
     }

@@ -518,7 +518,7 @@ static const char *fmt(char *buf, size_t n, const char *f, double v)
     return buf;
 }
 
-static void flag_list(char *buf, size_t n, uint32_t flags, int global)
+void fw_flag_list(char *buf, size_t n, uint32_t flags, int global)
 {
     buf[0] = '\0';
     for (uint32_t i = 0; i < 32; i++) {
@@ -561,7 +561,7 @@ void fw_report_table(FILE *fp, const pc_result *r, unsigned max_rows)
                 fmt(c, sizeof c, "%.3f", r->fit2.g2), fmt(fl, sizeof fl, "%.3f", r->fit2.g2_err),
                 fmt(d2, sizeof d2, "%.3f", r->fit2.w), fmt(e2, sizeof e2, "%.3f", r->fit2.w_err),
                 fmt(f2, sizeof f2, "%.3g", r->fit2.chi2_red));
-    flag_list(fl, sizeof fl, r->global_flags, 1);
+    fw_flag_list(fl, sizeof fl, r->global_flags, 1);
     fprintf(fp, "global flags: %s\n", fl);
     fprintf(fp, "pixels: %u used, %u saturated, %u outliers\n", r->pixels_used, r->pixels_saturated,
             r->pixels_outlier);
@@ -573,7 +573,7 @@ void fw_report_table(FILE *fp, const pc_result *r, unsigned max_rows)
         k = 1;
     fprintf(fp, "%10s %12s %12s  %-5s %s\n", "theta_deg", "p", "p_err", "valid", "flags");
     for (uint32_t i = 0; i < n; i += k) {
-        flag_list(fl, sizeof fl, r->flags[i], 0);
+        fw_flag_list(fl, sizeof fl, r->flags[i], 0);
         fprintf(fp, "%10s %12s %12s  %-5s %s\n", fmt(a, sizeof a, "%.3f", r->theta_deg[i]),
                 fmt(b, sizeof b, "%.5g", r->p[i]), fmt(c, sizeof c, "%.3g", r->p_err[i]),
                 fw_bin_valid(r, i) ? "yes" : "no", fl);

@@ -272,12 +272,13 @@ pc_status pc_measurement_finish(pc_measurement *m, pc_result *out)
     double d_us, d_err;
     const int spot_ok = spot(m, &d_us, &d_err);
 
-    if (ref) {
+    /* a saturated spot says nothing of the transmission: no st, no glare scale (spot_saturated) */
+    if (ref && spot_ok) {
         pc_extinction(d_us, d_err, ref->spot_dn_per_us, ref->spot_err_dn_per_us, s.depth_mm, out);
-        double t = spot_ok ? out->transmission : 1.0, t_err = spot_ok ? out->transmission_err : 0.0;
         if (out->st_measured && s.st_per_mm < 0) s.st_per_mm = out->st_per_mm;
-        if (m->bracket.reference_subtraction && spot_ok)
-            pc_profile_subtract(&ws->merged, &ref->profile, t, t_err);
+        if (m->bracket.reference_subtraction)
+            pc_profile_subtract(&ws->merged, &ref->profile, out->transmission,
+                                out->transmission_err);
     }
     st = pc_invert(&ws->merged, &s, c, r_full, ws, out);
     /* the halo inside the spot's aperture adds to D in the frame, not in clear water: take it

@@ -253,8 +253,7 @@ static void expect_stop(int rc, int want_rc, const char *flag, ...)
         found |= strstr(err_txt, w) != NULL;
     va_end(ap);
     if (!found) fail_msg("the message does not say what stopped the measurement (%s): %s", flag, err_txt);
-    if (!strstr(err_txt, flag))
-        print_message("  note: the %s message does not name the flag: %s", flag, err_txt);
+    if (!strstr(err_txt, flag)) fail_msg("the message does not name the flag %s: %s", flag, err_txt);
 }
 
 static int setup(void **state)
@@ -335,7 +334,7 @@ static void test_center_outside_given_is_refused(void **state)
                       "--depth-mm 50 --pixel-mm 0.05 --center 401,150 --json %s/m.json",
                       dir, dir, dir);
     load_json("m.json");
-    expect_stop(rc, 2, "center_outside", "--center 401,150 is outside the 400x300 frame", NULL);
+    expect_stop(rc, 2, "--center", "--center 401,150 is outside the 400x300 frame", NULL);
 }
 
 /* ---- all_saturated: most of the frame saturated ----
@@ -422,12 +421,15 @@ static void test_fit_failed_run(void **state)
     s.beam_x_px = 26.8;
     write_scene("edge", &s);
     write_board("b", BRACKET, "bins = 8");
-    /* run always writes result.tabphase.xml, which needs the fit: the results are written, then
-     * exit 2 with the reason */
+    /* a flagged result is a result: run writes it and exits 0, leaving out the renderer export
+     * (it needs the fit beyond the valid bins) with a note that says why */
     int rc = run("b", "edge", NULL, "");
     expect_flag("fit_failed");
-    assert_int_equal(rc, 2);
+    assert_int_equal(rc, 0);
     assert_non_null(strstr(err_txt, "HG fit failed"));
+    char tab[300];
+    snprintf(tab, sizeof tab, "%s/run/result.tabphase.xml", dir);
+    assert_int_not_equal(access(tab, F_OK), 0);
 }
 
 /* ---- too_few_radii: fewer pixels of radius than bins requested ----
