@@ -21,6 +21,10 @@ struct fw_devices {
 /* Progress and abort hooks for a caller that keeps serving while a measurement runs (the
  * Modbus server): progress gets 0..100; abort is polled between captures. Both may be NULL. */
 typedef void (*fw_progress_fn)(void *ctx, int percent);
+/* Stages a measurement announces. PROCESSING: the last frame pair is captured and binned, the
+ * inversion has not started (abort is no longer polled). */
+enum fw_measure_stage { FW_STAGE_PROCESSING };
+typedef void (*fw_stage_fn)(void *ctx, enum fw_measure_stage stage);
 
 /* What to capture; fw_capture_plan_from_board fills it from a board. */
 struct fw_capture_plan {
@@ -34,7 +38,8 @@ struct fw_capture_plan {
     uint32_t timeout_ms;       /* per capture */
     uint32_t light_settle_us;  /* wait after each light switch; 0: none */
     fw_progress_fn progress;
-    void *progress_ctx;
+    void *progress_ctx;        /* progress's and stage's */
+    fw_stage_fn stage;         /* may be NULL */
     const volatile int *abort_flag; /* non-zero: stop at the next capture, light off, -ECANCELED */
 };
 

@@ -33,6 +33,7 @@ void fw_protocol_from_plan(const struct fw_capture_plan *plan, struct fw_protoco
     p->frames_per_exposure = plan->frames_per_exposure ? plan->frames_per_exposure : 1;
     p->progress = plan->progress;
     p->progress_ctx = plan->progress_ctx;
+    p->stage = plan->stage;
     p->abort_flag = plan->abort_flag;
 }
 
@@ -187,6 +188,7 @@ int fw_protocol_run(const struct fw_pair_source *src, const struct fw_protocol *
         if (i == 0) ws->merged = ws->profile;
         else pc_profile_merge(&ws->merged, &ws->profile);
     }
+    if (p->stage) p->stage(p->progress_ctx, FW_STAGE_PROCESSING);
 
     const int spot_ok = spot_frames > 0 && spot_sat == 0;
     double d_us = spot_ok ? spot_sum / spot_frames : 0;

@@ -29,6 +29,7 @@ struct fw_protocol {
     int ms_correction;               /* remove second-order scattering when moderately thick */
     fw_progress_fn progress;
     void *progress_ctx;
+    fw_stage_fn stage;
     const volatile int *abort_flag;
 };
 

@@ -1,5 +1,9 @@
-/* phasecam serve: the state machine (idle, capturing, processing, done, fault) behind the
- * Modbus server. Two threads and one mutex:
+/* phasecam serve: the Modbus server and its measurement worker. Every state change is one
+ * event through fw_state.c's table: a command (measure, capture_reference, abort, reset) or a
+ * refusal of its settings from the loop, captures done (the measurement's stage callback) and
+ * the job's outcome from the worker. idle, done or fault -> capturing -> processing -> done,
+ * fault, or idle when aborted; reset -> idle. A command the table refuses is answered busy.
+ * Two threads and one mutex:
  *  - the calling thread runs the Modbus loop (proto/mb_server.c) and owns the register image;
  *    it takes commands (hooks below) and publishes state and results into the image between
  *    two requests;
@@ -23,15 +27,13 @@
 #include "backends.h"
 #include "board.h"
 #include "fw_config.h"
+#include "fw_state.h"
 #include "mb_server.h"
 #include "measurement.h"
 #include "protocol.h"
 #include "regmap.h"
 
 
-/* fw_protocol_run reports 0..90 while it captures and bins frames, 100 once it has inverted
- * (firmware/protocol.c): from 90 on the state is processing. */
-#define CAPTURES_DONE_PCT 90
 /* Longest wait of one loop turn: the loop checks its stop flag at least this often. */
 #define TURN_MS 100
 /* The worker's nice value: the pipeline's computation yields the CPU to the Modbus loop. */
@@ -51,7 +53,7 @@ struct serve {
     pthread_mutex_t lock;
     pthread_cond_t wake;
     /* under lock */
-    enum mb_state state;
+    enum fw_state state;
     uint16_t error_code, progress_pct;
     int pending;                     /* a job waits for the worker */
     int quit;
@@ -91,7 +93,19 @@ static uint64_t mono_ms(void)
     return (uint64_t)ts.tv_sec * 1000u + (uint64_t)ts.tv_nsec / 1000000u;
 }
 
-static int busy(enum mb_state s) { return s == MB_STATE_CAPTURING || s == MB_STATE_PROCESSING; }
+/* Under lock: the state after ev; -EBUSY and the state unchanged if the table refuses it. */
+static int step(struct serve *s, enum fw_event ev)
+{
+    int refused;
+    s->state = fw_state_next(s->state, ev, &refused);
+    return refused ? -EBUSY : 0;
+}
+
+static void log_refused(const struct serve *s, enum fw_event ev)
+{
+    fprintf(s->log, "phasecam serve: internal: event '%s' refused in state %s, expected the state "
+            "table to allow it\n", fw_event_name(ev), fw_state_name(s->state));
+}
 
 static uint16_t error_for(int rc, int command)
 {
@@ -114,8 +128,17 @@ static void on_progress(void *ctx, int pct)
     struct serve *s = ctx;
     pthread_mutex_lock(&s->lock);
     s->progress_pct = (uint16_t)(pct < 0 ? 0 : pct > 100 ? 100 : pct);
-    if (pct >= CAPTURES_DONE_PCT && s->state == MB_STATE_CAPTURING)
-        s->state = MB_STATE_PROCESSING;
+    pthread_mutex_unlock(&s->lock);
+}
+
+static void on_stage(void *ctx, enum fw_measure_stage stage)
+{
+    struct serve *s = ctx;
+    if (stage != FW_STAGE_PROCESSING)
+        return;
+    pthread_mutex_lock(&s->lock);
+    if (step(s, FW_EV_CAPTURES_DONE))
+        log_refused(s, FW_EV_CAPTURES_DONE);
     pthread_mutex_unlock(&s->lock);
 }
 
@@ -155,6 +178,10 @@ static void *worker_main(void *arg)
         uint64_t dt = mono_ms() - t0;
 
         pthread_mutex_lock(&s->lock);
+        enum fw_event outcome = !rc ? FW_EV_JOB_SUCCEEDED
+                              : rc == -ECANCELED ? FW_EV_JOB_ABORTED : FW_EV_JOB_FAILED;
+        if (step(s, outcome))
+            log_refused(s, outcome);
         if (!rc) {
             if (job.command == MB_CMD_MEASURE) {
                 s->front = back;
@@ -166,14 +193,11 @@ static void *worker_main(void *arg)
                 s->ref_front = ref_back;
                 s->ref_valid = 1;
             }
-            s->state = MB_STATE_DONE;
             s->error_code = MB_ERR_NONE;
             s->progress_pct = 100;
         } else if (rc == -ECANCELED) {
-            s->state = MB_STATE_IDLE;
             s->error_code = MB_ERR_ABORTED;
         } else {
-            s->state = MB_STATE_FAULT;
             s->error_code = error_for(rc, job.command);
         }
         uint16_t seq = s->result_seq, code = s->error_code;
@@ -255,6 +279,7 @@ static int latch_job(const struct serve *s, const struct mb_image *img, int comm
     p->timeout_ms = b->capture_timeout_ms + longest / 1000u;
     p->progress = on_progress;
     p->progress_ctx = (void *)s;
+    p->stage = on_stage;
     p->abort_flag = &s->abort_flag;
     return 0;
 }
@@ -264,7 +289,7 @@ static void hook_refresh(void *ctx, struct mb_image *img)
 {
     struct serve *s = ctx;
     pthread_mutex_lock(&s->lock);
-    enum mb_state state = s->state;
+    enum mb_state state = fw_state_to_mb(s->state);
     uint16_t flags = 0, error = s->error_code, progress = s->progress_pct;
     if (s->ref_valid)
         flags |= MB_STATUS_REFERENCE_VALID;
@@ -294,17 +319,30 @@ static int covers(const struct mb_request *rq, enum mb_reg_id id, uint16_t *valu
     return 1;
 }
 
+/* A command code's event; the map's validation lets only the four codes through. */
+static enum fw_event command_event(uint16_t code)
+{
+    switch (code) {
+    case MB_CMD_MEASURE: return FW_EV_MEASURE;
+    case MB_CMD_CAPTURE_REFERENCE: return FW_EV_CAPTURE_REFERENCE;
+    case MB_CMD_ABORT: return FW_EV_ABORT;
+    default: return FW_EV_RESET;
+    }
+}
+
 static int hook_check_write(void *ctx, const struct mb_image *img, const struct mb_request *rq)
 {
     (void)img;
     struct serve *s = ctx;
     uint16_t code;
+    /* abort is never busy: with nothing running it does nothing */
     if (!covers(rq, MB_R_COMMAND, &code) || code == MB_CMD_ABORT)
         return MB_EX_NONE;
+    int refused;
     pthread_mutex_lock(&s->lock);
-    int b = busy(s->state) || s->pending;
+    (void)fw_state_next(s->state, command_event(code), &refused);
     pthread_mutex_unlock(&s->lock);
-    return b ? MB_EX_BUSY : MB_EX_NONE;
+    return refused ? MB_EX_BUSY : MB_EX_NONE;
 }
 
 static void hook_written(void *ctx, struct mb_image *img, const struct mb_request *rq)
@@ -317,34 +355,33 @@ static void hook_written(void *ctx, struct mb_image *img, const struct mb_reques
     const struct mb_named *cmd = mb_command_find(code);
     char err[FW_ERR_MAX];
     struct job job;
+    enum fw_event ev = command_event(code);
     pthread_mutex_lock(&s->lock);
-    switch (code) {
-    case MB_CMD_MEASURE:
-    case MB_CMD_CAPTURE_REFERENCE:
-        /* check_write refused it while busy; the worker cannot become busy by itself */
-        if (latch_job(s, img, code, &job, err, sizeof err)) {
-            s->state = MB_STATE_FAULT;
+    if (ev == FW_EV_MEASURE || ev == FW_EV_CAPTURE_REFERENCE) {
+        int bad = latch_job(s, img, code, &job, err, sizeof err);
+        enum fw_event got = bad ? FW_EV_SETTINGS_REFUSED : ev;
+        /* check_write answered busy for a refused command; the worker cannot make one refused */
+        if (step(s, got)) {
+            log_refused(s, got);
+        } else if (bad) {
             s->error_code = MB_ERR_SETTINGS;
             fprintf(s->log, "phasecam serve: %s refused: %s\n", cmd->name, err);
-            break;
+        } else {
+            s->job = job;
+            s->pending = 1;
+            s->abort_flag = 0;
+            s->error_code = MB_ERR_NONE;
+            s->progress_pct = 0;
+            pthread_cond_signal(&s->wake);
         }
-        s->job = job;
-        s->pending = 1;
-        s->abort_flag = 0;
-        s->state = MB_STATE_CAPTURING;
+    } else if (step(s, ev)) {
+        if (ev != FW_EV_ABORT) /* abort with nothing running: nothing happens */
+            log_refused(s, ev);
+    } else if (ev == FW_EV_ABORT) {
+        s->abort_flag = 1;
+    } else {
         s->error_code = MB_ERR_NONE;
         s->progress_pct = 0;
-        pthread_cond_signal(&s->wake);
-        break;
-    case MB_CMD_ABORT:
-        if (busy(s->state))
-            s->abort_flag = 1;
-        break;
-    case MB_CMD_RESET:
-        s->state = MB_STATE_IDLE;
-        s->error_code = MB_ERR_NONE;
-        s->progress_pct = 0;
-        break;
     }
     pthread_mutex_unlock(&s->lock);
     s->command_ack = seq;
@@ -445,7 +482,7 @@ int fw_cmd_serve(const struct fw_serve_args *a, FILE *out, FILE *errs)
     sv.ses = &session;
     sv.log = errs;
     sv.read_only = a->read_only;
-    sv.state = MB_STATE_IDLE;
+    sv.state = FW_STATE_IDLE;
     cfg.log = errs;
     struct mb_hooks hooks = {&sv, hook_refresh, hook_check_write, hook_written};
     if ((rc = mb_server_open(&server, &cfg, &hooks, err, sizeof err))) {
