@@ -198,6 +198,7 @@ int fw_measure_pairs(const struct fw_pair_source *src, const struct fw_capture_p
         }
         if (m->failed != PC_OK) break;
     }
+    if (plan->stage) plan->stage(plan->progress_ctx, FW_STAGE_PROCESSING);
     const uint32_t shortest_us = pc_measurement_exposure_us(m, b->n_exposures - 1);
     pc_status st = ref_out ? pc_measurement_finish_reference(m, ref_out, out)
                            : pc_measurement_finish(m, out);
