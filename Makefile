@@ -9,7 +9,8 @@ DESTDIR ?=
 BOARD   ?= sim
 .DEFAULT_GOAL := all
 
-WARN      := -Wall -Wextra -Werror
+# No function keeps more than 32 KB on the stack: big buffers are static (firmware/) or the caller's.
+WARN      := -Wall -Wextra -Werror -Wframe-larger-than=32768
 CSTD      := -std=c11 -D_POSIX_C_SOURCE=200809L -D_DEFAULT_SOURCE
 OPT       ?= -O2 -g
 CFLAGS    ?=

@@ -15,7 +15,7 @@ _Static_assert(FW_BOARD_NO_LINE == HAL_GPIOD_NO_LINE, "one value for a line that
 static int need_bench(struct fw_session *s, const struct fw_backend_env *env, const char *dev,
                       char *err, size_t err_len)
 {
-    static struct sim_scene scene; /* ~70 KB of tables: not on the stack */
+    static struct sim_scene scene; /* about 330 KB of tables: not on the stack */
     if (s->bench)
         return 0;
     if (!env->scene_path)

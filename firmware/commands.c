@@ -491,7 +491,7 @@ int fw_main(int argc, char *const argv[], FILE *out, FILE *errs)
         return FW_EXIT_OK;
     }
     if (!strcmp(cmd, "measure")) {
-        struct fw_measure_args a;
+        static struct fw_measure_args a; /* about 100 KB of paths: not on the stack */
         if (fw_cli_parse_measure(n, rest, &a, err, sizeof err))
             return usage_error(errs, err, "measure");
         if (a.help)

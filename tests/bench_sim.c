@@ -210,7 +210,7 @@ int main(void)
      * compare computation, not the order in which the kernel hands out fresh pages (glibc) */
     mallopt(M_MMAP_THRESHOLD, 512 << 20);
     mallopt(M_TRIM_THRESHOLD, 1 << 30);
-    struct sim_scene base;
+    static struct sim_scene base; /* about 330 KB */
     char err[256];
     if (sim_scene_load("tests/scenes/hg09_12bit.scene", &base, err, sizeof err) != 0) {
         fprintf(stderr, "bench_sim: %s\n", err);
