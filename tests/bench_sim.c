@@ -224,7 +224,8 @@ int main(void)
         return 1;
     for (int r = 0; r < RUNS; r++)
         for (size_t v = 0; v < NV; v++) {
-            struct sim_scene s = base;
+            static struct sim_scene s;
+            s = base;
             variants[v].edit(&s);
             double bf, bn;
             if (time_scene(&base, &bf, &bn) != 0 || time_scene(&s, &first[v][r], &next[v][r]) != 0)
