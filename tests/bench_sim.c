@@ -134,7 +134,8 @@ static void ms_accuracy(const struct sim_scene *base)
     static const uint64_t counts[] = {10000, 30000, 100000, 300000, 1000000, 3000000};
     const int nc = (int)(sizeof counts / sizeof counts[0]);
     const uint64_t ref_photons = 10000000;
-    struct sim_scene s = *base;
+    static struct sim_scene s;
+    s = *base;
     s.effects = (1u << SIM_FX_SINGLE_SCATTERING) | (1u << SIM_FX_MULTIPLE_SCATTERING);
     s.ss_per_mm = 0.002; /* ms_hg09_moderate: ss Z = 0.1 */
     s.st_per_mm = 0.0025;
@@ -148,7 +149,7 @@ static void ms_accuracy(const struct sim_scene *base)
         fprintf(stderr, "bench_sim: %s\n", err);
         return;
     }
-    struct sim_ms_stats rs;
+    static struct sim_ms_stats rs;
     double t0 = bu_now_s();
     sim_bench_ms_stats(ref, 0, &rs);
     double t_ref = bu_now_s() - t0;
@@ -171,7 +172,7 @@ static void ms_accuracy(const struct sim_scene *base)
         s.seed = 1 + (uint64_t)c;
         if (sim_bench_create(&s, &b, err, sizeof err) != 0)
             break;
-        struct sim_ms_stats st;
+        static struct sim_ms_stats st;
         double t = bu_now_s();
         sim_bench_ms_stats(b, 0, &st);
         t = bu_now_s() - t;
