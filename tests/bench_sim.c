@@ -176,7 +176,8 @@ static void ms_accuracy(const struct sim_scene *base)
         double t = bu_now_s();
         sim_bench_ms_stats(b, 0, &st);
         t = bu_now_s() - t;
-        double rel[4096], d2 = 0.0, tot = 0.0, tot_sd = 0.0; /* orders correlate: their sds add */
+        static double rel[4096];
+        double d2 = 0.0, tot = 0.0, tot_sd = 0.0; /* orders correlate: their sds add */
         uint32_t n = 0;
         for (uint32_t k = k0; k < k1 && n < 4096; k++) {
             if (st.bin_e_per_us[k] <= 0.0)
