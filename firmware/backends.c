@@ -6,6 +6,7 @@
 #include <string.h>
 #include "gpiod/gpiod_light.h"
 #include "libcamera/lc_camera.h"
+#include "mb_server.h"
 #include "replay/replay.h"
 #include "sim/sim.h"
 
@@ -224,6 +225,21 @@ int fw_light_off(const struct fw_board *b, const struct fw_backend_env *env, cha
               : 0;
 }
 
+static int rtu_de_set(void *ctx, int transmit) { return hal_gpiod_output_set(ctx, transmit); }
+
+int fw_rtu_de_open(struct fw_session *s, struct mb_server_config *c, char *err, size_t err_len)
+{
+    if (!c->rtu_device[0] || c->rtu_de != MB_DE_GPIO)
+        return 0;
+    struct hal_gpiod_output_config g = {
+        c->rtu_de_gpio_chip, c->rtu_de_gpio_line, 0, "RS-485 driver enable",
+        "--rtu-de gpio:CHIP:LINE (without CHIP, the board's gpio_chip)", "phasecam-rs485-de"};
+    int rc = hal_gpiod_output_open(&s->rtu_de, &g, err, err_len);
+    if (!rc)
+        c->rtu_de_ops = (struct mb_de_ops){rtu_de_set, &s->rtu_de};
+    return rc;
+}
+
 const char *fw_session_explain(const struct fw_session *s, char *err, size_t err_len)
 {
     const char *why = s->camera_why ? s->camera_why(&s->dev.camera) : NULL;
@@ -239,6 +255,7 @@ void fw_devices_close(struct fw_session *s)
         hal_light_close(&s->dev.light);
     if (s->camera_open)
         hal_camera_close(&s->dev.camera);
+    hal_gpiod_output_close(&s->rtu_de);
     s->light_open = s->camera_open = s->clock_open = 0;
     if (s->bench) {
         sim_bench_destroy(s->bench);

@@ -6,8 +6,10 @@
 #include <stddef.h>
 #include <stdint.h>
 #include "board.h"
+#include "gpiod/gpiod_output.h"
 #include "measurement.h"
 
+struct mb_server_config;
 struct sim_bench;
 struct sim_scene;
 
@@ -26,6 +28,7 @@ struct fw_session {
     int camera_open, light_open, clock_open;
     /* the camera backend's reason for its last failure ("" if none), NULL if it keeps none */
     const char *(*camera_why)(const struct hal_camera *cam);
+    struct hal_gpiod_output rtu_de; /* serve's RS-485 driver-enable line; chip NULL: none */
 };
 
 /* Opens camera, light and clock as the board says. 0 or -errno; -ENOTSUP for a backend not
@@ -37,6 +40,11 @@ FW_MUST_CHECK int fw_devices_open(const struct fw_board *b, const struct fw_back
  * record light has no beam to switch (0, nothing opened). 0 or -errno with err set. */
 FW_MUST_CHECK int fw_light_off(const struct fw_board *b, const struct fw_backend_env *env,
                                char *err, size_t err_len);
+/* serve --rtu-de gpio:[CHIP:]LINE: requests the line (hal/gpiod) as an output, low (receive), into
+ * the session (fw_devices_close releases it) and points c->rtu_de_ops at it. Other modes: 0,
+ * nothing opened. 0 or -errno with err naming the chip and line. */
+FW_MUST_CHECK int fw_rtu_de_open(struct fw_session *s, struct mb_server_config *c, char *err,
+                                 size_t err_len);
 /* After a failed measurement: appends ": REASON" to err when the camera backend kept one (the
  * replay's "capture 2 asks exposure 100 us, but DIR/index.txt:3 recorded 1000 us", libcamera's
  * "no frame within 5000 ms"). Works after fw_devices_close too. Returns err. */

@@ -437,6 +437,10 @@ int fw_cmd_serve(const struct fw_serve_args *a, FILE *out, FILE *errs)
     struct fw_backend_env env = {a->board_path, a->scene_path, 0, 0};
     if ((rc = fw_devices_open(&board, &env, &session, err, sizeof err)))
         return fail(errs, fw_exit_status(rc, FW_ORIGIN_INPUT), err);
+    if ((rc = fw_rtu_de_open(&session, &cfg, err, sizeof err))) {
+        fw_devices_close(&session);
+        return fail(errs, fw_exit_status(rc, FW_ORIGIN_INPUT), err);
+    }
     /* a stopped server leaves the light off, whatever state it was started in */
     (void)hal_light_set(&session.dev.light, 0);
 

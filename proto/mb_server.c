@@ -5,8 +5,6 @@
 
 #include <arpa/inet.h>
 #include <errno.h>
-#include <fcntl.h>
-#include <linux/gpio.h>
 #include <netinet/in.h>
 #include <netinet/tcp.h>
 #include <poll.h>
@@ -91,54 +89,6 @@ static void logf_(struct mb_server *s, const char *fmt, ...)
     va_end(ap);
 }
 
-/* ---- RS-485 driver enable on a GPIO line (Linux GPIO character device, uAPI v2) ---- */
-/* libmodbus's set_rts callback carries no user pointer, and a process has one serial line:
- * the line's descriptor lives here. */
-static int de_gpio_fd = -1;
-
-static void de_gpio_set(modbus_t *ctx, int on)
-{
-    (void)ctx;
-    struct gpio_v2_line_values v;
-    memset(&v, 0, sizeof v);
-    v.bits = on ? 1u : 0u;
-    v.mask = 1u;
-    if (de_gpio_fd >= 0)
-        (void)ioctl(de_gpio_fd, GPIO_V2_LINE_SET_VALUES_IOCTL, &v);
-}
-
-static int de_gpio_open(const char *chip, uint32_t line, char *err, size_t err_len)
-{
-    char path[96];
-    if (chip[0] == '/')
-        snprintf(path, sizeof path, "%s", chip);
-    else
-        snprintf(path, sizeof path, "/dev/%s", chip);
-    int cfd = open(path, O_RDWR | O_CLOEXEC);
-    if (cfd < 0) {
-        int e = errno;
-        return mb_errf(-e, err, err_len, "RS-485 driver enable: cannot open GPIO chip %s: %s", path,
-                    strerror(e));
-    }
-    struct gpio_v2_line_request rq;
-    memset(&rq, 0, sizeof rq);
-    rq.offsets[0] = line;
-    rq.num_lines = 1;
-    snprintf(rq.consumer, sizeof rq.consumer, "phasecam-rs485-de");
-    rq.config.flags = GPIO_V2_LINE_FLAG_OUTPUT;
-    rq.config.num_attrs = 1;
-    rq.config.attrs[0].attr.id = GPIO_V2_LINE_ATTR_ID_OUTPUT_VALUES;
-    rq.config.attrs[0].attr.values = 0; /* receive until we send */
-    rq.config.attrs[0].mask = 1;
-    int rc = ioctl(cfd, GPIO_V2_GET_LINE_IOCTL, &rq);
-    int e = errno;
-    close(cfd);
-    if (rc < 0)
-        return mb_errf(-e, err, err_len, "RS-485 driver enable: cannot request line %u of %s as an "
-                    "output: %s", line, path, strerror(e));
-    return rq.fd;
-}
-
 static uint64_t now_us(void)
 {
     struct timespec ts;
@@ -148,13 +98,20 @@ static uint64_t now_us(void)
 
 /* ---- RTU ---- */
 /* Driver enable on (transmit) or off (receive), for the modes we switch ourselves. 0 or -errno. */
-static int de_set(struct mb_rtu_link *r, int transmit)
+static int de_set(struct mb_server *s, int transmit)
 {
+    struct mb_rtu_link *r = &s->rtu;
     if (!r->de_manual || r->fd < 0)
         return 0;
     if (r->de_used == MB_DE_GPIO) {
-        de_gpio_set(NULL, transmit);
-        return 0;
+        int rc = s->cfg.rtu_de_ops.set(s->cfg.rtu_de_ops.ctx, transmit);
+        if (rc && !r->de_failing)
+            logf_(s, "rtu %s: driver enable gpio:%s:%u: cannot switch the line to %s (%s), "
+                  "expected it to switch; answers still go out (said again after it works)",
+                  s->cfg.rtu_device, s->cfg.rtu_de_gpio_chip, s->cfg.rtu_de_gpio_line,
+                  transmit ? "transmit" : "receive", strerror(rc < 0 ? -rc : rc));
+        r->de_failing = rc != 0;
+        return rc;
     }
     int level = r->de_used == MB_DE_RTS ? transmit : !transmit;
     int bit = TIOCM_RTS;
@@ -162,11 +119,12 @@ static int de_set(struct mb_rtu_link *r, int transmit)
 }
 
 /* Before an answer goes out on the line. */
-static void de_begin(struct mb_rtu_link *r)
+static void de_begin(struct mb_server *s)
 {
+    struct mb_rtu_link *r = &s->rtu;
     if (!r->de_manual || r->de_transmitting)
         return;
-    (void)de_set(r, 1);
+    (void)de_set(s, 1);
     r->de_transmitting = 1;
 }
 
@@ -182,8 +140,9 @@ static void de_sent(struct mb_rtu_link *r, int bytes)
 }
 
 /* From the loop: back to receive once the UART's transmitter is empty. */
-static void de_poll(struct mb_rtu_link *r, uint64_t t_us)
+static void de_poll(struct mb_server *s, uint64_t t_us)
 {
+    struct mb_rtu_link *r = &s->rtu;
     if (!r->de_transmitting || t_us < r->de_off_us)
         return;
     unsigned lsr = 0;
@@ -191,14 +150,15 @@ static void de_poll(struct mb_rtu_link *r, uint64_t t_us)
         r->de_off_us = t_us + r->char_us / 4u + 1u; /* still shifting out: look again soon */
         return;
     }
-    (void)de_set(r, 0);
+    (void)de_set(s, 0);
     r->de_transmitting = 0;
 }
 
-static void rtu_close_fd(struct mb_rtu_link *r)
+static void rtu_close_fd(struct mb_server *s)
 {
+    struct mb_rtu_link *r = &s->rtu;
     if (r->de_transmitting) {
-        (void)de_set(r, 0);
+        (void)de_set(s, 0);
         r->de_transmitting = 0;
     }
     if (r->ctx && r->fd >= 0)
@@ -219,7 +179,7 @@ static int rtu_connect(struct mb_server *s, char *err, size_t err_len)
     }
     r->fd = modbus_get_socket(r->ctx);
     if (r->fd >= FD_SETSIZE) {
-        rtu_close_fd(r);
+        rtu_close_fd(s);
         return mb_errf(-EMFILE, err, err_len, "RTU: %s opened as descriptor %d, at or past "
                     "FD_SETSIZE (%d) which libmodbus cannot use", s->cfg.rtu_device, r->fd,
                     FD_SETSIZE);
@@ -244,7 +204,7 @@ static int rtu_connect(struct mb_server *s, char *err, size_t err_len)
         r->de_used = s->cfg.rtu_de;
         r->de_manual = 1;
         r->de_transmitting = 0;
-        int e = de_set(r, 0); /* receive */
+        int e = de_set(s, 0); /* receive */
         r->de_switch_ok = e == 0;
         if (e) /* a pseudo-terminal or an adapter without modem lines: answers still go out */
             logf_(s, "rtu %s: cannot switch RTS (%s): answers are sent, the driver-enable line "
@@ -252,26 +212,18 @@ static int rtu_connect(struct mb_server *s, char *err, size_t err_len)
         break;
     }
     case MB_DE_GPIO:
-        if (r->gpio_fd < 0) {
-            int fd = de_gpio_open(s->cfg.rtu_de_gpio_chip, s->cfg.rtu_de_gpio_line, err, err_len);
-            if (fd < 0) {
-                rc = fd;
-                break;
-            }
-            r->gpio_fd = de_gpio_fd = fd;
-        }
         r->de_used = MB_DE_GPIO;
         r->de_manual = 1;
         r->de_transmitting = 0;
         r->de_switch_ok = 1;
-        (void)de_set(r, 0);
+        (void)de_set(s, 0);
         break;
     case MB_DE_NONE:
         r->de_used = MB_DE_NONE;
         break;
     }
     if (rc)
-        rtu_close_fd(r);
+        rtu_close_fd(s);
     return rc;
 }
 
@@ -341,7 +293,6 @@ int mb_server_open(struct mb_server *s, const struct mb_server_config *cfg,
     memset(s, 0, sizeof *s);
     s->listen_fd = -1;
     s->rtu.fd = -1;
-    s->rtu.gpio_fd = -1;
     for (unsigned i = 0; i < MB_MAX_CONNECTIONS; i++)
         s->conns[i].fd = -1;
     if (cfg->unit_id < 1 || cfg->unit_id > 247)
@@ -356,6 +307,10 @@ int mb_server_open(struct mb_server *s, const struct mb_server_config *cfg,
                     "(board modbus_tcp, --listen or --rtu)");
     if (!hooks || !hooks->refresh || !hooks->written)
         return mb_errf(-EINVAL, err, err_len, "internal: server hooks missing");
+    if (cfg->rtu_device[0] && cfg->rtu_de == MB_DE_GPIO && !cfg->rtu_de_ops.set)
+        return mb_errf(-EINVAL, err, err_len, "internal: driver enable gpio:%s:%u has no line to "
+                       "switch, expected the caller's rtu_de_ops", cfg->rtu_de_gpio_chip,
+                       cfg->rtu_de_gpio_line);
     s->cfg = *cfg;
     s->hooks = *hooks;
     mb_image_init(&s->image, cfg->fw_version);
@@ -396,14 +351,9 @@ void mb_server_close(struct mb_server *s)
         s->tcp_ctx = NULL;
     }
     if (s->rtu.ctx) {
-        rtu_close_fd(&s->rtu);
+        rtu_close_fd(s);
         modbus_free(s->rtu.ctx);
         s->rtu.ctx = NULL;
-    }
-    if (s->rtu.gpio_fd >= 0) {
-        de_gpio_set(NULL, 0);
-        close(s->rtu.gpio_fd);
-        s->rtu.gpio_fd = de_gpio_fd = -1;
     }
     s->open = 0;
 }
@@ -436,7 +386,7 @@ static int send_own(struct mb_server *s, const struct link *l, const uint8_t *ad
         uint8_t raw[1 + MB_PDU_MAX];
         raw[0] = unit;
         memcpy(raw + 1, pdu, n);
-        de_begin(&s->rtu);
+        de_begin(s);
         int w = modbus_send_raw_request(s->rtu.ctx, raw, (int)(n + 1));
         de_sent(&s->rtu, w);
         return w < 0 ? -EIO : 0;
@@ -506,7 +456,7 @@ static int reply_exception(struct mb_server *s, const struct link *l, const uint
     if (l->conn)
         modbus_set_socket(ctx, l->conn->fd);
     else
-        de_begin(&s->rtu);
+        de_begin(s);
     int w = modbus_reply_exception(ctx, adu, (unsigned)ex);
     if (!l->conn)
         de_sent(&s->rtu, w);
@@ -549,7 +499,7 @@ static int handle(struct mb_server *s, const struct link *l, const uint8_t *adu,
         if (l->conn)
             modbus_set_socket(ctx, l->conn->fd);
         else if (!broadcast)
-            de_begin(&s->rtu);
+            de_begin(s);
         /* checked above: libmodbus takes its immediate path, never a sleeping one */
         int w = modbus_reply(ctx, adu, (int)adu_len, &s->image.mapping);
         if (!l->conn)
@@ -725,7 +675,7 @@ static void rtu_lost(struct mb_server *s, const char *why)
 {
     logf_(s, "rtu %s: %s; opening it again every %u ms", s->cfg.rtu_device, why,
           MB_RTU_REOPEN_MS);
-    rtu_close_fd(&s->rtu);
+    rtu_close_fd(s);
     s->rtu.reopen_ms = now_ms() + MB_RTU_REOPEN_MS;
 }
 
@@ -925,7 +875,7 @@ int mb_server_step(struct mb_server *s, int max_wait_ms)
     int rc = ppoll(pfd, n, &ts, NULL);
     if (rc < 0)
         return errno == EINTR ? 0 : -errno;
-    de_poll(&s->rtu, now_us());
+    de_poll(s, now_us());
     now = now_ms();
     if (listen_at >= 0 && (pfd[listen_at].revents & POLLIN))
         accept_some(s, now);

@@ -4,9 +4,10 @@
  * (modbus_reply, modbus_reply_exception), the serial line's settings and the UART's kernel
  * RS-485 mode. Everything it gets wrong is ours: framing (TCP by the MBAP length, RTU by the
  * function code and the line's silences, never modbus_receive, which trusts neither), every
- * check before a reply (mb_validate.h), identity (functions 17 and 43/14), RTS and GPIO driver
- * enable (its RTS path sleeps through each frame), descriptors and limits. All memory is in struct mb_server, which the caller owns; libmodbus allocates its
- * two contexts in mb_server_open and nothing after. */
+ * check before a reply (mb_validate.h), identity (functions 17 and 43/14), RTS driver enable
+ * and the timing of a GPIO one (its RTS path sleeps through each frame), descriptors and
+ * limits. All memory is in struct mb_server, which the caller owns; libmodbus allocates its two
+ * contexts in mb_server_open and nothing after. A GPIO line is the caller's (mb_de_ops). */
 #ifndef MB_SERVER_H
 #define MB_SERVER_H
 
@@ -25,13 +26,20 @@ enum mb_rtu_de {
     MB_DE_RS485,     /* the UART's RS-485 mode, required */
     MB_DE_RTS,       /* RTS high while sending */
     MB_DE_RTS_LOW,   /* RTS low while sending */
-    MB_DE_GPIO       /* a GPIO line high while sending (chardev v2) */
+    MB_DE_GPIO       /* a GPIO line high while sending, switched by the caller's mb_de_ops */
 };
 /* RTS and GPIO are switched by the server, not by libmodbus (whose RTS path sleeps for the
  * whole frame inside the send, which stalls every TCP client): on just before an answer is
  * written, off from the loop's timer once the answer's time on the wire has passed and the
  * UART reports its transmitter empty (TIOCSERGETLSR, where the driver has it). */
 const char *mb_de_name(enum mb_rtu_de de);
+
+/* MB_DE_GPIO's line: set(ctx, 1) just before an RTU answer is written, 0 once it is off the wire;
+ * server's thread; no allocation, no blocking past the GPIO write; -errno: logged, answer sent. */
+struct mb_de_ops {
+    int (*set)(void *ctx, int transmit);  /* 0 or -errno */
+    void *ctx;
+};
 
 struct mb_allow_entry {
     int family;              /* AF_INET or AF_INET6 */
@@ -48,8 +56,9 @@ struct mb_server_config {
     char rtu_parity;                  /* 'N', 'E' or 'O' */
     int rtu_stop_bits;                /* 1 or 2 */
     enum mb_rtu_de rtu_de;
-    char rtu_de_gpio_chip[64];        /* MB_DE_GPIO: chip name (under /dev) or path */
+    char rtu_de_gpio_chip[64];        /* MB_DE_GPIO: the caller opens this chip's line */
     uint32_t rtu_de_gpio_line;
+    struct mb_de_ops rtu_de_ops;      /* MB_DE_GPIO: required */
     uint8_t unit_id;                  /* 1..247 */
     int read_only;                    /* 1: every write answers 02 */
     uint32_t max_connections;         /* 1..MB_MAX_CONNECTIONS */
@@ -95,11 +104,11 @@ struct mb_rtu_link {
     int resync;                       /* dropping bytes until the line falls silent */
     uint64_t first_ms, last_ms, reopen_ms;
     uint32_t gap_ms, frame_ms;        /* silence that ends a frame; longest frame on the wire */
-    int gpio_fd;
     enum mb_rtu_de de_used;
     int de_manual;                    /* RTS or GPIO, switched by us */
     int de_transmitting;              /* the line is enabled for an answer now */
     int de_switch_ok;                 /* 0: the device refused the RTS ioctl (said at open) */
+    int de_failing;                   /* the GPIO ops' last set failed (said once) */
     uint64_t de_off_us;               /* when to check whether the answer is out */
     uint32_t char_us;                 /* one character on the wire */
 };

@@ -1,26 +1,33 @@
-/* The gpiod light against a GPIO chip emulated at libgpiod's API: this executable defines the
- * libgpiod 1.6 functions hal/gpiod/gpiod_light.c calls, so the dynamic linker binds the backend
+/* The gpiod light and output line against a GPIO chip emulated at libgpiod's API: this executable
+ * defines the libgpiod 1.6 functions hal/gpiod/ calls, so the dynamic linker binds the backends
  * to them instead of libgpiod.so (there is no chip and no gpio-sim module on a build machine).
  * The emulated chip keeps each line's physical level across release, as the kernel does, and
  * fails requests on demand. Checked: levels for active-high and active-low wiring, nothing held
  * after every failing init, the beam off after close, exit and a fatal signal, and
- * `phasecam light off` switching a beam a dead process left on. The real libgpiod's failure
- * paths (no chip) are tests/test_hw_gpiod.c's. */
+ * `phasecam light off` switching a beam a dead process left on; the output line's levels and
+ * failures, beside the light on one chip, and serve's RS-485 driver enable on it (up around each
+ * RTU answer). The real libgpiod's failure paths (no chip) are tests/test_hw_gpiod.c's. */
+/* posix_openpt */
+#define _GNU_SOURCE
 #include <stdarg.h>
 #include <stddef.h>
 #include <stdint.h>
 #include <setjmp.h>
 #include <cmocka.h>
 #include <errno.h>
+#include <fcntl.h>
 #include <gpiod.h>
+#include <poll.h>
 #include <signal.h>
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
 #include <sys/wait.h>
+#include <termios.h>
 #include <unistd.h>
 #include "commands.h"
 #include "gpiod/gpiod_light.h"
+#include "gpiod/gpiod_output.h"
 #include "testutil.h"
 
 /* ---- the emulated chip: gpiochip0, label pinctrl-rp1, 54 lines (the Pi 5's header chip) ---- */
@@ -33,12 +40,13 @@ struct gpiod_line {
     int busy;             /* held by someone else: a request fails with EBUSY */
 };
 struct gpiod_chip {
-    int open;
+    int open;             /* handles open on it (the light's and each output line's) */
     struct gpiod_line line[NLINES];
 };
 static struct gpiod_chip chip;
 static int chips_opened, fail_request_at = -1, requests_made;
-static int level_pipe = -1; /* each level change of line 17 written as one byte, '0' or '1' */
+static int level_pipe = -1; /* each level set on line level_line written as one byte, '0' or '1' */
+static unsigned level_line = 17;
 
 struct gpiod_chip *gpiod_chip_open_lookup(const char *descr)
 {
@@ -47,7 +55,7 @@ struct gpiod_chip *gpiod_chip_open_lookup(const char *descr)
         errno = ENOENT;
         return NULL;
     }
-    chip.open = 1;
+    chip.open++;
     chips_opened++;
     return &chip;
 }
@@ -55,10 +63,10 @@ struct gpiod_chip *gpiod_chip_open_lookup(const char *descr)
 void gpiod_chip_close(struct gpiod_chip *c)
 {
     assert_ptr_equal(c, &chip);
-    assert_true(chip.open);
-    for (unsigned i = 0; i < NLINES; i++)
-        assert_false(chip.line[i].requested); /* the backend releases before it closes */
-    chip.open = 0;
+    assert_true(chip.open > 0);
+    if (--chip.open == 0)
+        for (unsigned i = 0; i < NLINES; i++)
+            assert_false(chip.line[i].requested); /* the backends release before they close */
     chips_opened--;
 }
 
@@ -79,7 +87,7 @@ struct gpiod_line *gpiod_chip_get_line(struct gpiod_chip *c, unsigned int offset
 static void set_level(struct gpiod_line *l, int level)
 {
     l->level = level;
-    if (l->offset == 17 && level_pipe >= 0) {
+    if (l->offset == level_line && level_pipe >= 0) {
         char b = level ? '1' : '0';
         if (write(level_pipe, &b, 1) != 1)
             _exit(99);
@@ -99,6 +107,11 @@ int gpiod_line_request_output_flags(struct gpiod_line *l, const char *consumer, 
     snprintf(l->consumer, sizeof l->consumer, "%s", consumer);
     set_level(l, (default_val != 0) != l->active_low);
     return 0;
+}
+
+int gpiod_line_request_output(struct gpiod_line *l, const char *consumer, int default_val)
+{
+    return gpiod_line_request_output_flags(l, consumer, 0, default_val);
 }
 
 bool gpiod_line_is_used(struct gpiod_line *l) { return l->busy || l->requested; }
@@ -142,6 +155,7 @@ static int held(void)
 static void reset_chip(void)
 {
     memset(&chip, 0, sizeof chip);
+    level_line = 17;
     chips_opened = 0;
     fail_request_at = -1;
     requests_made = 0;
@@ -438,6 +452,320 @@ static void test_run_that_fails_leaves_the_beam_off(void **state)
     assert_int_equal(held(), 0);
 }
 
+/* ---- the output line (gpiod_output.h): serve's RS-485 driver enable ---- */
+#define DE_SOURCE "--rtu-de gpio:CHIP:LINE"
+static struct hal_gpiod_output_config de_line(const char *chip, uint32_t line, int idle)
+{
+    return (struct hal_gpiod_output_config){chip, line, idle, "RS-485 driver enable", DE_SOURCE,
+                                            "phasecam-rs485-de"};
+}
+
+static void test_output_levels(void **state)
+{
+    (void)state;
+    reset_chip();
+    struct hal_gpiod_output o;
+    struct hal_gpiod_output_config c = de_line("pinctrl-rp1", 5, 0);
+    char err[512];
+    chip.line[5].level = 1; /* as a crashed run left it */
+    assert_int_equal(hal_gpiod_output_open(&o, &c, err, sizeof err), 0);
+    assert_int_equal(held(), 2); /* chip and line */
+    assert_string_equal(chip.line[5].consumer, "phasecam-rs485-de");
+    assert_int_equal(chip.line[5].level, 0); /* requested at its idle value */
+    assert_int_equal(hal_gpiod_output_set(&o, 1), 0);
+    assert_int_equal(chip.line[5].level, 1);
+    assert_int_equal(hal_gpiod_output_set(&o, 0), 0);
+    assert_int_equal(chip.line[5].level, 0);
+    assert_int_equal(hal_gpiod_output_set(&o, 7), 0); /* any non-zero is 1 */
+    assert_int_equal(chip.line[5].level, 1);
+    hal_gpiod_output_close(&o); /* left at 1: back to idle, then released */
+    assert_int_equal(chip.line[5].level, 0);
+    assert_int_equal(held(), 0);
+    assert_int_equal(hal_gpiod_output_set(&o, 1), -ENODEV);
+    hal_gpiod_output_close(&o); /* twice is harmless */
+    /* idle high */
+    c = de_line("gpiochip0", 6, 1);
+    assert_int_equal(hal_gpiod_output_open(&o, &c, err, sizeof err), 0);
+    assert_int_equal(chip.line[6].level, 1);
+    assert_int_equal(hal_gpiod_output_set(&o, 0), 0);
+    assert_int_equal(chip.line[6].level, 0);
+    hal_gpiod_output_close(&o);
+    assert_int_equal(chip.line[6].level, 1);
+    assert_int_equal(held(), 0);
+}
+
+/* Every way open can fail: the message names the job, chip and line, nothing stays held, the
+ * next open works. */
+static void test_output_failures(void **state)
+{
+    (void)state;
+    char err[512];
+    struct {
+        const char *chip;
+        uint32_t line;
+        int fail_at, busy;
+        int rc;
+        const char *msg;
+    } cases[] = {
+        {"pinctrl-rp1", 54, -1, -1, -EINVAL,
+         "RS-485 driver enable: gpio chip 'pinctrl-rp1' (pinctrl-rp1): line 54 does not exist, "
+         "expected a line offset 0 to 53 in " DE_SOURCE},
+        {"gpiochip0", 5, -1, 5, -EBUSY,
+         "RS-485 driver enable: gpio chip 'gpiochip0': line 5: cannot request it as an output: "
+         "Device or resource busy (held by 'spi0'), expected a line no driver or program holds"},
+        {"gpiochip0", 5, 1, -1, -EBUSY,
+         "RS-485 driver enable: gpio chip 'gpiochip0': line 5: cannot request it as an output: "
+         "Device or resource busy, expected a line no driver or program holds"},
+        {"gpiochip9", 5, -1, -1, -ENOENT,
+         "RS-485 driver enable: gpio chip 'gpiochip9' (line 5): cannot open it: No such file or "
+         "directory; GPIO chips here: "},
+    };
+    for (size_t i = 0; i < sizeof cases / sizeof cases[0]; i++) {
+        reset_chip();
+        fail_request_at = cases[i].fail_at;
+        if (cases[i].busy >= 0) {
+            chip.line[cases[i].busy].busy = 1;
+            snprintf(chip.line[cases[i].busy].consumer, sizeof chip.line[0].consumer, "spi0");
+        }
+        struct hal_gpiod_output o;
+        struct hal_gpiod_output_config c = de_line(cases[i].chip, cases[i].line, 0);
+        int rc = hal_gpiod_output_open(&o, &c, err, sizeof err);
+        if (rc != cases[i].rc || strncmp(err, cases[i].msg, strlen(cases[i].msg)))
+            fail_msg("case %zu: rc %d '%s'", i, rc, err);
+        assert_null(o.chip);
+        assert_int_equal(held(), 0);
+        assert_int_equal(hal_gpiod_output_set(&o, 1), -ENODEV);
+        chip.line[5].busy = 0;
+        fail_request_at = -1;
+        c = de_line("gpiochip0", 5, 0);
+        assert_int_equal(hal_gpiod_output_open(&o, &c, err, sizeof err), 0);
+        hal_gpiod_output_close(&o);
+        assert_int_equal(held(), 0);
+    }
+}
+
+/* On the light's chip: both held at once, each switching its own line; the beam's line is
+ * refused, said whose it is. */
+static void test_output_beside_the_light(void **state)
+{
+    (void)state;
+    reset_chip();
+    struct hal_light light = {0};
+    struct hal_gpiod_config lc = pi5(0);
+    char err[512];
+    assert_int_equal(hal_gpiod_light_init(&light, &lc, err, sizeof err), 0);
+    struct hal_gpiod_output o;
+    struct hal_gpiod_output_config c = de_line("pinctrl-rp1", 17, 0);
+    assert_int_equal(hal_gpiod_output_open(&o, &c, err, sizeof err), -EBUSY);
+    assert_string_equal(err, "RS-485 driver enable: gpio chip 'pinctrl-rp1': line 17: cannot "
+                             "request it as an output: Device or resource busy (held by "
+                             "'phasecam'), expected a line no driver or program holds");
+    assert_int_equal(held(), 4);
+    c = de_line("pinctrl-rp1", 5, 0);
+    assert_int_equal(hal_gpiod_output_open(&o, &c, err, sizeof err), 0);
+    assert_int_equal(held(), 6); /* two chip handles, four lines */
+    assert_int_equal(hal_light_set(&light, 1), 0);
+    assert_int_equal(hal_gpiod_output_set(&o, 1), 0);
+    assert_true(chip.line[17].level == 1 && chip.line[5].level == 1);
+    hal_light_close(&light);
+    assert_int_equal(chip.line[17].level, 0);
+    assert_int_equal(chip.line[5].level, 1); /* not the light's */
+    assert_int_equal(hal_gpiod_output_set(&o, 0), 0);
+    assert_int_equal(chip.line[5].level, 0);
+    assert_int_equal(held(), 2);
+    hal_gpiod_output_close(&o);
+    assert_int_equal(held(), 0);
+}
+
+static uint16_t crc16(const uint8_t *p, size_t n)
+{
+    uint16_t c = 0xFFFF;
+    for (size_t i = 0; i < n; i++) {
+        c ^= p[i];
+        for (int b = 0; b < 8; b++)
+            c = (c & 1u) ? (uint16_t)((c >> 1) ^ 0xA001u) : (uint16_t)(c >> 1);
+    }
+    return c;
+}
+
+/* Reads fd (non-blocking) into buf[*have..] until it holds `until` (NULL: end of file) or
+ * timeout_ms passes; 1 if it did. */
+static int read_until(int fd, char *buf, size_t cap, size_t *have, const char *until,
+                      int timeout_ms)
+{
+    for (int t = 0; t < timeout_ms; t++) {
+        buf[*have] = '\0';
+        if (until && strstr(buf, until))
+            return 1;
+        struct pollfd p = {fd, POLLIN, 0};
+        if (poll(&p, 1, 1) <= 0)
+            continue;
+        ssize_t r = read(fd, buf + *have, cap - 1 - *have);
+        if (r == 0 && !until)
+            return 1;
+        if (r > 0)
+            *have += (size_t)r;
+    }
+    buf[*have] = '\0';
+    return until && strstr(buf, until) != NULL;
+}
+
+/* A recorded camera and the gpiod light (beam 17, trigger 27 on gpiochip0): dir/s.conf. */
+static void write_serve_board(char *board, size_t n)
+{
+    char path[256], text[512];
+    snprintf(path, sizeof path, "%s/f.pgm", dir);
+    FILE *fp = fopen(path, "wb");
+    assert_non_null(fp);
+    fputs("P5 4 4 255\n", fp);
+    for (int i = 0; i < 16; i++)
+        fputc(i, fp);
+    fclose(fp);
+    write_file("index.txt", "f.pgm off 1000\nf.pgm on 1000\n");
+    snprintf(text, sizeof text, "name = t\ncamera = replay\ncamera_id = %s\nlight = gpiod\n"
+             "clock = system\nsensor_width_px = 4\nsensor_height_px = 4\nbit_depth = 8\n"
+             "depth_mm = 50\npixel_mm = 0.05\nexposure_us = 1000\ngpio_chip = gpiochip0\n"
+             "beam_line = 17\ntrigger_line = 27\n", dir);
+    write_file("s.conf", text);
+    snprintf(board, n, "%s/s.conf", dir);
+}
+
+/* serve --rtu-de gpio:5 with the gpiod light on the same chip: the firmware requests the line low
+ * (receive), the server raises it before each RTU answer is written and drops it after, the
+ * line is back at receive and released when serve stops. */
+static void test_serve_switches_the_de_line(void **state)
+{
+    (void)state;
+    reset_chip();
+    char board[128], log[128];
+    write_serve_board(board, sizeof board);
+    snprintf(log, sizeof log, "%s/serve.log", dir);
+
+    int master = posix_openpt(O_RDWR | O_NOCTTY | O_NONBLOCK);
+    assert_true(master >= 0);
+    assert_int_equal(grantpt(master), 0);
+    assert_int_equal(unlockpt(master), 0);
+    struct termios t;
+    assert_int_equal(tcgetattr(master, &t), 0);
+    cfmakeraw(&t);
+    assert_int_equal(tcsetattr(master, TCSANOW, &t), 0);
+    char tty[64];
+    snprintf(tty, sizeof tty, "%s", ptsname(master));
+    int levels[2], outp[2];
+    assert_int_equal(pipe(levels), 0);
+    assert_int_equal(pipe(outp), 0);
+    fflush(NULL);
+    pid_t pid = fork();
+    assert_true(pid >= 0);
+    if (pid == 0) {
+        close(levels[0]);
+        close(outp[0]);
+        close(master);
+        level_pipe = levels[1];
+        level_line = 5;
+        FILE *out = fdopen(outp[1], "w"), *errs = fopen(log, "w");
+        if (!out || !errs)
+            _exit(97);
+        char *const argv[] = {"phasecam", "serve", "--board", board, "--listen", "127.0.0.1:0",
+                              "--rtu", tty, "--rtu-parity", "none", "--rtu-de", "gpio:5", NULL};
+        int code = fw_main(12, argv, out, errs);
+        fclose(out);
+        fclose(errs);
+        _exit(code);
+    }
+    close(levels[1]);
+    close(outp[1]);
+    fcntl(levels[0], F_SETFL, O_NONBLOCK);
+    fcntl(outp[0], F_SETFL, O_NONBLOCK);
+    char out[1024], lv[64], errs[4096];
+    size_t n_out = 0, n_lv = 0;
+    if (!read_until(outp[0], out, sizeof out, &n_out, "driver enable gpio\n", 5000)) {
+        kill(pid, SIGKILL);
+        waitpid(pid, NULL, 0);
+        tu_slurp(log, errs, sizeof errs);
+        fail_msg("serve did not start: '%s' '%s'", out, errs);
+    }
+    /* requested low, set to receive when the serial line opened */
+    assert_true(read_until(levels[0], lv, sizeof lv, &n_lv, "00", 2000));
+    assert_string_equal(lv, "00");
+    for (int round = 0; round < 2; round++) {
+        uint8_t q[8] = {1, 0x04, 0, 0, 0, 6};
+        uint16_t c = crc16(q, 6);
+        q[6] = (uint8_t)(c & 0xFF);
+        q[7] = (uint8_t)(c >> 8);
+        assert_int_equal(write(master, q, sizeof q), (ssize_t)sizeof q);
+        uint8_t a[64];
+        size_t got = 0;
+        for (int ms = 0; ms < 3000 && got < 17; ms++) {
+            struct pollfd p = {master, POLLIN, 0};
+            if (poll(&p, 1, 1) > 0) {
+                ssize_t r = read(master, a + got, sizeof a - got);
+                if (r > 0)
+                    got += (size_t)r;
+            }
+        }
+        assert_int_equal(got, 17);
+        assert_true(a[0] == 1 && a[1] == 0x04 && a[2] == 12);
+        /* the line rose before the answer was written (the byte is in the pipe before the
+         * answer is on the line), and falls once it is out */
+        ssize_t r = read(levels[0], lv + n_lv, sizeof lv - 1 - n_lv);
+        if (r > 0)
+            n_lv += (size_t)r;
+        lv[n_lv] = '\0';
+        if (strncmp(lv, round ? "00101" : "001", round ? 5 : 3))
+            fail_msg("round %d: levels '%s' when the answer had come, expected the line up", round,
+                     lv);
+        assert_true(read_until(levels[0], lv, sizeof lv, &n_lv, round ? "001010" : "0010", 2000));
+    }
+    assert_int_equal(kill(pid, SIGTERM), 0);
+    int status = 0;
+    assert_int_equal(waitpid(pid, &status, 0), pid);
+    assert_true(read_until(levels[0], lv, sizeof lv, &n_lv, NULL, 2000));
+    tu_slurp(log, errs, sizeof errs);
+    if (!WIFEXITED(status) || WEXITSTATUS(status) != 0)
+        fail_msg("serve ended with status %d: %s", status, errs);
+    assert_string_equal(lv, "0010100"); /* and back to receive when released */
+    assert_null(strstr(errs, "driver enable gpio:"));
+    close(levels[0]);
+    close(outp[0]);
+    close(master);
+}
+
+/* serve with the driver-enable line on the beam's line, or past the chip's last: said, the exit
+ * status of the light's own errors, nothing left held, the beam off. */
+static void test_serve_refuses_a_bad_de_line(void **state)
+{
+    (void)state;
+    char board[128], outs[2048], errs[2048];
+    write_serve_board(board, sizeof board);
+    struct {
+        const char *de;
+        int code;
+        const char *msg;
+    } cases[] = {
+        {"gpio:17", 1,
+         "phasecam serve: RS-485 driver enable: gpio chip 'gpiochip0': line 17: cannot request it "
+         "as an output: Device or resource busy (held by 'phasecam'), expected a line no driver "
+         "or program holds\n"},
+        {"gpio:pinctrl-rp1:60", 2,
+         "phasecam serve: RS-485 driver enable: gpio chip 'pinctrl-rp1' (pinctrl-rp1): line 60 "
+         "does not exist, expected a line offset 0 to 53 in --rtu-de gpio:CHIP:LINE (without "
+         "CHIP, the board's gpio_chip)\n"},
+    };
+    for (size_t i = 0; i < sizeof cases / sizeof cases[0]; i++) {
+        reset_chip();
+        chip.line[17].level = 1; /* as a crashed run left it */
+        char *const argv[] = {"phasecam", "serve", "--board", board, "--listen", "127.0.0.1:0",
+                              "--rtu", "/dev/null", "--rtu-de", (char *)cases[i].de, NULL};
+        int code = run_main(argv, outs, errs, sizeof errs);
+        if (code != cases[i].code || strcmp(errs, cases[i].msg))
+            fail_msg("--rtu-de %s: exit %d, '%s'", cases[i].de, code, errs);
+        assert_string_equal(outs, "");
+        assert_int_equal(held(), 0);
+        assert_int_equal(chip.line[17].level, 0);
+    }
+}
+
 static int setup(void **state)
 {
     (void)state;
@@ -459,6 +787,11 @@ int main(void)
         cmocka_unit_test(test_exit_and_signal_leave_the_beam_off),
         cmocka_unit_test(test_light_off_command),
         cmocka_unit_test(test_run_that_fails_leaves_the_beam_off),
+        cmocka_unit_test(test_output_levels),
+        cmocka_unit_test(test_output_failures),
+        cmocka_unit_test(test_output_beside_the_light),
+        cmocka_unit_test(test_serve_switches_the_de_line),
+        cmocka_unit_test(test_serve_refuses_a_bad_de_line),
     };
     return cmocka_run_group_tests_name("hw_gpiod_lines", tests, setup, teardown);
 }

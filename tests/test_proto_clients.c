@@ -931,7 +931,8 @@ static void test_rtu_driver_enable(void **state)
     /* rs485 required: a pseudo-terminal has no TIOCSRS485, said so, exit 1 */
     assert_int_equal(serve_fails("rs485", "no kernel RS-485 mode (TIOCSRS485"), 1);
     /* a GPIO line on a chip that is not there */
-    int rc = serve_fails("gpio:/dev/phasecam-no-such-gpiochip:3", "cannot open GPIO chip");
+    int rc = serve_fails("gpio:/dev/phasecam-no-such-gpiochip:3", "RS-485 driver enable: gpio "
+                         "chip '/dev/phasecam-no-such-gpiochip' (line 3): cannot open it");
     assert_true(rc == 1 || rc == 2);
     /* auto falls back to none on a pseudo-terminal */
     start_server(SCENE_TCP, 1, NULL);

@@ -6,10 +6,10 @@
  *    each exception, identity, a hidden second request, a bad MBAP header, new and closed
  *    connections): 0 once every path has run once (first-use buffers, such as a FILE's);
  *  - the RTU framer under noise;
- *  - RS-485 driver enable on a GPIO line, against a GPIO character device emulated at the
- *    ioctl() interface (interposed here too: there is no chip and no gpio-sim on a build
- *    machine): the line rises before an answer is written, falls after its time on the wire,
- *    and TCP is answered meanwhile. */
+ *  - RS-485 driver enable on a GPIO line, through driver-enable ops that record each switch
+ *    with its time (the line itself is hal/gpiod's, tests/test_hw_gpiod_lines.c): up before an
+ *    answer is written, down after its time on the wire, TCP answered meanwhile; no switch
+ *    without an answer; a failing switch said once, the answers still sent. */
 #define _GNU_SOURCE
 #include <errno.h>
 #include <fcntl.h>
@@ -25,11 +25,9 @@
 #include <time.h>
 #include <unistd.h>
 #include <arpa/inet.h>
-#include <linux/gpio.h>
 #include <netinet/in.h>
 #include <sys/ioctl.h>
 #include <sys/socket.h>
-#include <sys/syscall.h>
 #include <cmocka.h>
 #include "mb_server.h"
 
@@ -61,13 +59,7 @@ void *realloc(void *p, size_t n)
 }
 void free(void *p) { __libc_free(p); }
 
-/* ---- the emulated GPIO chip: ioctl() interposed; everything else goes to the kernel ---- */
-#define DE_LINE 5u
-static int gpio_line_fd = -1;     /* the descriptor we hand out for the requested line */
-static int gpio_requests;
-static struct { int value; uint64_t us; } de_events[64];
-static unsigned n_de_events;
-
+/* ---- recording driver-enable ops: each switch, its time, the answer bytes written by then ---- */
 static uint64_t mono_us(void)
 {
     struct timespec ts;
@@ -75,34 +67,25 @@ static uint64_t mono_us(void)
     return (uint64_t)ts.tv_sec * 1000000u + (uint64_t)ts.tv_nsec / 1000u;
 }
 
-int ioctl(int fd, unsigned long request, ...)
+static int rtu_master = -1;
+#define MAX_DE_EVENTS 64
+static struct { int value; uint64_t us; int readable; } de_events[MAX_DE_EVENTS];
+static unsigned n_de_events;
+static int de_ctx, de_set_rc;
+
+static int de_record(void *ctx, int transmit)
 {
-    va_list ap;
-    va_start(ap, request);
-    void *arg = va_arg(ap, void *);
-    va_end(ap);
-    if (request == GPIO_V2_GET_LINE_IOCTL) {
-        struct gpio_v2_line_request *rq = arg;
-        gpio_requests++;
-        if (rq->num_lines != 1 || rq->offsets[0] != DE_LINE ||
-            !(rq->config.flags & GPIO_V2_LINE_FLAG_OUTPUT)) {
-            errno = EINVAL;
-            return -1;
-        }
-        rq->fd = gpio_line_fd = open("/dev/null", O_RDWR | O_CLOEXEC);
-        if (n_de_events < 64)
-            de_events[n_de_events++].value = -1; /* requested (as an output, low) */
-        return 0;
+    if (ctx != &de_ctx)
+        fail_msg("driver-enable ops called with ctx %p, expected %p", ctx, (void *)&de_ctx);
+    int readable = 0;
+    if (ioctl(rtu_master, FIONREAD, &readable) != 0)
+        readable = -1;
+    if (n_de_events < MAX_DE_EVENTS) {
+        de_events[n_de_events].value = transmit;
+        de_events[n_de_events].readable = readable; /* not yet read by the test */
+        de_events[n_de_events++].us = mono_us();
     }
-    if (request == GPIO_V2_LINE_SET_VALUES_IOCTL && fd == gpio_line_fd && fd >= 0) {
-        const struct gpio_v2_line_values *v = arg;
-        if (n_de_events < 64) {
-            de_events[n_de_events].value = (int)(v->bits & v->mask & 1u);
-            de_events[n_de_events++].us = mono_us();
-        }
-        return 0;
-    }
-    return (int)syscall(SYS_ioctl, fd, request, arg);
+    return de_set_rc;
 }
 
 /* ---- an in-process server ---- */
@@ -164,8 +147,6 @@ static uint16_t crc16(const uint8_t *p, size_t n)
     }
     return c;
 }
-
-static int rtu_master = -1;
 
 static void rtu(const uint8_t *frame, size_t n, size_t want)
 {
@@ -369,16 +350,10 @@ static void test_rtu_noise(void **state)
     close(rtu_master);
 }
 
-/* GPIO driver enable: up before the answer leaves, down after its time on the wire (at 19200
- * 8N1 a character is 521 us: 255 bytes take 133 ms), TCP answered while it is up. */
-static void test_rtu_gpio_driver_enable(void **state)
+/* A server on rtu_master's pseudo-terminal (and TCP) with GPIO driver enable through de_record. */
+static void open_gpio_de_server(FILE *log)
 {
-    (void)state;
     open_rtu_master();
-    char chip[] = "/tmp/phasecam-gpiochip-XXXXXX"; /* opened, then spoken to through ioctl() */
-    int cfd = mkstemp(chip);
-    assert_true(cfd >= 0);
-    close(cfd);
     struct mb_server_config cfg;
     mb_server_config_default(&cfg);
     cfg.tcp = 1;
@@ -387,25 +362,71 @@ static void test_rtu_gpio_driver_enable(void **state)
     cfg.rtu_parity = 'N';
     cfg.rtu_baud = 19200;
     cfg.rtu_de = MB_DE_GPIO;
-    snprintf(cfg.rtu_de_gpio_chip, sizeof cfg.rtu_de_gpio_chip, "%s", chip);
-    cfg.rtu_de_gpio_line = DE_LINE;
+    cfg.rtu_de_gpio_line = 5;
+    cfg.rtu_de_ops = (struct mb_de_ops){de_record, &de_ctx};
     snprintf(cfg.revision, sizeof cfg.revision, "0.1.0");
+    cfg.log = log;
     struct mb_hooks hooks = {NULL, refresh, NULL, written};
     char err[256];
     n_de_events = 0;
+    de_set_rc = 0;
     if (mb_server_open(&srv, &cfg, &hooks, err, sizeof err) != 0)
         fail_msg("%s", err);
-    assert_int_equal(gpio_requests, 1);
-    assert_true(n_de_events >= 2 && de_events[0].value == -1 &&
-                de_events[n_de_events - 1].value == 0); /* requested, then receive */
+    /* the line opened: receive, once */
+    assert_int_equal(n_de_events, 1);
+    assert_int_equal(de_events[0].value, 0);
+}
+
+static void send_rtu(const uint8_t *frame, size_t n)
+{
+    uint8_t f[260];
+    memcpy(f, frame, n);
+    uint16_t c = crc16(frame, n);
+    f[n] = (uint8_t)(c & 0xFF);
+    f[n + 1] = (uint8_t)(c >> 8);
+    assert_int_equal(write(rtu_master, f, n + 2), (ssize_t)(n + 2));
+}
+
+/* Turns of the server for ms milliseconds, or until `bytes` came on the line and `events`
+ * switches were recorded in all (0: no such end); the RTU bytes that came meanwhile. */
+static size_t steps_until(unsigned ms, size_t bytes, unsigned events)
+{
+    uint8_t sink[512];
+    size_t have = 0;
+    uint64_t end = mono_us() + ms * 1000u;
+    while (mono_us() < end && !(events && have >= bytes && n_de_events >= events)) {
+        assert_int_equal(mb_server_step(&srv, 1), 0);
+        ssize_t r = read(rtu_master, sink, sizeof sink);
+        if (r > 0)
+            have += (size_t)r;
+    }
+    return have;
+}
+
+static unsigned log_count(FILE *log, const char *needle)
+{
+    static char text[8192];
+    fflush(log);
+    rewind(log);
+    size_t n = fread(text, 1, sizeof text - 1, log);
+    text[n] = '\0';
+    fseek(log, 0, SEEK_END);
+    unsigned count = 0;
+    for (const char *p = text; (p = strstr(p, needle)) != NULL; p += strlen(needle))
+        count++;
+    return count;
+}
+
+/* GPIO driver enable: up before the answer leaves, down after its time on the wire (at 19200
+ * 8N1 a character is 521 us: 255 bytes take 133 ms), TCP answered while it is up. */
+static void test_rtu_gpio_driver_enable(void **state)
+{
+    (void)state;
+    open_gpio_de_server(NULL);
     int fd = tcp_client();
     for (int round = 0; round < 2; round++) {
         unsigned first = n_de_events;
-        uint8_t q[8] = {1, 0x04, 0x0F, 0xA0, 0, 125};
-        uint16_t c = crc16(q, 6);
-        q[6] = (uint8_t)(c & 0xFF);
-        q[7] = (uint8_t)(c >> 8);
-        assert_int_equal(write(rtu_master, q, 8), 8);
+        send_rtu((const uint8_t[]){1, 0x04, 0x0F, 0xA0, 0, 125}, 6);
         uint8_t r[300];
         size_t have = 0;
         uint64_t t_first = 0, t_tcp = 0;
@@ -430,9 +451,10 @@ static void test_rtu_gpio_driver_enable(void **state)
                 t_tcp = mono_us();
         }
         assert_int_equal(have, 255);
-        assert_true(n_de_events == first + 2);
+        assert_int_equal(n_de_events, first + 2); /* one up, one down: nothing else */
         assert_int_equal(de_events[first].value, 1);
         assert_int_equal(de_events[first + 1].value, 0);
+        assert_int_equal(de_events[first].readable, 0); /* up before a byte was written */
         uint64_t on = de_events[first].us, off = de_events[first + 1].us;
         print_message("  gpio driver enable: up %.3f ms before the first byte, held %.1f ms for 255 "
                       "bytes (133.0 ms on the wire at 19200 8N1); a TCP answer %.1f ms before it "
@@ -447,7 +469,76 @@ static void test_rtu_gpio_driver_enable(void **state)
     mb_server_close(&srv);
     assert_int_equal(de_events[n_de_events - 1].value, 0);
     close(rtu_master);
-    unlink(chip);
+}
+
+/* No answer, no switch; a switch that fails is said once and the answers still go out; closed
+ * mid-answer, the line falls; GPIO mode without ops is refused. */
+static void test_rtu_gpio_driver_enable_edges(void **state)
+{
+    (void)state;
+    FILE *log = tmpfile();
+    assert_non_null(log);
+    open_gpio_de_server(log);
+    /* another unit's request and a broadcast write: no answer, the line stays down */
+    send_rtu((const uint8_t[]){2, 0x04, 0, 0, 0, 1}, 6);
+    assert_int_equal(steps_until(30, 0, 0), 0);
+    send_rtu((const uint8_t[]){0, 0x06, 0, 14, 0, 128}, 6);
+    assert_int_equal(steps_until(30, 0, 0), 0);
+    assert_int_equal(n_de_events, 1);
+    /* an answer of 17 bytes: up, then down after 17 characters (8.9 ms) */
+    send_rtu((const uint8_t[]){1, 0x04, 0, 0, 0, 6}, 6);
+    assert_int_equal(steps_until(2000, 17, 3), 17);
+    assert_int_equal(n_de_events, 3);
+    assert_true(de_events[1].value == 1 && de_events[2].value == 0);
+    assert_true(de_events[2].us - de_events[1].us >= 17u * 521u);
+
+    /* the line fails to switch: both answers still whole, said once */
+    const char *said = "driver enable gpio:gpiochip0:5: cannot switch the line to transmit "
+                       "(Input/output error), expected it to switch; answers still go out";
+    de_set_rc = -EIO;
+    for (unsigned i = 0; i < 2; i++) {
+        send_rtu((const uint8_t[]){1, 0x04, 0, 0, 0, 6}, 6);
+        assert_int_equal(steps_until(2000, 17, 5 + 2 * i), 17);
+    }
+    assert_int_equal(n_de_events, 7);
+    assert_int_equal(log_count(log, "cannot switch the line"), 1);
+    assert_int_equal(log_count(log, said), 1);
+    /* it works again, then fails again: said again */
+    de_set_rc = 0;
+    send_rtu((const uint8_t[]){1, 0x04, 0, 0, 0, 6}, 6);
+    assert_int_equal(steps_until(2000, 17, 9), 17);
+    de_set_rc = -EIO;
+    send_rtu((const uint8_t[]){1, 0x04, 0, 0, 0, 6}, 6);
+    assert_int_equal(steps_until(2000, 17, 11), 17);
+    assert_int_equal(log_count(log, said), 2);
+    de_set_rc = 0;
+
+    /* closed while an answer is on the wire: the line falls */
+    send_rtu((const uint8_t[]){1, 0x04, 0x0F, 0xA0, 0, 125}, 6);
+    unsigned before = n_de_events;
+    for (int turn = 0; turn < 2000 && n_de_events == before; turn++)
+        assert_int_equal(mb_server_step(&srv, 1), 0);
+    assert_int_equal(n_de_events, before + 1);
+    assert_int_equal(de_events[before].value, 1);
+    mb_server_close(&srv);
+    assert_int_equal(n_de_events, before + 2);
+    assert_int_equal(de_events[before + 1].value, 0);
+    close(rtu_master);
+    fclose(log);
+
+    /* GPIO driver enable without ops: refused, nothing opened */
+    open_rtu_master();
+    struct mb_server_config cfg;
+    mb_server_config_default(&cfg);
+    snprintf(cfg.rtu_device, sizeof cfg.rtu_device, "%s", ptsname(rtu_master));
+    cfg.rtu_de = MB_DE_GPIO;
+    cfg.rtu_de_gpio_line = 5;
+    struct mb_hooks hooks = {NULL, refresh, NULL, written};
+    char err[256];
+    assert_int_equal(mb_server_open(&srv, &cfg, &hooks, err, sizeof err), -EINVAL);
+    assert_string_equal(err, "internal: driver enable gpio:gpiochip0:5 has no line to switch, "
+                             "expected the caller's rtu_de_ops");
+    close(rtu_master);
 }
 
 int main(void)
@@ -456,6 +547,7 @@ int main(void)
         cmocka_unit_test(test_no_allocation_while_serving),
         cmocka_unit_test(test_rtu_noise),
         cmocka_unit_test(test_rtu_gpio_driver_enable),
+        cmocka_unit_test(test_rtu_gpio_driver_enable_edges),
     };
     return cmocka_run_group_tests(tests, NULL, NULL);
 }

@@ -1,13 +1,13 @@
 /* The gpiod light (gpiod_light.h). libgpiod allocates its chip and line objects in init only. */
 #include "gpiod_light.h"
 
-#include <dirent.h>
 #include <errno.h>
 #include <gpiod.h>
 #include <signal.h>
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
+#include "gpiod_output.h"
 
 enum { LINE_BEAM, LINE_TRIGGER, LINE_LED, LINES };
 static const char *const line_key[LINES] = {"beam_line", "trigger_line", "status_led_line"};
@@ -86,23 +86,6 @@ static void close_at_exit(void)
         release_all();
         gl.in_use = 0;
     }
-}
-
-/* "gpiochip0 gpiochip1" from /dev, or "none", for a message about a chip not found. */
-static void list_chips(char *out, size_t n)
-{
-    out[0] = '\0';
-    DIR *d = opendir("/dev");
-    size_t used = 0;
-    if (d) {
-        struct dirent *e;
-        while ((e = readdir(d)) != NULL)
-            if (strncmp(e->d_name, "gpiochip", 8) == 0 && used + strlen(e->d_name) + 2 < n)
-                used += (size_t)snprintf(out + used, n - used, "%s%s", used ? " " : "", e->d_name);
-        closedir(d);
-    }
-    if (!out[0])
-        snprintf(out, n, "none");
 }
 
 /* Releases every requested line, beam and LED switched off first, and closes the chip. */
@@ -213,7 +196,7 @@ int hal_gpiod_light_init(struct hal_light *light, const struct hal_gpiod_config 
     if (!gl.chip) {
         int e = errno ? errno : ENOENT;
         char chips[256];
-        list_chips(chips, sizeof chips);
+        hal_gpiod_list_chips(chips, sizeof chips);
         return hal_errf(-e, err, err_len,
                     "gpio chip '%s': cannot open it: %s; GPIO chips here: %s, expected gpio_chip "
                     "to be one of them (name, /dev path, label or number)",
