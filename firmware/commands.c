@@ -73,7 +73,7 @@ static int write_extras(FILE *out, FILE *errs, const pc_result *r, const char *t
     return code;
 }
 
-/* ---- measure from files: the protocol with PGM files as its source ---- */
+/* ---- measure from files: the measurement loop with PGM files as its pair source ---- */
 struct file_source {
     const struct fw_input_list *frames, *darks;
     struct fw_pgm_info shape;        /* of the first frame read: every file must match it */

@@ -1,4 +1,4 @@
-/* The clear-water reference as a text file, format 1 (README "The measurement protocol"): a
+/* The clear-water reference as a text file, format 1 (README "The measurement: bracket, reference, absolute scale"): a
  * header of `key = value` lines, then one CSV row per bin of its merged profile. Written whole or
  * not at all; read back with every value checked. */
 #include "reference_file.h"

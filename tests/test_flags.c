@@ -7,7 +7,7 @@
  * table's "global flags:" line (firmware/report.c). A flag that stops the measurement (no_beam,
  * no_halo, center_outside) is an error exit today: nothing is written, and the message on stderr
  * must say what is wrong; the exit status is 2 for `measure` (files are the user's input) and 1
- * for `run` (the protocol's errors count as the device's, fw_exit_status FW_ORIGIN_DEVICE).
+ * for `run` (the measurement's errors count as the device's, fw_exit_status FW_ORIGIN_DEVICE).
  * Where it is cheap, the same setup without the trigger must not raise the flag.
  *
  * The bench is bench_milk_hg09.scene shrunk to 400x300 px (beam at (200.3, 150.6), so the full
@@ -300,7 +300,7 @@ static void test_no_beam_run(void **state)
  * with the beam 2 px beyond the left edge (beam_x_px = -2) the saturated spot and halo spill
  * into the frame at 20000 us; the bright region's centroid is inside (x about 5), then the halo's
  * symmetry refinement moves it to x = -0.8 (-0.74 to -0.81 over seeds 1-3), out of the frame,
- * which raises center_outside (protocol.c). No annulus about such a centre lies inside the
+ * which raises center_outside (pipeline/pc_measurement.c). No annulus about such a centre lies inside the
  * frame, so no bin is valid and the measurement stops: the user must be told the centre is
  * outside the frame, not only that no bin is valid. */
 static void test_center_outside_measure(void **state)
@@ -342,8 +342,7 @@ static void test_center_outside_given_is_refused(void **state)
  * about 122 px, 67 % of the 70000 pixels binned inside the 149 px full circle (46750 saturated
  * against 23340 used, seeds 1-3): more than the half that pc_measure.c calls "most". The beam is
  * still found (at 5.25e5 e-/us the bright region grows past half the frame and it is not), and
- * about 40 bins beyond 122 px stay valid, so a result is written. The shipped protocol
- * (protocol.c) never raises this flag today. */
+ * about 40 bins beyond 122 px stay valid, so a result is written. */
 static void test_all_saturated_measure(void **state)
 {
     (void)state;
@@ -434,8 +433,7 @@ static void test_fit_failed_run(void **state)
 
 /* ---- too_few_radii: fewer pixels of radius than bins requested ----
  * 1024 bins (the most allowed) over the 149.4 px full circle of a 400x300 frame: a bin is 0.15 px
- * wide. 128 bins (1.17 px) are fewer than the radius's pixels. The shipped protocol
- * (protocol.c) never raises this flag today: it reports only spot_saturated here. */
+ * wide. 128 bins (1.17 px) are fewer than the radius's pixels. */
 static void test_too_few_radii_measure(void **state)
 {
     (void)state;

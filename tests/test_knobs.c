@@ -287,8 +287,8 @@ static void test_ms_correction(void **state)
 
 static void blinding(struct sim_scene *s) { s->beam_power_e_per_us *= 1e7; }
 
-/* Hard cases through the whole protocol: finite or flagged. */
-static void test_protocol_hard_cases(void **state)
+/* Hard cases through the whole measurement (bracket, reference): finite or flagged. */
+static void test_measurement_hard_cases(void **state)
 {
     (void)state;
     tu_run r;
@@ -334,7 +334,7 @@ int main(void)
         cmocka_unit_test(test_outlier_rejection),
         cmocka_unit_test(test_reference_subtraction),
         cmocka_unit_test(test_ms_correction),
-        cmocka_unit_test(test_protocol_hard_cases),
+        cmocka_unit_test(test_measurement_hard_cases),
     };
     return cmocka_run_group_tests_name("knobs", tests, NULL, NULL);
 }

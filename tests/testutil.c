@@ -248,7 +248,7 @@ static int tu_float_pair(void *ctx, uint32_t exposure_us, uint32_t index, pc_fra
 }
 
 /* The shipped measurement loop (fw_measure_pairs) on the simulated bench, with the run's knobs. */
-static int protocol_on(const tu_run *run, const struct fw_devices *dev, const struct fw_capture_plan *plan,
+static int measure_on(const tu_run *run, const struct fw_devices *dev, const struct fw_capture_plan *plan,
                        const pc_settings *s, const pc_reference *ref, pc_reference *ref_out,
                        pc_result *res, const struct sim_scene *float_scene)
 {
@@ -296,7 +296,7 @@ int tu_run_scene(const tu_run *run, pc_result *res, tu_outcome *o)
             sim_bench_destroy(b);
             return o->rc = rc;
         }
-        rc = protocol_on(run, &rdev, &plan, &s, NULL, &ref, res, NULL);
+        rc = measure_on(run, &rdev, &plan, &s, NULL, &ref, res, NULL);
         sim_bench_destroy(rb);
         capture_us *= 2;
         if (rc) { sim_bench_destroy(b); return o->rc = rc; }
@@ -308,10 +308,10 @@ int tu_run_scene(const tu_run *run, pc_result *res, tu_outcome *o)
         one.n_exposures = 0;
         one.exposure_us = tu_scene.exposure_us;
         one.frames_per_exposure = 1;
-        rc = protocol_on(run, &dev, &one, &s, NULL, NULL, res, &tu_scene);
+        rc = measure_on(run, &dev, &one, &s, NULL, NULL, res, &tu_scene);
         o->compute_s = bu_now_s() - t1 - tu_render_s;
     } else {
-        rc = protocol_on(run, &dev, &plan, &s, ref.valid ? &ref : NULL, NULL, res, NULL);
+        rc = measure_on(run, &dev, &plan, &s, ref.valid ? &ref : NULL, NULL, res, NULL);
         /* the simulator's render time is not the instrument's: count compute only */
         o->compute_s = bu_now_s() - t1 + t_ref - tu_render_s;
     }
