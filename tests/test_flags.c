@@ -340,7 +340,7 @@ static void test_center_outside_given_is_refused(void **state)
 /* ---- all_saturated: most of the frame saturated ----
  * One 20000 us exposure of a beam 23 times the bench's (4e5 e-/us): the halo saturates out to
  * about 122 px, 67 % of the 70000 pixels binned inside the 149 px full circle (46750 saturated
- * against 23340 used, seeds 1-3): more than the half that pc_measure.c calls "most". The beam is
+ * against 23340 used, seeds 1-3): more than the half that pc_measurement.c calls "most". The beam is
  * still found (at 5.25e5 e-/us the bright region grows past half the frame and it is not), and
  * about 40 bins beyond 122 px stay valid, so a result is written. */
 static void test_all_saturated_measure(void **state)
