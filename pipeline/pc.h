@@ -54,7 +54,7 @@ typedef struct {
     double deriv_rel_err;       /* the window widens until dPhi/dr's relative error is below */
     double deriv_max_rel_width; /* ... but its half-width stays below this fraction of r */
     int exact_geometry;         /* 1: atan mapping and cos^3 (default); 0: the paper's Eq. 9 */
-    int slant_iterations;       /* iterations removing c(r) when st is known (PHYSICS.md) */
+    int slant_iterations;       /* iterations removing c(r) when st is known (docs/PHYSICS.md "Exact geometry") */
     int refine_center;          /* 1: refine the spot centroid on the halo's symmetry */
     double spot_margin_px;      /* bins closer than spot radius + this are PC_FLAG_IN_SPOT */
 } pc_settings;
@@ -107,7 +107,7 @@ PC_MUST_CHECK pc_status pc_frames_check(const pc_frame *frame, const pc_frame *d
 /* Dark stage: the dark frame's mean and clipped spread (two passes over the dark). */
 void pc_dark_stats(const pc_frame *dark, double *mean_dn, double *spread_dn);
 
-/* Beam centre from the direct spot, refined on the halo (PHYSICS.md "Geometry"). */
+/* Beam centre from the direct spot, refined on the halo (docs/PHYSICS.md "Geometry"). */
 PC_MUST_CHECK pc_status pc_find_center(const pc_frame *frame, const pc_frame *dark,
                                        const pc_settings *s, pc_workspace *ws, pc_center *out);
 
@@ -124,11 +124,11 @@ void pc_bin_annuli_add(const pc_frame *frame, const pc_frame *dark, double cx_px
 
 /* Profile of the annuli, per microsecond of exposure_us (> 0). */
 void pc_profile_from_annuli(const pc_annuli *a, double exposure_us, pc_profile *out);
-/* Exposure bracket (PHYSICS.md "Dynamic range"): each bin of `merged` takes the longest exposure
+/* Exposure bracket (docs/PHYSICS.md "Dynamic range"): each bin of `merged` takes the longest exposure
  * in which it is usable, preferring one with no saturated sample at all (a few clipped samples
  * bias a bin low). Start with merged = the first exposure's profile. */
 void pc_profile_merge(pc_profile *merged, const pc_profile *p);
-/* p -= scale * ref (reference subtraction, PHYSICS.md "A reference frame of clear water"). */
+/* p -= scale * ref (reference subtraction, docs/PHYSICS.md "A reference frame of clear water"). */
 void pc_profile_subtract(pc_profile *p, const pc_profile *ref, double scale, double scale_err);
 
 /* From a profile to p: Phi, derivative, inversion, flags, fit (the end of pc_measurement_finish). */
@@ -166,7 +166,7 @@ void pc_spot_halo(const pc_settings *s, const pc_result *o, double aperture_px, 
 /* beta(theta), ss and ss over the measured cone from D (per us) and the fit's scale. */
 void pc_absolute(const pc_settings *s, double d_dn_per_us, double d_err, pc_result *out);
 
-/* Multiple scattering (PHYSICS.md "Limits to report"): above PC_TAU_THICK (ss Z) a measurement is
+/* Multiple scattering (docs/PHYSICS.md "Limits to report"): above PC_TAU_THICK (ss Z) a measurement is
  * flagged too thick; between PC_TAU_MS_CORRECT and it, second-order scattering is removed. */
 #define PC_TAU_THICK 0.35
 #define PC_TAU_MS_CORRECT 0.02

@@ -1,4 +1,4 @@
-/* Absolute scattering and extinction from the direct spot (PHYSICS.md "Absolute scattering",
+/* Absolute scattering and extinction from the direct spot (docs/PHYSICS.md "Absolute scattering",
  * "A reference frame of clear water"). */
 #include <math.h>
 #include "pc_internal.h"
@@ -97,7 +97,7 @@ void pc_absolute(const pc_settings *s, double d, double d_err, pc_result *o)
     o->absolute_ok = 1;
 }
 
-/* The shape of the single-scattering Phi(r) (PHYSICS.md forward model): up to a constant,
+/* The shape of the single-scattering Phi(r) (docs/PHYSICS.md "Exact geometry"): up to a constant,
  * Int_{atan(r/Z)}^{pi/2} p(cos t) cos t exp(-st r tan(t/2)) dt, here with the fitted HG. */
 double pc_model_phi_shape(const pc_settings *s, double g, double r_px)
 {

@@ -2,7 +2,7 @@
  * (one sqrt per row bounds the circle). Bins are tracked incrementally against squared edges.
  * Rejected: saturated pixels (counted as saturation when a 4-neighbour is saturated too, as an
  * outlier when alone, which is how a hot pixel shows), and hot or dead pixels that stand out
- * of all four neighbours by more than outlier_sigma times the noise (PHYSICS.md "Dynamic range"). */
+ * of all four neighbours by more than outlier_sigma times the noise (docs/PHYSICS.md "Dynamic range"). */
 #include <math.h>
 #include <string.h>
 #include "pc_internal.h"

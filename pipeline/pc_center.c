@@ -1,6 +1,6 @@
 /* Beam centre: the direct spot found on an eroded image (isolated hot pixels cannot win), its
  * bright region's centroid as a first guess, then refined on the halo's symmetry just outside
- * the saturated region, where the radial gradient is steepest (PHYSICS.md "Geometry"). */
+ * the saturated region, where the radial gradient is steepest (docs/PHYSICS.md "Geometry"). */
 #include <math.h>
 #include <string.h>
 #include "pc_internal.h"

@@ -1,4 +1,4 @@
-/* Second-order scattering correction (PHYSICS.md "Limits to report, not hide"). In the
+/* Second-order scattering correction (docs/PHYSICS.md "Limits to report"). In the
  * small-angle limit a photon scattered at heights h1 > h2 with angles a1, a2 lands at
  * h1 a1 + h2 a2: the sum of two independent single-scattering displacements, ordered, so
  * Psi_2 = (Psi_1 * Psi_1) / (2 D) with * the 2D convolution and D the direct-spot total. */

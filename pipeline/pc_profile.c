@@ -1,7 +1,7 @@
 /* From the annuli to p: mean profile Psi with its uncertainty, Phi = 2 pi r Psi, the radial
  * derivative by local weighted quadratic regression (Savitzky-Golay-like) whose window widens
  * until the derivative's relative error meets a target, the exact-geometry inversion with the
- * slant correction (PHYSICS.md "Exact geometry"), flags, and the HG fit that fixes the scale. */
+ * slant correction (docs/PHYSICS.md "Exact geometry"), flags, and the HG fit that fixes the scale. */
 #include <math.h>
 #include <string.h>
 #include "pc_internal.h"
@@ -115,7 +115,7 @@ static int pick_window(const uint16_t *flags, uint32_t n, uint32_t k, uint32_t h
 }
 
 /* Int_{th0}^{pi/2} p cos tan(th/2) exp(-st r tan(th/2)) dth: measured p (trapezoid over valid
- * bins from k on), the HG model beyond the last valid bin (PHYSICS.md, c(r)). */
+ * bins from k on), the HG model beyond the last valid bin (c(r) in docs/PHYSICS.md "Exact geometry"). */
 static double slant_integral(const pc_result *o, uint32_t k, double st_r_mm, const pc_hg_fit *fit)
 {
     double total = 0, prev_t = 0, prev_f = 0;

@@ -33,7 +33,7 @@ enum {
 };
 
 typedef struct {
-    double x_px, y_px;      /* beam centre, pixel-corner frame of PHYSICS.md */
+    double x_px, y_px;      /* beam centre, pixel-corner frame of docs/PHYSICS.md "Geometry" */
     double err_px;          /* its estimated 1-sigma uncertainty */
     double spot_radius_px;  /* radius of the direct spot, saturated part included */
     double spot_peak_dn;    /* brightest eroded sample of the spot */
@@ -85,7 +85,7 @@ typedef struct {
     pc_hg_fit fit;
     pc_tthg_fit fit2;                /* two-term HG on the same bins */
     uint32_t global_flags;
-    /* Absolute scattering (PHYSICS.md "Absolute scattering"), when the direct spot was measured */
+    /* Absolute scattering (docs/PHYSICS.md "Absolute scattering"), when the direct spot was measured */
     int absolute_ok;
     double spot_dn_per_us, spot_err_dn_per_us;  /* direct-spot total D per microsecond */
     double beta_per_mm_sr[PC_MAX_BINS];          /* volume scattering function ss p / (4 pi) */
@@ -93,7 +93,7 @@ typedef struct {
     double ss_per_mm, ss_err_per_mm;             /* ss implied by p's normalisation */
     double ss_cone_per_mm, ss_cone_err_per_mm;   /* Int beta dOmega over the valid bins only */
     double cone_min_deg, cone_max_deg;
-    /* Extinction from the reference (PHYSICS.md "A reference frame of clear water") */
+    /* Extinction from the reference (docs/PHYSICS.md "A reference frame of clear water") */
     int st_measured;
     double transmission, transmission_err;
     double st_per_mm, st_err_per_mm;             /* beyond water's own */

@@ -607,7 +607,7 @@ static void test_hostile_argv_never_crashes(void **state)
     assert_int_equal(run((char *const[]){NULL}), 2);
 }
 
-/* A frame of a HG halo rendered by direct quadrature of PHYSICS.md "Exact geometry" (st = 0),
+/* A frame of a HG halo rendered by direct quadrature of docs/PHYSICS.md "Exact geometry" (st = 0),
  * with a saturated spot and fixed pseudo-noise: independent of the simulator. */
 #define FW 320
 #define FH 240

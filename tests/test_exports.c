@@ -1,7 +1,7 @@
 /* Issue 4's results on disk and their flags: extinction against the reference (range flags and
  * error propagation), Mitsuba 3 tabphase (node count, measured range, model fill, the comment
  * that marks it) and the beta CSV. Expected values are computed here from the formulas of
- * PHYSICS.md, not with the pipeline's own helpers. */
+ * docs/PHYSICS.md, not with the pipeline's own helpers. */
 #include <stdarg.h>
 #include <stddef.h>
 #include <stdint.h>

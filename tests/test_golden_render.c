@@ -94,7 +94,7 @@ static void test_hg09(void **s) { (void)s; case_medium("hg 0.9", "build/golden/h
 static void test_hg097(void **s) { (void)s; case_medium("hg 0.97", "build/golden/hg097"); }
 static void test_tthg(void **s) { (void)s; case_medium("tthg 0.95 -0.3 0.9", "build/golden/tthg"); }
 
-/* The knobs move the error the way PHYSICS.md says: the small-angle Eq. 9 and the missing slant
+/* The knobs move the error the way docs/PHYSICS.md "Exact geometry" says: the small-angle Eq. 9 and the missing slant
  * correction are both worse than the exact inversion on the same frame. */
 static void test_exact_geometry_and_slant_matter(void **state)
 {

@@ -212,7 +212,7 @@ static void test_outlier_rejection(void **state)
 }
 
 /* Glare: 3 % of the direct power through the diffuser's long tail, in the milk frame and in the
- * clear-water reference alike. Subtracting T x reference removes it (PHYSICS.md "A reference frame
+ * clear-water reference alike. Subtracting T x reference removes it (docs/PHYSICS.md "A reference frame
  * of clear water"): the bias near the beam goes, and accurate bins reach closer to it. */
 static void test_reference_subtraction(void **state)
 {

@@ -143,7 +143,7 @@ static double phi_of(void *ctx, double r) { return sim_bench_phi_e_per_mm_us(ctx
  * Phi (itself checked against tests/golden/sim_phi.csv and sim_glass.csv) integrated over each
  * tally bin. The bins are independent samples of the photons' spread, so the z-scores
  * (tally - exact) / err must look standard normal: chi-square per bin within 5 sd of 1, no
- * |z| above 5. The total over all radii is PHYSICS.md's E1 (tests/golden/sim_ms.csv). */
+ * |z| above 5. The total over all radii is E1 (docs/PHYSICS.md "Limits to report"; tests/golden/sim_ms.csv). */
 static void first_order_case(const char *name, uint32_t extra_fx, double tilt_deg, uint64_t photons)
 {
     struct sim_scene s;
@@ -440,7 +440,7 @@ static void test_ms_only_when_listed(void **state)
 
 /* The multiple-scattering scenes' design numbers: the single-scattered halo 3000 e- at 23 px
  * (the power rounded to 4 digits: 2e-3); the multiply scattered share of the halo at 1.5 and
- * 37 degrees in the thick scene (ss Z = 0.3) as PHYSICS.md "Limits" states it, about 8 % and
+ * 37 degrees in the thick scene (ss Z = 0.3) as docs/PHYSICS.md "Limits to report" states it, about 8 % and
  * about half (0.08 +- 0.01 and 0.47 +- 0.06, plus 4.5 standard errors of the 0.25 mm bin); the
  * moderate scene's share (ss Z = 0.1) about a third of the thick one's (0.25 to 0.42: second
  * order grows like (ss Z)^2 against single scattering's ss Z, slightly less than linear here). */
@@ -570,7 +570,7 @@ static void test_glare_brute_force(void **state)
 }
 
 /* Glare is linear in the direct power: milk minus (D / D_ref) times clear water (both with
- * glare) leaves the milk's halo alone, spot and glare removed, to rounding (PHYSICS.md "A
+ * glare) leaves the milk's halo alone, spot and glare removed, to rounding (docs/PHYSICS.md "A
  * reference frame of clear water"); the glare's share is taken from the spot, so the spot and its glare
  * hold D together. Without the stage nothing is spread and the spot holds D alone. */
 static void test_glare_linear_and_reference(void **state)
@@ -1349,8 +1349,8 @@ static void test_camera_rotation(void **state)
 
 /* medium = none: no halo anywhere (every pixel the disc does not reach holds exactly 0), the
  * same spot attenuated by water's st alone: P e^{-st_water Z} in total, each spot pixel the
- * milk's times e^{(st_milk - st_water) Z}, so ln(D_ref / D) = ss Z (PHYSICS.md "A reference
- * frame"); truth p is 0; no Monte Carlo photon is traced. */
+ * milk's times e^{(st_milk - st_water) Z}, so ln(D_ref / D) = ss Z (docs/PHYSICS.md "A reference
+ * frame of clear water"); truth p is 0; no Monte Carlo photon is traced. */
 static void test_clear_water(void **state)
 {
     (void)state;

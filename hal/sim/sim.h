@@ -12,7 +12,7 @@
 /* Effects a scene may list; an effect not listed is never computed (tests/scenes/README.md
  * gives each stage's model, keys and order). */
 typedef enum {
-    SIM_FX_SINGLE_SCATTERING = 0, /* exact single-scattering halo (PHYSICS.md "Exact geometry") */
+    SIM_FX_SINGLE_SCATTERING = 0, /* exact single-scattering halo (docs/PHYSICS.md "Exact geometry") */
     SIM_FX_DIRECT_SPOT,           /* the attenuated beam as a uniform disc on the screen */
     SIM_FX_BLACK_LEVEL,           /* constant offset black_level_dn */
     SIM_FX_SHOT_NOISE,            /* Poisson noise on the electrons */

@@ -226,7 +226,7 @@ static void ensure_map(struct sim_bench *b)
     for (uint32_t ch = 0; ch < b->n_ch; ch++) {
         struct sim_optics *o = &b->opt[ch];
         memset(o->map_e_per_us, 0, npx * sizeof *o->map_e_per_us);
-        /* direct power D = P exp(-st L) (PHYSICS.md "Absolute scattering") */
+        /* direct power D = P exp(-st L) (docs/PHYSICS.md "Absolute scattering") */
         double d = o->med.beam_power_e_per_us * exp(-o->med.st_per_mm * beam_path_mm(s));
         const struct sim_grid *g = &o->halo.grid;
         if (ms || glare) {

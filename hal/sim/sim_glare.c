@@ -1,4 +1,4 @@
-/* Glare of the screen (PHYSICS.md "A reference frame of clear water": linear in the direct
+/* Glare of the screen (docs/PHYSICS.md "A reference frame of clear water": linear in the direct
  * power). The diffuser spreads a share glare_fraction of the direct spot's light by a radial
  * point-spread function, normalised over the plane (r in px):
  *   K(r) = (1 - w) e^{-r^2 / 2c^2} / (2 pi c^2) + w (n - 1) / (pi a^2) (1 + r^2/a^2)^{-n},

@@ -1,6 +1,6 @@
 /* Radial profiles on a grid in u = sqrt(r) and their exact-enough integrals over pixels. Every
  * optical source that is (a sum of harmonics of) a function of the distance to the spot lands
- * here: the single-scattering halo (PHYSICS.md "Exact geometry"), the tilted beam's harmonics,
+ * here: the single-scattering halo (docs/PHYSICS.md "Exact geometry"), the tilted beam's harmonics,
  * the Monte Carlo tally and the glare. Sources add linearly, so one render serves them all. */
 #include <math.h>
 #include <stdlib.h>

@@ -68,7 +68,7 @@ double sim_grid_flux_k(const struct sim_grid *g, uint32_t k, double r_mm); /* in
 void sim_grid_render(const struct sim_grid *g, double pixel_mm, uint32_t w, uint32_t hgt, double cx_px,
                      double cy_px, double ax, double ay, double *map);
 
-/* ---- the single-scattering halo (sim_model.c; PHYSICS.md "Exact geometry") ---- */
+/* ---- the single-scattering halo (sim_model.c; docs/PHYSICS.md "Exact geometry") ---- */
 struct sim_medium_view {
     const pc_phase *phase;
     int none;

@@ -1,4 +1,4 @@
-/* The bench's optics: the exact single-scattering halo (PHYSICS.md "Exact geometry") of a
+/* The bench's optics: the exact single-scattering halo (docs/PHYSICS.md "Exact geometry") of a
  * pencil beam, straight, through a glass bottom, or tilted, tabulated on a radial grid
  * (sim_grid.c) that integrates it over each pixel; and the direct spot as an exact disc. */
 #include <math.h>
@@ -206,7 +206,7 @@ static uint32_t find_panel(const struct sim_halo *h, double th, uint32_t top)
 }
 
 /* Phi(r) = (P0 ss e^{-st Z} / 2) Int_{theta0}^{pi/2} p cos(theta) e^{-st r tan(theta/2)} dtheta
- * and its r-derivative (PHYSICS.md "Exact geometry"): the whole panels use the stored nodes,
+ * and its r-derivative (docs/PHYSICS.md "Exact geometry"): the whole panels use the stored nodes,
  * the panel holding theta0 = atan(r/Z) gets its own rule. */
 double sim_halo_phi_direct(const struct sim_halo *h, double r_mm, double *dphi_dr)
 {
@@ -249,7 +249,7 @@ double sim_halo_phi_direct(const struct sim_halo *h, double r_mm, double *dphi_d
     return h->scale_e_per_mm_us * s0;
 }
 
-/* ---- a glass bottom (PHYSICS.md "Exact geometry" with Snell's law at the medium/glass face):
+/* ---- a glass bottom (docs/PHYSICS.md "Exact geometry" with Snell's law at the medium/glass face):
  * a ray leaving height h at theta lands at r = h tan(theta) + t tan(theta_g), sin(theta_g) =
  * (n_medium / n_glass) sin(theta). At fixed r, h = (r - t T(theta)) / tan(theta), and the same
  * substitution as without glass gives
@@ -348,7 +348,7 @@ double sim_halo_phi_glass(const struct sim_halo *h, double r_mm, double *dphi_dr
  *   Phi(r, psi) = 2 pi r Psi = (P0 ss e^{-st L} cos(tau) / (2 q^2))
  *                 Int_{theta_lo}^{theta_hi} p(theta) (f sin + q cos) e^{-st r (q tan(theta/2) - f)} dtheta,
  * theta_lo = atan2(r q, L - r f) (s = L, the top), theta_hi = atan2(q, -f) (s = 0). At tau = 0
- * this is PHYSICS.md's exact Phi. */
+ * this is the Phi of docs/PHYSICS.md "Exact geometry". */
 double sim_halo_phi_tilt(const struct sim_halo *h, double r_mm, double cos_psi, double *dphi_dr)
 {
     const double st = h->st_per_mm, big_l = h->path_mm, tau = h->tilt_rad;

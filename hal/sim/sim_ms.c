@@ -1,4 +1,4 @@
-/* Multiple scattering by Monte Carlo photon transport through the slab (PHYSICS.md "Limits to
+/* Multiple scattering by Monte Carlo photon transport through the slab (docs/PHYSICS.md "Limits to
  * report"): a pencil beam enters at the top, free paths are exponential in st, each collision
  * keeps the share ss/st of the weight (implicit capture) and turns the photon by the scene's
  * phase function. Two standard variance reductions keep it unbiased: every flight is forced to

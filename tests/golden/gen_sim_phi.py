@@ -1,7 +1,7 @@
 #!/usr/bin/python3
 """Golden annular flux Phi(r) for tests/test_sim.c, computed independently of the simulator.
 
-The simulator integrates over the scattering angle (PHYSICS.md "Exact geometry"). This script
+The simulator integrates over the scattering angle (docs/PHYSICS.md "Exact geometry"). This script
 integrates the original physical integral over the scattering height h instead:
 
     Phi(r) = Int_0^Z dh  P0 ss e^{-st (Z-h)}  e^{-st h / cos th}  p(th) / (4 pi)

@@ -1,6 +1,6 @@
 #!/usr/bin/python3
 """Independent forward model for the pipeline's golden test (numpy/scipy, shares no code with
-hal/sim): Phi(r) by Simpson quadrature of PHYSICS.md's exact single-scattering integral,
+hal/sim): Phi(r) by Simpson quadrature of the exact integral of docs/PHYSICS.md "Exact geometry",
 Psi = Phi / (2 pi r), each pixel the 2x2 Gauss-Legendre mean of Psi, plus a uniform disc for
 the direct spot. Writes frame.f32 (little-endian float32, row-major) and truth.csv.
 
