@@ -8,6 +8,13 @@
 #include <sys/stat.h>
 #include "fw_config.h"
 #include "pc_config.h"
+#include "pc_limits.h"
+
+#define XSTR(x) #x
+#define STR(x) XSTR(x)
+
+_Static_assert(FW_MAX_WIDTH_PX <= PC_SENSOR_PX_MAX && FW_MAX_HEIGHT_PX <= PC_SENSOR_PX_MAX,
+               "the frame buffers exceed the pipeline's sensor range");
 
 static const char *const camera_names[] = {"sim", "libcamera", "replay", NULL};
 static const char *const light_names[] = {"sim", "gpiod", "record", NULL};
@@ -38,19 +45,27 @@ static const struct key keys[] = {
     {"camera_id", V_STR, F(camera_id), 0, 0, 0, NULL, 0, "a camera identifier, printable ASCII"},
     {"light", V_ENUM, F(light), 0, 0, 0, light_names, 1, "sim, gpiod or record"},
     {"clock", V_ENUM, F(clock), 0, 0, 0, clock_names, 1, "sim or system"},
-    {"sensor_width_px", V_U32, F(sensor_width_px), 1, FW_MAX_WIDTH_PX, 0, NULL, 1, "pixels"},
-    {"sensor_height_px", V_U32, F(sensor_height_px), 1, FW_MAX_HEIGHT_PX, 0, NULL, 1, "pixels"},
-    {"bit_depth", V_U32, F(bit_depth), 8, 16, 0, NULL, 1, "bits per sample"},
-    {"depth_mm", V_DOUBLE, F(depth_mm), 0, 10000, 1, NULL, 1, "a depth in mm"},
-    {"pixel_mm", V_DOUBLE, F(pixel_mm), 0, 100, 1, NULL, 1, "a screen length per pixel in mm"},
-    {"exposure_us", V_U32, F(exposure_us), 1, 60000000, 0, NULL, 0, "microseconds"},
-    {"exposures_us", V_EXPOSURES, F(exposures_us), 1, 60000000, 0, NULL, 0,
-     "a comma-separated bracket of 1 to 8 different exposures in microseconds"},
-    {"frames_per_exposure", V_U32, F(frames_per_exposure), 1, FW_MAX_FRAMES_PER_EXPOSURE, 0, NULL, 0,
-     "frames averaged per exposure"},
-    {"analogue_gain", V_DOUBLE, F(analogue_gain), 1, 64, 0, NULL, 0, "a gain factor"},
+    {"sensor_width_px", V_U32, F(sensor_width_px), PC_SENSOR_PX_MIN, FW_MAX_WIDTH_PX, 0, NULL, 1,
+     "pixels"},
+    {"sensor_height_px", V_U32, F(sensor_height_px), PC_SENSOR_PX_MIN, FW_MAX_HEIGHT_PX, 0, NULL, 1,
+     "pixels"},
+    {"bit_depth", V_U32, F(bit_depth), PC_BIT_DEPTH_MIN, PC_BIT_DEPTH_MAX, 0, NULL, 1,
+     "bits per sample"},
+    {"depth_mm", V_DOUBLE, F(depth_mm), PC_DEPTH_MM_MIN_EXCL, PC_DEPTH_MM_MAX, 1, NULL, 1,
+     "a depth in mm"},
+    {"pixel_mm", V_DOUBLE, F(pixel_mm), PC_PIXEL_MM_MIN_EXCL, PC_PIXEL_MM_MAX, 1, NULL, 1,
+     "a screen length per pixel in mm"},
+    {"exposure_us", V_U32, F(exposure_us), PC_EXPOSURE_US_MIN, PC_EXPOSURE_US_MAX, 0, NULL, 0,
+     "microseconds"},
+    {"exposures_us", V_EXPOSURES, F(exposures_us), PC_EXPOSURE_US_MIN, PC_EXPOSURE_US_MAX, 0, NULL, 0,
+     "a comma-separated bracket of " STR(PC_EXPOSURES_MIN) " to " STR(PC_EXPOSURES_MAX)
+     " different exposures in microseconds"},
+    {"frames_per_exposure", V_U32, F(frames_per_exposure), PC_FRAMES_AVERAGED_MIN,
+     PC_FRAMES_AVERAGED_MAX, 0, NULL, 0, "frames averaged per exposure"},
+    {"analogue_gain", V_DOUBLE, F(analogue_gain), PC_ANALOGUE_GAIN_MIN, PC_ANALOGUE_GAIN_MAX, 0, NULL,
+     0, "a gain factor"},
     {"capture_timeout_ms", V_U32, F(capture_timeout_ms), 1, 600000, 0, NULL, 0, "milliseconds"},
-    {"bins", V_U32, F(bins), PC_MIN_BINS, PC_MAX_BINS, 0, NULL, 0, "annular bins"},
+    {"bins", V_U32, F(bins), PC_BINS_MIN, PC_BINS_MAX, 0, NULL, 0, "annular bins"},
     {"modbus_tcp", V_ADDR_PORT, 0, 0, 0, 0, 0, NULL, 0,
      "off, or ADDR:PORT with a numeric IPv4 address or [IPv6] and a port 1 to 65535"},
     {"modbus_unit_id", V_U32, F(modbus_unit_id), 1, 247, 0, NULL, 0, "a Modbus unit id"},
@@ -59,7 +74,8 @@ static const struct key keys[] = {
     {"beam_active_low", V_BOOL, F(beam_active_low), 0, 0, 0, NULL, 0, "0, 1, true, false, yes or no"},
     {"trigger_line", V_GPIO_LINE, F(trigger_line), 0, 1023, 0, NULL, 0, "none or a line offset"},
     {"status_led_line", V_GPIO_LINE, F(status_led_line), 0, 1023, 0, NULL, 0, "none or a line offset"},
-    {"gain_dn_per_e", V_DOUBLE, F(gain_dn_per_e), 0, 1000, 1, NULL, 0, "DN per electron at gain 1"},
+    {"gain_dn_per_e", V_DOUBLE, F(gain_dn_per_e), PC_GAIN_DN_PER_E_MIN_EXCL, PC_GAIN_DN_PER_E_MAX, 1,
+     NULL, 0, "DN per electron at gain 1"},
     {"light_settle_us", V_U32, F(light_settle_us), 0, 10000000, 0, NULL, 0, "microseconds"},
     {"output_dir", V_STR, F(output_dir), 0, 0, 0, NULL, 0, "a directory path, printable ASCII"},
     {"light_log", V_STR, F(light_log), 0, 0, 0, NULL, 0, "a file path, printable ASCII"},
@@ -307,6 +323,15 @@ static int check_board(const struct fw_board *b, const char *name, char *err, si
                            "%u us, expected a timeout above every exposure", name,
                            lb > lt ? lb : lt, b->capture_timeout_ms, b->exposures_us[i]);
         }
+    /* the pipeline gets the product (fw_board_settings) */
+    if (b->gain_dn_per_e * b->analogue_gain > PC_GAIN_DN_PER_E_MAX) {
+        unsigned lg = line_of(b, "gain_dn_per_e"), la = line_of(b, "analogue_gain");
+        return fw_errf(-EINVAL, err, err_len,
+                       "%s:%u: gain_dn_per_e = %g times analogue_gain = %g is %g DN per electron, "
+                       "expected a product of at most " STR(PC_GAIN_DN_PER_E_MAX), name,
+                       lg > la ? lg : la, b->gain_dn_per_e, b->analogue_gain,
+                       b->gain_dn_per_e * b->analogue_gain);
+    }
     if (b->light == FW_LIGHT_GPIOD && b->beam_line == FW_BOARD_NO_LINE)
         return fw_errf(-EINVAL, err, err_len, "%s:%u: light = gpiod needs beam_line, expected a "
                        "line offset for the beam's switch", name, line_of(b, "light"));

@@ -7,6 +7,7 @@
 #include "fw_config.h"
 #include "mb_server.h"
 #include "pc_config.h"
+#include "pc_limits.h"
 
 enum opt_type { O_PATH, O_POS_DOUBLE, O_NONNEG_DOUBLE, O_U32, O_U64, O_POINT, O_INPUTS, O_FLAG };
 
@@ -23,16 +24,19 @@ struct opt {
 #define NO_FLAG SIZE_MAX
 #define XSTR(x) #x
 #define STR(x) XSTR(x)
-#define BINS_EXPECT "a whole number of annular bins, " STR(PC_MIN_BINS) " to " STR(PC_MAX_BINS)
+#define BINS_EXPECT "a whole number of annular bins, " STR(PC_BINS_MIN) " to " STR(PC_BINS_MAX)
 #define MAX_OPTS 16
 
-#define INPUT_EXPECT(what) what ": FILE or FILE:EXPOSURE_US (a binary PGM; exposure 1 to 60000000 us), repeatable"
+#define EXPOSURE_RANGE PC_EXPOSURE_US_MIN, PC_EXPOSURE_US_MAX
+#define INPUT_EXPECT(what)                                                                         \
+    what ": FILE or FILE:EXPOSURE_US (a binary PGM; exposure " STR(PC_EXPOSURE_US_MIN) " to "      \
+         STR(PC_EXPOSURE_US_MAX) " us), repeatable"
 static const struct opt measure_opts[] = {
-    {"frame", O_INPUTS, offsetof(struct fw_measure_args, frames), NO_FLAG, 1, 1, 60000000,
+    {"frame", O_INPUTS, offsetof(struct fw_measure_args, frames), NO_FLAG, 1, EXPOSURE_RANGE,
      INPUT_EXPECT("a frame (light on)")},
-    {"dark", O_INPUTS, offsetof(struct fw_measure_args, darks), NO_FLAG, 1, 1, 60000000,
+    {"dark", O_INPUTS, offsetof(struct fw_measure_args, darks), NO_FLAG, 1, EXPOSURE_RANGE,
      INPUT_EXPECT("a dark (light off) of the frames' size and maxval")},
-    {"reference", O_INPUTS, offsetof(struct fw_measure_args, references), NO_FLAG, 0, 1, 60000000,
+    {"reference", O_INPUTS, offsetof(struct fw_measure_args, references), NO_FLAG, 0, EXPOSURE_RANGE,
      INPUT_EXPECT("a clear-water frame under the same beam")},
     {"reference-in", O_PATH, offsetof(struct fw_measure_args, reference_in), NO_FLAG, 0, 0, 0,
      "a reference file written by --reference-out or phasecam reference"},
@@ -42,21 +46,26 @@ static const struct opt measure_opts[] = {
      "an output file: a Mitsuba 3 tabphase phase function (XML)"},
     {"beta-csv", O_PATH, offsetof(struct fw_measure_args, beta_path), NO_FLAG, 0, 0, 0,
      "an output file: theta_deg,beta_per_mm_sr,beta_err_per_mm_sr,valid"},
-    {"depth-mm", O_POS_DOUBLE, offsetof(struct fw_measure_args, depth_mm), NO_FLAG, 1, 0, 10000,
-     "the beam's depth in the medium in mm, above 0 and at most 10000"},
-    {"pixel-mm", O_POS_DOUBLE, offsetof(struct fw_measure_args, pixel_mm), NO_FLAG, 1, 0, 100,
-     "the screen length of one pixel in mm, above 0 and at most 100"},
+    {"depth-mm", O_POS_DOUBLE, offsetof(struct fw_measure_args, depth_mm), NO_FLAG, 1,
+     PC_DEPTH_MM_MIN_EXCL, PC_DEPTH_MM_MAX,
+     "the beam's depth in the medium in mm, above " STR(PC_DEPTH_MM_MIN_EXCL) " and at most "
+     STR(PC_DEPTH_MM_MAX)},
+    {"pixel-mm", O_POS_DOUBLE, offsetof(struct fw_measure_args, pixel_mm), NO_FLAG, 1,
+     PC_PIXEL_MM_MIN_EXCL, PC_PIXEL_MM_MAX,
+     "the screen length of one pixel in mm, above " STR(PC_PIXEL_MM_MIN_EXCL) " and at most "
+     STR(PC_PIXEL_MM_MAX)},
     {"center", O_POINT, offsetof(struct fw_measure_args, center_px),
-     offsetof(struct fw_measure_args, center_given), 0, 0, 1e6,
-     "X,Y: the beam centre in pixels, two numbers 0 or more (pixel-corner frame)"},
+     offsetof(struct fw_measure_args, center_given), 0, 0, PC_CENTER_PX_ABS_MAX,
+     "X,Y: the beam centre in pixels, two numbers 0 to " STR(PC_CENTER_PX_ABS_MAX)
+     " (pixel-corner frame)"},
     {"bins", O_U32, offsetof(struct fw_measure_args, bins), offsetof(struct fw_measure_args, bins_given),
-     0, PC_MIN_BINS, PC_MAX_BINS, BINS_EXPECT},
+     0, PC_BINS_MIN, PC_BINS_MAX, BINS_EXPECT},
     {"csv", O_PATH, offsetof(struct fw_measure_args, csv_path), NO_FLAG, 0, 0, 0, "an output file"},
     {"json", O_PATH, offsetof(struct fw_measure_args, json_path), NO_FLAG, 0, 0, 0, "an output file"},
     {"svg", O_PATH, offsetof(struct fw_measure_args, svg_path), NO_FLAG, 0, 0, 0, "an output file"},
     {"st-per-mm", O_NONNEG_DOUBLE, offsetof(struct fw_measure_args, st_per_mm),
-     offsetof(struct fw_measure_args, st_given), 0, 0, 10,
-     "the medium's extinction per mm, 0 to 10"},
+     offsetof(struct fw_measure_args, st_given), 0, PC_ST_PER_MM_MIN, PC_ST_PER_MM_MAX,
+     "the medium's extinction per mm, " STR(PC_ST_PER_MM_MIN) " to " STR(PC_ST_PER_MM_MAX)},
 };
 
 static const struct opt simulate_opts[] = {
@@ -67,8 +76,8 @@ static const struct opt simulate_opts[] = {
     {"seed", O_U64, offsetof(struct fw_simulate_args, seed),
      offsetof(struct fw_simulate_args, seed_given), 0, 0, 0, "a whole number from 0 to 18446744073709551615"},
     {"exposure-us", O_U32, offsetof(struct fw_simulate_args, exposure_us),
-     offsetof(struct fw_simulate_args, exposure_given), 0, 1, 60000000,
-     "an exposure in microseconds, 1 to 60000000"},
+     offsetof(struct fw_simulate_args, exposure_given), 0, EXPOSURE_RANGE,
+     "an exposure in microseconds, " STR(PC_EXPOSURE_US_MIN) " to " STR(PC_EXPOSURE_US_MAX)},
 };
 
 static const struct opt run_opts[] = {
@@ -79,7 +88,7 @@ static const struct opt run_opts[] = {
     {"out", O_PATH, offsetof(struct fw_run_args, out_dir), NO_FLAG, 0, 0, 0,
      "an output directory (created if missing)"},
     {"bins", O_U32, offsetof(struct fw_run_args, bins), offsetof(struct fw_run_args, bins_given), 0,
-     PC_MIN_BINS, PC_MAX_BINS, BINS_EXPECT},
+     PC_BINS_MIN, PC_BINS_MAX, BINS_EXPECT},
     {"reference", O_PATH, offsetof(struct fw_run_args, reference_in), NO_FLAG, 0, 0, 0,
      "a reference file written by phasecam reference"},
     {"reference-scene", O_PATH, offsetof(struct fw_run_args, reference_scene), NO_FLAG, 0, 0, 0,

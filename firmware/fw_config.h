@@ -2,6 +2,8 @@
 #ifndef FW_CONFIG_H
 #define FW_CONFIG_H
 
+#include "pc_limits.h"
+
 #define FW_VERSION "0.1.0"
 
 /* The largest sensor the static frame buffers hold (Raspberry Pi HQ camera, IMX477). */
@@ -9,9 +11,9 @@
 #define FW_MAX_HEIGHT_PX 3040u
 #define FW_FRAME_MAX_SAMPLES ((size_t)FW_MAX_WIDTH_PX * FW_MAX_HEIGHT_PX)
 
-/* Exposures in a bracket and frames averaged per exposure, at most. */
-#define FW_MAX_EXPOSURES 8
-#define FW_MAX_FRAMES_PER_EXPOSURE 64
+/* Exposures in a bracket and frames averaged per exposure, at most (pc_limits.h). */
+#define FW_MAX_EXPOSURES PC_EXPOSURES_MAX
+#define FW_MAX_FRAMES_PER_EXPOSURE PC_FRAMES_AVERAGED_MAX
 
 /* Input files of one `measure` (frames, darks, references each). */
 #define FW_MAX_INPUTS 64

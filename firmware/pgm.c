@@ -50,8 +50,8 @@ static int read_number(FILE *fp, const char *name, const char *what, const char 
     int digits = 0, c;
     while ((c = getc(fp)) >= '0' && c <= '9') {
         if (++digits > 9)
-            return fw_errf(-EINVAL, err, err_len, "%s: %s has more than 9 digits, expected at most %s",
-                           name, what, strcmp(what, "maxval") ? "16384" : "65535");
+            return fw_errf(-EINVAL, err, err_len, "%s: %s has more than 9 digits, expected at most %u",
+                           name, what, strcmp(what, "maxval") ? FW_PGM_MAX_SIDE : FW_PGM_MAX_MAXVAL);
         v = v * 10 + (uint32_t)(c - '0');
     }
     if (digits == 0) {

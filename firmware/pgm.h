@@ -10,8 +10,9 @@
 #include <stdint.h>
 #include <stdio.h>
 #include "fw_util.h"
+#include "pc_limits.h"
 
-#define FW_PGM_MAX_SIDE 16384u
+#define FW_PGM_MAX_SIDE ((unsigned)PC_SENSOR_PX_MAX)
 #define FW_PGM_MAX_MAXVAL 65535u
 
 struct fw_pgm_info {

@@ -2,6 +2,8 @@
 #ifndef PC_CONFIG_H
 #define PC_CONFIG_H
 
+#include <assert.h> /* static_assert, also for the C++ of hal/libcamera */
+
 /* Largest number of annular bins; the run-time count may be anything from PC_MIN_BINS to this. */
 #ifndef PC_MAX_BINS
 #define PC_MAX_BINS 1024
@@ -17,8 +19,8 @@
 /* Largest frame side, in pixels: bounds the integer arithmetic of the binning. */
 #define PC_MAX_FRAME_SIDE 16384
 
-_Static_assert(PC_MAX_BINS >= PC_MIN_BINS, "PC_MAX_BINS below PC_MIN_BINS");
-_Static_assert(PC_MAX_BINS <= 65535, "bin index must fit in 16 bits");
-_Static_assert((double)PC_MAX_FRAME_SIDE * PC_MAX_FRAME_SIDE < 4.0e9, "pixel counts must fit in uint32");
+static_assert(PC_MAX_BINS >= PC_MIN_BINS, "PC_MAX_BINS below PC_MIN_BINS");
+static_assert(PC_MAX_BINS <= 65535, "bin index must fit in 16 bits");
+static_assert((double)PC_MAX_FRAME_SIDE * PC_MAX_FRAME_SIDE < 4.0e9, "pixel counts must fit in uint32");
 
 #endif

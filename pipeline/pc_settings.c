@@ -2,6 +2,10 @@
 #include <math.h>
 #include <stdio.h>
 #include "pc.h"
+#include "pc_limits.h"
+
+#define XSTR(x) #x
+#define STR(x) XSTR(x)
 
 const char *pc_status_str(pc_status s)
 {
@@ -48,23 +52,32 @@ void pc_settings_default(pc_settings *s)
 
 pc_status pc_settings_check(const pc_settings *s, char *msg, size_t msg_len)
 {
-    CHECK(isfinite(s->depth_mm) && s->depth_mm > 0.0 && s->depth_mm <= 10000.0,
-          "depth_mm is %g, expected a depth in mm above 0 and at most 10000", s->depth_mm);
-    CHECK(isfinite(s->pixel_mm) && s->pixel_mm > 0.0 && s->pixel_mm <= 100.0,
-          "pixel_mm is %g, expected a pixel size in mm above 0 and at most 100", s->pixel_mm);
-    CHECK(s->bins >= PC_MIN_BINS && s->bins <= PC_MAX_BINS, "bins is %u, expected %d to %d",
-          s->bins, PC_MIN_BINS, PC_MAX_BINS);
+    CHECK(isfinite(s->depth_mm) && s->depth_mm > PC_DEPTH_MM_MIN_EXCL &&
+              s->depth_mm <= PC_DEPTH_MM_MAX,
+          "depth_mm is %g, expected a depth in mm above " STR(PC_DEPTH_MM_MIN_EXCL)
+          " and at most " STR(PC_DEPTH_MM_MAX), s->depth_mm);
+    CHECK(isfinite(s->pixel_mm) && s->pixel_mm > PC_PIXEL_MM_MIN_EXCL &&
+              s->pixel_mm <= PC_PIXEL_MM_MAX,
+          "pixel_mm is %g, expected a pixel size in mm above " STR(PC_PIXEL_MM_MIN_EXCL)
+          " and at most " STR(PC_PIXEL_MM_MAX), s->pixel_mm);
+    CHECK(s->bins >= PC_BINS_MIN && s->bins <= PC_BINS_MAX, "bins is %u, expected %d to %d",
+          s->bins, PC_BINS_MIN, PC_BINS_MAX);
     CHECK(isfinite(s->r_max_px) && s->r_max_px >= 0.0 && s->r_max_px <= PC_MAX_FRAME_SIDE,
           "r_max_px is %g, expected 0 (largest full circle) to %d", s->r_max_px, PC_MAX_FRAME_SIDE);
-    CHECK(isfinite(s->st_per_mm) && s->st_per_mm <= 10.0,
-          "st_per_mm is %g, expected a negative value (unknown) or 0 to 10 per mm", s->st_per_mm);
+    CHECK(isfinite(s->st_per_mm) && s->st_per_mm <= PC_ST_PER_MM_MAX,
+          "st_per_mm is %g, expected a negative value (unknown) or " STR(PC_ST_PER_MM_MIN) " to "
+          STR(PC_ST_PER_MM_MAX) " per mm", s->st_per_mm);
     CHECK(!s->center_given || (isfinite(s->center_x_px) && isfinite(s->center_y_px) &&
-                               fabs(s->center_x_px) < 1e6 && fabs(s->center_y_px) < 1e6),
-          "centre is (%g, %g), expected finite pixel coordinates", s->center_x_px, s->center_y_px);
+                               fabs(s->center_x_px) <= PC_CENTER_PX_ABS_MAX &&
+                               fabs(s->center_y_px) <= PC_CENTER_PX_ABS_MAX),
+          "centre is (%g, %g), expected pixel coordinates from -" STR(PC_CENTER_PX_ABS_MAX) " to "
+          STR(PC_CENTER_PX_ABS_MAX), s->center_x_px, s->center_y_px);
     CHECK(isfinite(s->outlier_sigma) && s->outlier_sigma >= 0.0 && s->outlier_sigma <= 1000.0,
           "outlier_sigma is %g, expected 0 (off) to 1000", s->outlier_sigma);
-    CHECK(isfinite(s->gain_dn_per_e) && s->gain_dn_per_e > 0.0 && s->gain_dn_per_e <= 1000.0,
-          "gain_dn_per_e is %g, expected above 0 and at most 1000", s->gain_dn_per_e);
+    CHECK(isfinite(s->gain_dn_per_e) && s->gain_dn_per_e > PC_GAIN_DN_PER_E_MIN_EXCL &&
+              s->gain_dn_per_e <= PC_GAIN_DN_PER_E_MAX,
+          "gain_dn_per_e is %g, expected DN per electron above " STR(PC_GAIN_DN_PER_E_MIN_EXCL)
+          " and at most " STR(PC_GAIN_DN_PER_E_MAX), s->gain_dn_per_e);
     CHECK(isfinite(s->read_noise_dn) && s->read_noise_dn <= 1e5,
           "read_noise_dn is %g, expected negative (estimate) or 0 to 1e5", s->read_noise_dn);
     CHECK(isfinite(s->snr_min) && s->snr_min >= 0.0 && s->snr_min <= 1e6,

@@ -4,6 +4,7 @@
 #define MB_CONFIG_H
 
 #include "pc_config.h"
+#include "pc_limits.h"
 
 /* The register map's version: raised whenever an address, a type or a meaning changes. */
 #define MB_MAP_VERSION 1
@@ -13,11 +14,11 @@
 /* Bins the per-bin tables hold; a result with fewer bins leaves the rest NaN / 0. */
 #define MB_MAX_BINS PC_MAX_BINS
 /* Exposures in a bracket, frames averaged per exposure, at most. */
-#define MB_MAX_EXPOSURES PC_MAX_EXPOSURES
-#define MB_MAX_FRAMES_AVERAGED 64u
+#define MB_MAX_EXPOSURES PC_EXPOSURES_MAX
+#define MB_MAX_FRAMES_AVERAGED PC_FRAMES_AVERAGED_MAX
 
 /* Connections held at once (the run-time limit may be lower, never higher). */
-#define MB_MAX_CONNECTIONS 64u
+#define MB_MAX_CONNECTIONS 64 /* no suffix: it is printed with STR() */
 #define MB_DEFAULT_CONNECTIONS 8u
 /* A connection without a request for this long is closed. */
 #define MB_DEFAULT_IDLE_TIMEOUT_MS 60000u

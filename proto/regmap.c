@@ -5,9 +5,20 @@
 
 #include <math.h>
 #include <string.h>
+#include "pc_limits.h"
 
 #define XSTR(x) #x
 #define STR(x) XSTR(x)
+
+/* The float registers' bounds must be exact in float32, so a client's value at a bound is
+ * what the pipeline checks; the 16-bit ones must fit. */
+_Static_assert((float)PC_DEPTH_MM_MIN_EXCL == PC_DEPTH_MM_MIN_EXCL &&
+                   (float)PC_DEPTH_MM_MAX == PC_DEPTH_MM_MAX, "depth bounds not exact in float32");
+_Static_assert((float)PC_PIXEL_MM_MIN_EXCL == PC_PIXEL_MM_MIN_EXCL &&
+                   (float)PC_PIXEL_MM_MAX == PC_PIXEL_MM_MAX, "pixel bounds not exact in float32");
+_Static_assert(PC_BINS_MAX <= 65535 && PC_FRAMES_AVERAGED_MAX <= 65535 && PC_EXPOSURES_MAX <= 65535,
+               "a uint16 register holds the range");
+_Static_assert(PC_EXPOSURE_US_MAX <= 4294967295.0, "a uint32 register holds the exposure");
 
 #define TABLE_THETA MB_TABLE_THETA_ADDR
 #define TABLE_P MB_TABLE_P_ADDR
@@ -98,18 +109,25 @@ const struct mb_reg mb_regs[MB_R_COUNT] = {
                           "", "any value; copied to command_ack when the command is taken"},
     R(MB_R_COMMAND_ACK_H, "command_ack_h", MB_HOLDING, 2, 1, MB_U16, MB_RO, "",
       "command_ack again, so one read of holding 0-2 shows command, command_seq, command_ack"),
-    W(MB_R_DEPTH_MM, "depth_mm", 10, 1, MB_F32, 0, 10000, 1, "mm",
-      "beam path in the medium, top surface to screen (above 0, at most 10000)"),
-    W(MB_R_PIXEL_MM, "pixel_mm", 12, 1, MB_F32, 0, 100, 1, "mm",
-      "screen length one pixel spans (above 0, at most 100)"),
-    W(MB_R_BIN_COUNT, "bin_count", 14, 1, MB_U16, PC_MIN_BINS, PC_MAX_BINS, 0, "bins",
-      "annular bins of the next measurement (" STR(PC_MIN_BINS) " to " STR(PC_MAX_BINS) ")"),
-    W(MB_R_FRAMES_AVERAGED, "frames_averaged", 15, 1, MB_U16, 1, MB_MAX_FRAMES_AVERAGED, 0,
-      "frames", "dark/frame pairs averaged per exposure (1 to 64)"),
-    W(MB_R_EXPOSURE_COUNT, "exposure_count", 16, 1, MB_U16, 1, MB_MAX_EXPOSURES, 0, "",
-      "exposures in the bracket (1 to 8): exposures_us[0 .. exposure_count-1] are used"),
-    W(MB_R_EXPOSURES_US, "exposures_us", 17, MB_MAX_EXPOSURES, MB_U32, 1, 60000000, 0, "us",
-      "exposure bracket, each 1 to 60000000 us; the ones used must differ"),
+    W(MB_R_DEPTH_MM, "depth_mm", 10, 1, MB_F32, PC_DEPTH_MM_MIN_EXCL, PC_DEPTH_MM_MAX, 1, "mm",
+      "beam path in the medium, top surface to screen (above " STR(PC_DEPTH_MM_MIN_EXCL)
+      ", at most " STR(PC_DEPTH_MM_MAX) ")"),
+    W(MB_R_PIXEL_MM, "pixel_mm", 12, 1, MB_F32, PC_PIXEL_MM_MIN_EXCL, PC_PIXEL_MM_MAX, 1, "mm",
+      "screen length one pixel spans (above " STR(PC_PIXEL_MM_MIN_EXCL) ", at most "
+      STR(PC_PIXEL_MM_MAX) ")"),
+    W(MB_R_BIN_COUNT, "bin_count", 14, 1, MB_U16, PC_BINS_MIN, PC_BINS_MAX, 0, "bins",
+      "annular bins of the next measurement (" STR(PC_BINS_MIN) " to " STR(PC_BINS_MAX) ")"),
+    W(MB_R_FRAMES_AVERAGED, "frames_averaged", 15, 1, MB_U16, PC_FRAMES_AVERAGED_MIN,
+      MB_MAX_FRAMES_AVERAGED, 0, "frames",
+      "dark/frame pairs averaged per exposure (" STR(PC_FRAMES_AVERAGED_MIN) " to "
+      STR(MB_MAX_FRAMES_AVERAGED) ")"),
+    W(MB_R_EXPOSURE_COUNT, "exposure_count", 16, 1, MB_U16, PC_EXPOSURES_MIN, MB_MAX_EXPOSURES, 0, "",
+      "exposures in the bracket (" STR(PC_EXPOSURES_MIN) " to " STR(MB_MAX_EXPOSURES)
+      "): exposures_us[0 .. exposure_count-1] are used"),
+    W(MB_R_EXPOSURES_US, "exposures_us", 17, MB_MAX_EXPOSURES, MB_U32, PC_EXPOSURE_US_MIN,
+      PC_EXPOSURE_US_MAX, 0, "us",
+      "exposure bracket, each " STR(PC_EXPOSURE_US_MIN) " to " STR(PC_EXPOSURE_US_MAX)
+      " us; the ones used must differ"),
 };
 
 unsigned mb_type_words(enum mb_type t) { return t == MB_U32 || t == MB_F32 ? 2u : 1u; }

@@ -1,5 +1,7 @@
 /* Board files: the shipped sim.conf, every value kind, every refusal with its line number. */
 #include <errno.h>
+#include <float.h>
+#include <math.h>
 #include <setjmp.h>
 #include <stdarg.h>
 #include <stddef.h>
@@ -10,7 +12,11 @@
 #include <cmocka.h>
 
 #include "board.h"
+#include "pc_limits.h"
 #include "testutil.h"
+
+#define XSTR(x) #x
+#define STR(x) XSTR(x)
 
 static char err[1024];
 static struct fw_board b;
@@ -216,6 +222,97 @@ static void test_bad_required_values(void **state)
     }
 }
 
+/* base with `key = value` (replacing its line, if any), then extra. */
+static int board_with(const char *key, const char *value, const char *extra)
+{
+    char text[2048];
+    size_t n = 0, klen = strlen(key);
+    for (const char *l = base; *l;) {
+        const char *e = strchr(l, '\n') + 1;
+        if (strncmp(l, key, klen) || strncmp(l + klen, " =", 2))
+            n += (size_t)snprintf(text + n, sizeof text - n, "%.*s", (int)(e - l), l);
+        l = e;
+    }
+    snprintf(text + n, sizeof text - n, "%s = %s\n%s", key, value, extra);
+    err[0] = '\0';
+    return fw_board_parse(text, strlen(text), "r.conf", &b, err, sizeof err);
+}
+
+static char val[40];
+static const char *num(double v)
+{
+    snprintf(val, sizeof val, "%.17g", v);
+    return val;
+}
+
+/* Each key at its edges: accepted; just outside: refused, naming the value and the range. */
+static void test_range_edges(void **state)
+{
+    (void)state;
+    /* a timeout above the longest exposure */
+    const char *slow = "capture_timeout_ms = 600000\n";
+    struct { const char *key; double lo, hi; int lo_open, whole; const char *range; } k[] = {
+        {"depth_mm", PC_DEPTH_MM_MIN_EXCL, PC_DEPTH_MM_MAX, 1, 0, "above 0 and at most " STR(PC_DEPTH_MM_MAX)},
+        {"pixel_mm", PC_PIXEL_MM_MIN_EXCL, PC_PIXEL_MM_MAX, 1, 0, "above 0 and at most " STR(PC_PIXEL_MM_MAX)},
+        {"analogue_gain", PC_ANALOGUE_GAIN_MIN, PC_ANALOGUE_GAIN_MAX, 0, 0,
+         "from " STR(PC_ANALOGUE_GAIN_MIN) " and at most " STR(PC_ANALOGUE_GAIN_MAX)},
+        {"gain_dn_per_e", PC_GAIN_DN_PER_E_MIN_EXCL, PC_GAIN_DN_PER_E_MAX, 1, 0,
+         "above 0 and at most " STR(PC_GAIN_DN_PER_E_MAX)},
+        {"exposure_us", PC_EXPOSURE_US_MIN, PC_EXPOSURE_US_MAX, 0, 1,
+         "from " STR(PC_EXPOSURE_US_MIN) " to " STR(PC_EXPOSURE_US_MAX)},
+        {"exposures_us", PC_EXPOSURE_US_MIN, PC_EXPOSURE_US_MAX, 0, 1,
+         "from " STR(PC_EXPOSURE_US_MIN) " to " STR(PC_EXPOSURE_US_MAX)},
+        {"frames_per_exposure", PC_FRAMES_AVERAGED_MIN, PC_FRAMES_AVERAGED_MAX, 0, 1,
+         "from " STR(PC_FRAMES_AVERAGED_MIN) " to " STR(PC_FRAMES_AVERAGED_MAX)},
+        {"bins", PC_BINS_MIN, PC_BINS_MAX, 0, 1, "from " STR(PC_BINS_MIN) " to " STR(PC_BINS_MAX)},
+        {"bit_depth", PC_BIT_DEPTH_MIN, PC_BIT_DEPTH_MAX, 0, 1,
+         "from " STR(PC_BIT_DEPTH_MIN) " to " STR(PC_BIT_DEPTH_MAX)},
+        /* the frame buffers' sides, inside the pipeline's sensor range */
+        {"sensor_width_px", PC_SENSOR_PX_MIN, FW_MAX_WIDTH_PX, 0, 1, "from 1 to 4056"},
+        {"sensor_height_px", PC_SENSOR_PX_MIN, FW_MAX_HEIGHT_PX, 0, 1, "from 1 to 3040"},
+    };
+    for (size_t i = 0; i < sizeof k / sizeof k[0]; i++) {
+        double in[2] = {k[i].lo_open ? DBL_MIN : k[i].lo, k[i].hi};
+        double out[2] = {k[i].whole ? k[i].lo - 1 : k[i].lo_open ? k[i].lo : nextafter(k[i].lo, -INFINITY),
+                         k[i].whole ? k[i].hi + 1 : nextafter(k[i].hi, INFINITY)};
+        for (int e = 0; e < 2; e++) {
+            if (board_with(k[i].key, num(in[e]), slow))
+                fail_msg("%s = %s: got '%s', expected it accepted", k[i].key, val, err);
+            int rc = board_with(k[i].key, num(out[e]), slow);
+            char quoted[48];
+            snprintf(quoted, sizeof quoted, "'%s'", val);
+            if (rc != -EINVAL || !strstr(err, k[i].key) || !strstr(err, quoted) || !strstr(err, k[i].range))
+                fail_msg("%s = %s: got %d '%s', expected -EINVAL with '%s'", k[i].key, val, rc, err,
+                         k[i].range);
+        }
+    }
+    assert_int_equal(board_with("depth_mm", num(PC_DEPTH_MM_MAX), ""), 0);
+    assert_true(b.depth_mm == PC_DEPTH_MM_MAX);
+    assert_int_equal(board_with("exposures_us", "1,60000000", slow), 0);
+    assert_true(b.n_exposures == 2 && b.exposures_us[0] == PC_EXPOSURE_US_MIN &&
+                b.exposures_us[1] == PC_EXPOSURE_US_MAX);
+    /* the bracket's length */
+    char list[256] = "";
+    for (int i = 0; i < PC_EXPOSURES_MAX; i++)
+        snprintf(list + strlen(list), sizeof list - strlen(list), "%s%d", i ? "," : "", 100 + i);
+    assert_int_equal(board_with("exposures_us", list, ""), 0);
+    assert_int_equal(b.n_exposures, PC_EXPOSURES_MAX);
+    strcat(list, ",999");
+    assert_int_equal(board_with("exposures_us", list, ""), -EINVAL);
+    assert_non_null(strstr(err, "more than " STR(PC_EXPOSURES_MAX) " exposures, expected a "
+                                "comma-separated bracket of 1 to " STR(PC_EXPOSURES_MAX)));
+    /* the pipeline takes gain_dn_per_e times analogue_gain: the product is bounded too */
+    assert_int_equal(board_with("gain_dn_per_e", num((double)PC_GAIN_DN_PER_E_MAX / PC_ANALOGUE_GAIN_MAX),
+                                "analogue_gain = " STR(PC_ANALOGUE_GAIN_MAX) "\n"), 0);
+    pc_settings s;
+    fw_board_settings(&b, &s);
+    assert_true(s.gain_dn_per_e == PC_GAIN_DN_PER_E_MAX);
+    assert_int_equal(pc_settings_check(&s, NULL, 0), PC_OK);
+    assert_int_equal(board_with("gain_dn_per_e", "16", "analogue_gain = 64\n"), -EINVAL);
+    assert_string_equal(err, "r.conf:11: gain_dn_per_e = 16 times analogue_gain = 64 is 1024 DN per "
+                             "electron, expected a product of at most 1000");
+}
+
 static void test_missing_required(void **state)
 {
     (void)state;
@@ -311,6 +408,7 @@ int main(void)
         cmocka_unit_test(test_syntax_errors),
         cmocka_unit_test(test_bad_values),
         cmocka_unit_test(test_bad_required_values),
+        cmocka_unit_test(test_range_edges),
         cmocka_unit_test(test_missing_required),
         cmocka_unit_test(test_cross_checks),
         cmocka_unit_test(test_hostile_text),

@@ -2,6 +2,7 @@
  * build/phasecam run as a process for exit codes, hostile argv and an end-to-end measure. */
 #include <errno.h>
 #include <fcntl.h>
+#include <float.h>
 #include <math.h>
 #include <setjmp.h>
 #include <stdarg.h>
@@ -17,10 +18,15 @@
 
 #include "cli.h"
 #include "measurement.h"
+#include "pc_limits.h"
+
 #include "pgm.h"
 #include "report.h"
 #include "sim/sim.h"
 #include "testutil.h"
+
+#define XSTR(x) #x
+#define STR(x) XSTR(x)
 
 static char err[1024];
 static char dir[64];
@@ -185,6 +191,109 @@ static void test_simulate_and_run_parsers(void **state)
     assert_non_null(strstr(err, "phasecam run: --board is missing, expected a board file"));
     assert_int_equal(fw_cli_parse_run(3, ARGV("--board", "b", "--frame"), &r, err, sizeof err), -EINVAL);
     assert_non_null(strstr(err, "unknown option '--frame', expected one of: --board, --scene, --out, --bins"));
+}
+
+/* ---- every range of pc_limits.h at its edges ---- */
+static char val[4][40], arg[128];
+
+static char *num(int k, double v)
+{
+    snprintf(val[k], sizeof val[k], "%.17g", v);
+    return val[k];
+}
+
+/* The value just below lo (0: the smallest normal below, which strtod takes without ERANGE). */
+static double below(double lo) { return lo == 0 ? -DBL_MIN : nextafter(lo, -INFINITY); }
+
+/* measure with the required flags and `--flag value`, the flag replacing its default. */
+static int measure_with(const char *flag, const char *value)
+{
+    const char *a[12];
+    int n = 0;
+    a[n++] = "--frame", a[n++] = "f.pgm", a[n++] = "--dark", a[n++] = "d.pgm";
+    if (strcmp(flag, "--depth-mm")) a[n++] = "--depth-mm", a[n++] = "50";
+    if (strcmp(flag, "--pixel-mm")) a[n++] = "--pixel-mm", a[n++] = "0.05";
+    a[n++] = flag, a[n++] = value;
+    err[0] = '\0';
+    return fw_cli_parse_measure(n, (char *const *)a, &m, err, sizeof err);
+}
+
+static void refused_naming(int rc, const char *value, const char *range)
+{
+    if (rc != -EINVAL || !strstr(err, value) || !strstr(err, "out of range") || !strstr(err, range))
+        fail_msg("'%s': got %d '%s', expected -EINVAL naming it and '%s'", value, rc, err, range);
+}
+
+static void test_range_edges(void **state)
+{
+    (void)state;
+    struct { const char *flag; double lo, hi; int lo_open; const char *range; double *field; } d[] = {
+        {"--depth-mm", PC_DEPTH_MM_MIN_EXCL, PC_DEPTH_MM_MAX, 1, "above 0 and at most " STR(PC_DEPTH_MM_MAX), &m.depth_mm},
+        {"--pixel-mm", PC_PIXEL_MM_MIN_EXCL, PC_PIXEL_MM_MAX, 1, "above 0 and at most " STR(PC_PIXEL_MM_MAX), &m.pixel_mm},
+        {"--st-per-mm", PC_ST_PER_MM_MIN, PC_ST_PER_MM_MAX, 0, STR(PC_ST_PER_MM_MIN) " to " STR(PC_ST_PER_MM_MAX), &m.st_per_mm},
+    };
+    for (size_t i = 0; i < sizeof d / sizeof d[0]; i++) {
+        double lo_in = d[i].lo_open ? DBL_MIN : d[i].lo, lo_out = d[i].lo_open ? d[i].lo : below(d[i].lo);
+        assert_int_equal(measure_with(d[i].flag, num(0, lo_in)), 0);
+        assert_true(*d[i].field == lo_in);
+        assert_int_equal(measure_with(d[i].flag, num(0, d[i].hi)), 0);
+        assert_true(*d[i].field == d[i].hi);
+        refused_naming(measure_with(d[i].flag, num(0, lo_out)), val[0], d[i].range);
+        refused_naming(measure_with(d[i].flag, num(0, nextafter(d[i].hi, INFINITY))), val[0], d[i].range);
+    }
+    /* the centre: each coordinate 0 to PC_CENTER_PX_ABS_MAX */
+    const double c = PC_CENTER_PX_ABS_MAX;
+    snprintf(arg, sizeof arg, "%s,%s", num(2, c), num(3, c));
+    assert_int_equal(measure_with("--center", arg), 0);
+    assert_true(m.center_px[0] == c && m.center_px[1] == c);
+    assert_int_equal(measure_with("--center", "0,0"), 0);
+    snprintf(arg, sizeof arg, "0,%s", num(2, nextafter(c, INFINITY)));
+    refused_naming(measure_with("--center", arg), arg, "0 to " STR(PC_CENTER_PX_ABS_MAX));
+    snprintf(arg, sizeof arg, "%s,0", num(2, -DBL_MIN));
+    refused_naming(measure_with("--center", arg), arg, "0 to " STR(PC_CENTER_PX_ABS_MAX));
+
+    /* whole numbers: bins (measure and run), exposures of every input, simulate's exposure */
+    const char *bins_range = "annular bins, " STR(PC_BINS_MIN) " to " STR(PC_BINS_MAX);
+    const char *us_range = "exposure " STR(PC_EXPOSURE_US_MIN) " to " STR(PC_EXPOSURE_US_MAX) " us";
+    assert_int_equal(measure_with("--bins", num(0, PC_BINS_MIN)), 0);
+    assert_int_equal(m.bins, PC_BINS_MIN);
+    assert_int_equal(measure_with("--bins", num(0, PC_BINS_MAX)), 0);
+    assert_int_equal(m.bins, PC_BINS_MAX);
+    refused_naming(measure_with("--bins", num(0, PC_BINS_MIN - 1)), val[0], bins_range);
+    refused_naming(measure_with("--bins", num(0, PC_BINS_MAX + 1)), val[0], bins_range);
+    const char *inputs[] = {"--frame", "--dark", "--reference"};
+    for (size_t i = 0; i < 3; i++) {
+        const struct fw_input_list *l = i == 0 ? &m.frames : i == 1 ? &m.darks : &m.references;
+        const double us[4] = {PC_EXPOSURE_US_MIN, PC_EXPOSURE_US_MAX, PC_EXPOSURE_US_MIN - 1,
+                              PC_EXPOSURE_US_MAX + 1.0};
+        for (int k = 0; k < 4; k++) {
+            snprintf(arg, sizeof arg, "w.pgm:%s", num(0, us[k]));
+            int rc = measure_with(inputs[i], arg);
+            if (k < 2) {
+                assert_int_equal(rc, 0);
+                assert_int_equal(l->item[l->n - 1].exposure_us, (uint32_t)us[k]);
+            } else
+                refused_naming(rc, arg, us_range);
+        }
+    }
+    struct fw_simulate_args sa;
+    struct fw_run_args ra;
+    const double sim_us[4] = {PC_EXPOSURE_US_MIN, PC_EXPOSURE_US_MAX, PC_EXPOSURE_US_MIN - 1,
+                              PC_EXPOSURE_US_MAX + 1.0};
+    const double run_bins[4] = {PC_BINS_MIN, PC_BINS_MAX, PC_BINS_MIN - 1, PC_BINS_MAX + 1};
+    for (int k = 0; k < 4; k++) {
+        int rc = fw_cli_parse_simulate(6, ARGV("--scene", "s", "--out", "o", "--exposure-us", num(0, sim_us[k])),
+                                       &sa, err, sizeof err);
+        if (k < 2)
+            assert_true(rc == 0 && sa.exposure_given && sa.exposure_us == (uint32_t)sim_us[k]);
+        else
+            refused_naming(rc, val[0], STR(PC_EXPOSURE_US_MIN) " to " STR(PC_EXPOSURE_US_MAX));
+        rc = fw_cli_parse_run(4, ARGV("--board", "b", "--bins", num(0, run_bins[k])), &ra, err, sizeof err);
+        if (k < 2)
+            assert_true(rc == 0 && ra.bins == (uint32_t)run_bins[k]);
+        else
+            refused_naming(rc, val[0], bins_range);
+    }
 }
 
 /* ---- report writers on a hand-made result ---- */
@@ -796,6 +905,7 @@ int main(void)
         cmocka_unit_test(test_measure_refusals),
         cmocka_unit_test(test_measure_hostile_long_value),
         cmocka_unit_test(test_simulate_and_run_parsers),
+        cmocka_unit_test(test_range_edges),
         cmocka_unit_test(test_csv),
         cmocka_unit_test(test_json),
         cmocka_unit_test(test_svg),

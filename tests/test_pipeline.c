@@ -5,11 +5,16 @@
 #include <stdint.h>
 #include <setjmp.h>
 #include <cmocka.h>
+#include <float.h>
 #include <math.h>
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
 #include "pc.h"
+#include "pc_limits.h"
+
+#define XSTR(x) #x
+#define STR(x) XSTR(x)
 
 static pc_workspace ws;
 static pc_result res;
@@ -96,6 +101,71 @@ static void test_settings_refuse_bad_values(void **state)
     pc_settings_default(&s); s.depth_mm = 0;
     pc_frame f = frame_f32(fbuf, W, H, 1e9);
     assert_int_equal(pc_measure(&f, NULL, &s, &ws, &res), PC_ERR_ARGUMENT);
+}
+
+/* Each range of pc_limits.h the check applies: the edges pass, just outside is refused with
+ * the value and the range in the message. */
+enum { F_DEPTH, F_PIXEL, F_GAIN, F_ST, F_CX, F_CY };
+static void set_field(pc_settings *s, int f, double v)
+{
+    pc_settings_default(s);
+    s->center_given = f == F_CX || f == F_CY;
+    switch (f) {
+    case F_DEPTH: s->depth_mm = v; break;
+    case F_PIXEL: s->pixel_mm = v; break;
+    case F_GAIN: s->gain_dn_per_e = v; break;
+    case F_ST: s->st_per_mm = v; break;
+    case F_CX: s->center_x_px = v; break;
+    default: s->center_y_px = v; break;
+    }
+}
+
+static void test_settings_range_edges(void **state)
+{
+    (void)state;
+    const double c = PC_CENTER_PX_ABS_MAX;
+    struct { int f; const char *name; double in_lo, in_hi, out_lo, out_hi; const char *range; } k[] = {
+        {F_DEPTH, "depth_mm", DBL_MIN, PC_DEPTH_MM_MAX, PC_DEPTH_MM_MIN_EXCL, nextafter(PC_DEPTH_MM_MAX, INFINITY),
+         "above 0 and at most " STR(PC_DEPTH_MM_MAX)},
+        {F_PIXEL, "pixel_mm", DBL_MIN, PC_PIXEL_MM_MAX, PC_PIXEL_MM_MIN_EXCL, nextafter(PC_PIXEL_MM_MAX, INFINITY),
+         "above 0 and at most " STR(PC_PIXEL_MM_MAX)},
+        {F_GAIN, "gain_dn_per_e", DBL_MIN, PC_GAIN_DN_PER_E_MAX, PC_GAIN_DN_PER_E_MIN_EXCL,
+         nextafter(PC_GAIN_DN_PER_E_MAX, INFINITY), "above 0 and at most " STR(PC_GAIN_DN_PER_E_MAX)},
+        /* below the range is "unknown": only the top is refused */
+        {F_ST, "st_per_mm", -1.0, PC_ST_PER_MM_MAX, NAN, nextafter(PC_ST_PER_MM_MAX, INFINITY),
+         STR(PC_ST_PER_MM_MIN) " to " STR(PC_ST_PER_MM_MAX) " per mm"},
+        {F_CX, "centre", -c, c, nextafter(-c, -INFINITY), nextafter(c, INFINITY), "-1e6 to 1e6"},
+        {F_CY, "centre", -c, c, nextafter(-c, -INFINITY), nextafter(c, INFINITY), "-1e6 to 1e6"},
+    };
+    char msg[200], shown[40];
+    pc_settings s;
+    for (size_t i = 0; i < sizeof k / sizeof k[0]; i++) {
+        set_field(&s, k[i].f, k[i].in_lo);
+        assert_int_equal(pc_settings_check(&s, msg, sizeof msg), PC_OK);
+        set_field(&s, k[i].f, k[i].in_hi);
+        assert_int_equal(pc_settings_check(&s, msg, sizeof msg), PC_OK);
+        for (int e = 0; e < 2; e++) {
+            double v = e ? k[i].out_hi : k[i].out_lo;
+            if (isnan(v)) continue;
+            set_field(&s, k[i].f, v);
+            msg[0] = '\0';
+            snprintf(shown, sizeof shown, "%g", v);
+            if (pc_settings_check(&s, msg, sizeof msg) != PC_ERR_ARGUMENT || !strstr(msg, k[i].name) ||
+                !strstr(msg, shown) || !strstr(msg, k[i].range))
+                fail_msg("%s = %.17g: got '%s', expected it refused with '%s'", k[i].name, v, msg, k[i].range);
+        }
+    }
+    const uint32_t bins[4] = {PC_BINS_MIN, PC_BINS_MAX, PC_BINS_MIN - 1, PC_BINS_MAX + 1};
+    for (int e = 0; e < 4; e++) {
+        pc_settings_default(&s);
+        s.bins = bins[e];
+        msg[0] = '\0';
+        assert_int_equal(pc_settings_check(&s, msg, sizeof msg), e < 2 ? PC_OK : PC_ERR_ARGUMENT);
+        if (e >= 2) {
+            snprintf(shown, sizeof shown, "bins is %u, expected %d to %d", bins[e], PC_BINS_MIN, PC_BINS_MAX);
+            assert_string_equal(msg, shown);
+        }
+    }
 }
 
 static void test_frames_check(void **state)
@@ -409,6 +479,7 @@ int main(void)
     const struct CMUnitTest tests[] = {
         cmocka_unit_test(test_settings_defaults_pass),
         cmocka_unit_test(test_settings_refuse_bad_values),
+        cmocka_unit_test(test_settings_range_edges),
         cmocka_unit_test(test_frames_check),
         cmocka_unit_test(test_dark_stats_ignore_hot_pixels),
         cmocka_unit_test(test_binning_counts_and_sums),

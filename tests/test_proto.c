@@ -21,6 +21,7 @@
 #include "mb_image.h"
 #include "mb_server.h"
 #include "mb_validate.h"
+#include "pc_limits.h"
 #include "regmap.h"
 
 static char err[512];
@@ -273,6 +274,59 @@ static void test_validate_exceptions(void **state)
     assert_int_equal(CHECK(0x06, 0, 2, 0xFF, 0xFF), MB_EX_ILLEGAL_ADDRESS);
 }
 
+/* One value written to a settings register: write single for uint16, write multiple else. */
+static int write_value(const struct mb_reg *r, double v)
+{
+    uint8_t pdu[16] = {0};
+    uint32_t u;
+    if (r->type == MB_F32) {
+        float f = (float)v;
+        memcpy(&u, &f, sizeof u);
+    } else
+        u = (uint32_t)v;
+    pdu[1] = (uint8_t)(r->address >> 8);
+    pdu[2] = (uint8_t)r->address;
+    if (r->type == MB_U16) {
+        pdu[0] = 0x06;
+        pdu[3] = (uint8_t)(u >> 8);
+        pdu[4] = (uint8_t)u;
+        return check(pdu, 5);
+    }
+    pdu[0] = 0x10;
+    pdu[4] = 2;
+    pdu[5] = 4;
+    for (int i = 0; i < 4; i++)
+        pdu[6 + i] = (uint8_t)(u >> (24 - 8 * i));
+    return check(pdu, 10);
+}
+
+/* The settings registers carry pc_limits.h's ranges; each edge is taken, just outside refused. */
+static void test_settings_range_edges(void **state)
+{
+    (void)state;
+    struct { enum mb_reg_id id; double lo, hi; int open; } k[] = {
+        {MB_R_DEPTH_MM, PC_DEPTH_MM_MIN_EXCL, PC_DEPTH_MM_MAX, 1},
+        {MB_R_PIXEL_MM, PC_PIXEL_MM_MIN_EXCL, PC_PIXEL_MM_MAX, 1},
+        {MB_R_BIN_COUNT, PC_BINS_MIN, PC_BINS_MAX, 0},
+        {MB_R_FRAMES_AVERAGED, PC_FRAMES_AVERAGED_MIN, PC_FRAMES_AVERAGED_MAX, 0},
+        {MB_R_EXPOSURE_COUNT, PC_EXPOSURES_MIN, PC_EXPOSURES_MAX, 0},
+        {MB_R_EXPOSURES_US, PC_EXPOSURE_US_MIN, PC_EXPOSURE_US_MAX, 0},
+    };
+    for (size_t i = 0; i < sizeof k / sizeof k[0]; i++) {
+        const struct mb_reg *r = &mb_regs[k[i].id];
+        assert_true(r->check == MB_CHECK_RANGE && r->min == k[i].lo && r->max == k[i].hi &&
+                    r->min_open == k[i].open);
+        int f = r->type == MB_F32;
+        double in_lo = k[i].open ? nextafterf((float)k[i].lo, 1.0f) : k[i].lo;
+        double out_lo = k[i].open ? k[i].lo : f ? nextafterf((float)k[i].lo, -INFINITY) : k[i].lo - 1;
+        double out_hi = f ? nextafterf((float)k[i].hi, INFINITY) : k[i].hi + 1;
+        if (write_value(r, in_lo) || write_value(r, k[i].hi) ||
+            write_value(r, out_lo) != MB_EX_ILLEGAL_VALUE || write_value(r, out_hi) != MB_EX_ILLEGAL_VALUE)
+            fail_msg("%s: %.9g and %.9g taken, %.9g and %.9g refused expected", r->name, in_lo, k[i].hi,
+                     out_lo, out_hi);
+    }
+}
+
 static void test_framing(void **state)
 {
     (void)state;
@@ -464,6 +518,7 @@ int main(void)
         cmocka_unit_test(test_abcd_packing),
         cmocka_unit_test(test_image_result),
         cmocka_unit_test(test_validate_exceptions),
+        cmocka_unit_test(test_settings_range_edges),
         cmocka_unit_test(test_framing),
         cmocka_unit_test(test_parsers),
         cmocka_unit_test(test_fuzz_libmodbus_agrees),

@@ -7,6 +7,7 @@
 #include <cmocka.h>
 
 #include <errno.h>
+#include <float.h>
 #include <math.h>
 #include <stdio.h>
 #include <stdlib.h>
@@ -14,6 +15,7 @@
 #include <unistd.h>
 
 #include "hal.h"
+#include "pc_limits.h"
 #include "sim/sim.h"
 #include "sim/sim_internal.h" /* the samplers, tested on their own */
 #include "testutil.h"
@@ -644,13 +646,15 @@ static void test_camera_errors(void **state)
     assert_int_equal(hal_camera_configure(&g.cam, 255, 192, HAL_PIXFMT_F32), -EINVAL);
     assert_int_equal(hal_camera_configure(&g.cam, 256, 193, HAL_PIXFMT_F32), -EINVAL);
     assert_int_equal(hal_camera_configure(&g.cam, 256, 192, (hal_pixfmt)7), -EINVAL);
-    assert_int_equal(hal_camera_set_exposure_us(&g.cam, 0), -EINVAL);
-    assert_int_equal(hal_camera_set_exposure_us(&g.cam, 60000001), -EINVAL);
-    assert_int_equal(hal_camera_set_exposure_us(&g.cam, 60000000), 0);
-    assert_int_equal(hal_camera_set_gain(&g.cam, 0.99), -EINVAL);
-    assert_int_equal(hal_camera_set_gain(&g.cam, 16.01), -EINVAL);
+    assert_int_equal(hal_camera_set_exposure_us(&g.cam, PC_EXPOSURE_US_MIN - 1), -EINVAL);
+    assert_int_equal(hal_camera_set_exposure_us(&g.cam, PC_EXPOSURE_US_MAX + 1), -EINVAL);
+    assert_int_equal(hal_camera_set_exposure_us(&g.cam, PC_EXPOSURE_US_MIN), 0);
+    assert_int_equal(hal_camera_set_exposure_us(&g.cam, PC_EXPOSURE_US_MAX), 0);
+    assert_int_equal(hal_camera_set_gain(&g.cam, nextafter(PC_ANALOGUE_GAIN_MIN, 0)), -EINVAL);
+    assert_int_equal(hal_camera_set_gain(&g.cam, nextafter(PC_ANALOGUE_GAIN_MAX, INFINITY)), -EINVAL);
     assert_int_equal(hal_camera_set_gain(&g.cam, NAN), -EINVAL);
-    assert_int_equal(hal_camera_set_gain(&g.cam, 16.0), 0);
+    assert_int_equal(hal_camera_set_gain(&g.cam, PC_ANALOGUE_GAIN_MIN), 0);
+    assert_int_equal(hal_camera_set_gain(&g.cam, PC_ANALOGUE_GAIN_MAX), 0); /* as a board allows */
     sim_bench_destroy(g.b);
 
     small_scene(&s);
@@ -869,6 +873,38 @@ struct bad_case {
     const char *says;
 };
 
+/* The keys a board or the pipeline bounds too, at the edges of pc_limits.h. */
+static void test_scene_range_edges(void **state)
+{
+    (void)state;
+    struct { const char *key; double lo, hi; int lo_open, whole; } k[] = {
+        {"depth_mm", PC_DEPTH_MM_MIN_EXCL, PC_DEPTH_MM_MAX, 1, 0},
+        {"pixel_mm", PC_PIXEL_MM_MIN_EXCL, PC_PIXEL_MM_MAX, 1, 0},
+        {"analogue_gain", PC_ANALOGUE_GAIN_MIN, PC_ANALOGUE_GAIN_MAX, 0, 0},
+        {"gain_dn_per_e", PC_GAIN_DN_PER_E_MIN_EXCL, PC_GAIN_DN_PER_E_MAX, 1, 0},
+        {"exposure_us", PC_EXPOSURE_US_MIN, PC_EXPOSURE_US_MAX, 0, 1},
+        {"bit_depth", PC_BIT_DEPTH_MIN, PC_BIT_DEPTH_MAX, 0, 1},
+        {"sensor_width_px", PC_SENSOR_PX_MIN, PC_SENSOR_PX_MAX, 0, 1},
+        {"sensor_height_px", PC_SENSOR_PX_MIN, PC_SENSOR_PX_MAX, 0, 1},
+        {"st_per_mm", 0.004, PC_ST_PER_MM_MAX, 0, 0}, /* from ss_per_mm */
+    };
+    struct sim_scene s;
+    char err[512], text[128];
+    for (size_t i = 0; i < sizeof k / sizeof k[0]; i++) {
+        double in[2] = {k[i].lo_open ? DBL_MIN : k[i].lo, k[i].hi};
+        double out[2] = {k[i].whole ? k[i].lo - 1 : k[i].lo_open ? k[i].lo : nextafter(k[i].lo, -INFINITY),
+                         k[i].whole ? k[i].hi + 1 : nextafter(k[i].hi, INFINITY)};
+        for (int e = 0; e < 4; e++) {
+            /* black level 0 fits 8 bits */
+            snprintf(text, sizeof text, "black_level_dn = 0\n%s = %.17g\n", k[i].key, e < 2 ? in[e] : out[e - 2]);
+            err[0] = '\0';
+            int rc = load_text(text, &s, err, sizeof err);
+            if (e < 2 ? rc != 0 : rc != -EINVAL || !strstr(err, k[i].key) || !strstr(err, "expected"))
+                fail_msg("'%s': got %d '%s'", text, rc, err);
+        }
+    }
+}
+
 static void test_scene_errors(void **state)
 {
     (void)state;
@@ -885,7 +921,7 @@ static void test_scene_errors(void **state)
         {"depth_mm = nan\n", 1, "bad value"},
         {"depth_mm = inf\n", 1, "bad value"},
         {"depth_mm = 1e400\n", 1, "bad value"},
-        {"pixel_mm = 11\n", 1, "out of range"},
+        {"pixel_mm = 101\n", 1, "out of range"},
         {"ss_per_mm = 0.01\nst_per_mm = 0.005\n", 2, "st_per_mm 0.005 is below ss_per_mm 0.01"},
         {"st_per_mm = 0.001\n", 1, "below ss_per_mm"},
         {"medium = hg 1.0\n", 1, "medium out of range"},
@@ -1115,6 +1151,7 @@ int main(void)
         cmocka_unit_test(test_scene_files),
         cmocka_unit_test(test_scene_defaults),
         cmocka_unit_test(test_scene_errors),
+        cmocka_unit_test(test_scene_range_edges),
         cmocka_unit_test(test_table_medium),
         cmocka_unit_test(test_scene_fuzz),
     };

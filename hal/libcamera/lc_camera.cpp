@@ -5,6 +5,7 @@
  * leaves this file: each C entry catches. */
 #include "lc_camera.h"
 #include "lc_unpack.h"
+#include "pc_limits.h"
 
 #include <linux/dma-buf.h>
 #include <sys/ioctl.h>
@@ -407,7 +408,7 @@ int LcCamera::set_exposure(uint32_t us)
 int LcCamera::set_gain(double g)
 {
     g_last_error[0] = '\0';
-    if (!(g >= 1.0 && g <= 64.0))
+    if (!(g >= PC_ANALOGUE_GAIN_MIN && g <= PC_ANALOGUE_GAIN_MAX))
         return -EINVAL;
     if (!has_gain_ && g != 1.0)
         return why(-ENOTSUP, "libcamera: camera '%s' has no analogue gain control, expected "

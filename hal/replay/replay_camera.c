@@ -7,7 +7,11 @@
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
+#include "pc_limits.h"
 #include "replay_internal.h"
+
+#define XSTR(x) #x
+#define STR(x) XSTR(x)
 
 #define INDEX_LINE_MAX 1024
 
@@ -118,14 +122,17 @@ static int parse_entry(char *line, const char *dir, unsigned lineno, struct rp_e
         return hal_errf(-EINVAL, err, n, "%s:%u: light '%.20s', expected on or off", ip, lineno,
                        tok[1]);
     int from_file = !strcmp(tok[2], "file");
-    if (!from_file && rp_parse_u32(tok[2], 1, 60000000u, &e->exposure_us))
-        return hal_errf(-EINVAL, err, n, "%s:%u: exposure '%.20s', expected whole microseconds 1 "
-                       "to 60000000 or 'file'", ip, lineno, tok[2]);
+    if (!from_file && rp_parse_u32(tok[2], PC_EXPOSURE_US_MIN, PC_EXPOSURE_US_MAX, &e->exposure_us))
+        return hal_errf(-EINVAL, err, n, "%s:%u: exposure '%.20s', expected whole microseconds "
+                       STR(PC_EXPOSURE_US_MIN) " to " STR(PC_EXPOSURE_US_MAX) " or 'file'",
+                       ip, lineno, tok[2]);
     if (nt == 4) {
         char *end;
         e->gain = strtod(tok[3], &end);
-        if (end == tok[3] || *end || !(e->gain >= 1.0 && e->gain <= 64.0))
-            return hal_errf(-EINVAL, err, n, "%s:%u: gain '%.20s', expected a number 1 to 64", ip,
+        if (end == tok[3] || *end ||
+            !(e->gain >= PC_ANALOGUE_GAIN_MIN && e->gain <= PC_ANALOGUE_GAIN_MAX))
+            return hal_errf(-EINVAL, err, n, "%s:%u: gain '%.20s', expected a number "
+                           STR(PC_ANALOGUE_GAIN_MIN) " to " STR(PC_ANALOGUE_GAIN_MAX), ip,
                            lineno, tok[3]);
         e->gain_given = 1;
     }
@@ -246,7 +253,7 @@ static int cam_configure(const struct hal_camera *cam, uint32_t w, uint32_t h, h
 static int cam_set_exposure(const struct hal_camera *cam, uint32_t us)
 {
     (void)cam;
-    if (!rs.in_use || us < 1 || us > 60000000u)
+    if (!rs.in_use || us < PC_EXPOSURE_US_MIN || us > PC_EXPOSURE_US_MAX)
         return -EINVAL;
     rs.exposure_us = us;
     return 0;
@@ -255,7 +262,7 @@ static int cam_set_exposure(const struct hal_camera *cam, uint32_t us)
 static int cam_set_gain(const struct hal_camera *cam, double g)
 {
     (void)cam;
-    if (!rs.in_use || !(g >= 1.0 && g <= 64.0))
+    if (!rs.in_use || !(g >= PC_ANALOGUE_GAIN_MIN && g <= PC_ANALOGUE_GAIN_MAX))
         return -EINVAL;
     rs.gain = g;
     return 0;

@@ -6,8 +6,9 @@
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
+#include "pc_limits.h"
 
-#define PGM_MAX_SIDE 16384u
+#define PGM_MAX_SIDE ((unsigned)PC_SENSOR_PX_MAX)
 #define COMMENT_MAX 256
 
 static int is_space(int c) { return c == ' ' || c == '\t' || c == '\n' || c == '\r' || c == '\v' || c == '\f'; }
@@ -21,7 +22,7 @@ static void comment_exposure(const char *c, struct rp_image *img)
         if (*d < '0' || *d > '9')
             continue;
         unsigned long v = strtoul(d, &end, 10);
-        if (strncmp(end, " us", 3) == 0 && v >= 1 && v <= 60000000ul) {
+        if (strncmp(end, " us", 3) == 0 && v >= PC_EXPOSURE_US_MIN && v <= PC_EXPOSURE_US_MAX) {
             img->has_exposure = 1;
             img->exposure_us = (uint32_t)v;
             return;

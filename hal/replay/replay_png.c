@@ -8,10 +8,14 @@
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
+#include "pc_limits.h"
+
+#define XSTR(x) #x
+#define STR(x) XSTR(x)
 
 /* Two rows of the widest image plus zlib's window and libpng's structs fit many times over. */
 #define PNG_ARENA_BYTES ((size_t)1 << 20)
-#define PNG_MAX_SIDE 16384u
+#define PNG_MAX_SIDE ((unsigned)PC_SENSOR_PX_MAX)
 #define PNG_CHUNK_MAX ((png_alloc_size_t)64 * 1024)
 
 static unsigned char *arena;
@@ -87,15 +91,18 @@ static int read_checked(png_structp png, png_infop info, const char *path, uint1
     png_get_text(png, info, &text, &ntext);
     for (int i = 0; i < ntext; i++) {
         if (!strcmp(text[i].key, "exposure_us")) {
-            if (rp_parse_u32(text[i].text, 1, 60000000u, &img->exposure_us))
+            if (rp_parse_u32(text[i].text, PC_EXPOSURE_US_MIN, PC_EXPOSURE_US_MAX, &img->exposure_us))
                 return hal_errf(-EINVAL, err, n, "%s: tEXt exposure_us '%.40s', expected whole "
-                               "microseconds 1 to 60000000", path, text[i].text);
+                               "microseconds " STR(PC_EXPOSURE_US_MIN) " to "
+                               STR(PC_EXPOSURE_US_MAX), path, text[i].text);
             img->has_exposure = 1;
         } else if (!strcmp(text[i].key, "analogue_gain")) {
             char *end;
             double g = strtod(text[i].text, &end);
-            if (end == text[i].text || *end || !(g >= 1.0 && g <= 64.0))
-                return hal_errf(-EINVAL, err, n, "%s: tEXt analogue_gain '%.40s', expected 1 to 64",
+            if (end == text[i].text || *end ||
+                !(g >= PC_ANALOGUE_GAIN_MIN && g <= PC_ANALOGUE_GAIN_MAX))
+                return hal_errf(-EINVAL, err, n, "%s: tEXt analogue_gain '%.40s', expected "
+                               STR(PC_ANALOGUE_GAIN_MIN) " to " STR(PC_ANALOGUE_GAIN_MAX),
                                path, text[i].text);
             img->has_gain = 1;
             img->gain = g;

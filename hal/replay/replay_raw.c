@@ -6,6 +6,7 @@
 #include <libraw.h>
 #include <math.h>
 #include <string.h>
+#include "pc_limits.h"
 
 static libraw_data_t *lr; /* one handle, made at init and recycled between files */
 
@@ -77,7 +78,7 @@ int rp_raw_read(const char *path, uint16_t *buf, size_t cap_samples, struct rp_i
     img->height = h;
     if (lr->other.shutter > 0.0f) {
         double us = floor((double)lr->other.shutter * 1e6 + 0.5);
-        if (us >= 1.0 && us <= 60000000.0) {
+        if (us >= PC_EXPOSURE_US_MIN && us <= PC_EXPOSURE_US_MAX) {
             img->has_exposure = 1;
             img->exposure_us = (uint32_t)us;
         }

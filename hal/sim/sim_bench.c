@@ -5,6 +5,7 @@
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
+#include "pc_limits.h"
 #include "sim_internal.h"
 
 /* The channel of each cell of the 2x2 mosaic, (col & 1) + 2 (row & 1); R 0, G 1, B 2. */
@@ -439,7 +440,7 @@ static int cam_configure(const struct hal_camera *cam, uint32_t width, uint32_t 
 static int cam_set_exposure(const struct hal_camera *cam, uint32_t exposure_us)
 {
     struct sim_bench *b = bench_of(cam->data);
-    if (!b || exposure_us < 1 || exposure_us > 60000000u)
+    if (!b || exposure_us < PC_EXPOSURE_US_MIN || exposure_us > PC_EXPOSURE_US_MAX)
         return -EINVAL;
     b->exposure_us = exposure_us;
     return 0;
@@ -448,7 +449,7 @@ static int cam_set_exposure(const struct hal_camera *cam, uint32_t exposure_us)
 static int cam_set_gain(const struct hal_camera *cam, double analogue_gain)
 {
     struct sim_bench *b = bench_of(cam->data);
-    if (!b || !(analogue_gain >= 1.0 && analogue_gain <= 16.0))
+    if (!b || !(analogue_gain >= PC_ANALOGUE_GAIN_MIN && analogue_gain <= PC_ANALOGUE_GAIN_MAX))
         return -EINVAL;
     b->analogue_gain = analogue_gain;
     return 0;

@@ -6,7 +6,11 @@
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
+#include "pc_limits.h"
 #include "sim_internal.h"
+
+#define XSTR(x) #x
+#define STR(x) XSTR(x)
 
 #define SIM_MAX_PIXELS (1u << 26) /* largest sensor: 67 Mpx, 512 MiB of double per map */
 /* Beyond this HG's 1 + g^2 - 2 g cos(theta) cancels in double precision (to nothing near
@@ -154,21 +158,21 @@ struct key_def {
 static const struct key_def keys[K_COUNT] = {
     [K_MEDIUM] = {"medium", V_MEDIUM, 0, 0, 0, 0, MEDIUM_EXPECT, -1},
     [K_SS] = {"ss_per_mm", V_REAL, F(ss_per_mm), 0, 1, 0, "a scattering coefficient in 1/mm, 0 to 1", 0},
-    [K_ST] = {"st_per_mm", V_REAL, F(st_per_mm), 0, 1, 0, "an extinction coefficient in 1/mm, ss_per_mm to 1", 0},
-    [K_DEPTH] = {"depth_mm", V_REAL, F(depth_mm), 0, 1000, 1, "a depth in mm, above 0 and at most 1000", 0},
-    [K_PIXEL] = {"pixel_mm", V_REAL, F(pixel_mm), 0, 10, 1, "a pixel pitch on the screen in mm, above 0 and at most 10", 0},
-    [K_WIDTH] = {"sensor_width_px", V_U32, F(width_px), 1, 16384, 0, "a whole number of pixels, 1 to 16384", 0},
-    [K_HEIGHT] = {"sensor_height_px", V_U32, F(height_px), 1, 16384, 0, "a whole number of pixels, 1 to 16384", 0},
-    [K_BEAM_X] = {"beam_x_px", V_REAL, F(beam_x_px), -16384, 32768, 0, "a column in px, -sensor_width_px to 2 sensor_width_px", 0},
-    [K_BEAM_Y] = {"beam_y_px", V_REAL, F(beam_y_px), -16384, 32768, 0, "a row in px, -sensor_height_px to 2 sensor_height_px", 0},
+    [K_ST] = {"st_per_mm", V_REAL, F(st_per_mm), PC_ST_PER_MM_MIN, PC_ST_PER_MM_MAX, 0, "an extinction coefficient in 1/mm, ss_per_mm to " STR(PC_ST_PER_MM_MAX), 0},
+    [K_DEPTH] = {"depth_mm", V_REAL, F(depth_mm), PC_DEPTH_MM_MIN_EXCL, PC_DEPTH_MM_MAX, 1, "a depth in mm, above " STR(PC_DEPTH_MM_MIN_EXCL) " and at most " STR(PC_DEPTH_MM_MAX), 0},
+    [K_PIXEL] = {"pixel_mm", V_REAL, F(pixel_mm), PC_PIXEL_MM_MIN_EXCL, PC_PIXEL_MM_MAX, 1, "a pixel pitch on the screen in mm, above " STR(PC_PIXEL_MM_MIN_EXCL) " and at most " STR(PC_PIXEL_MM_MAX), 0},
+    [K_WIDTH] = {"sensor_width_px", V_U32, F(width_px), PC_SENSOR_PX_MIN, PC_SENSOR_PX_MAX, 0, "a whole number of pixels, " STR(PC_SENSOR_PX_MIN) " to " STR(PC_SENSOR_PX_MAX), 0},
+    [K_HEIGHT] = {"sensor_height_px", V_U32, F(height_px), PC_SENSOR_PX_MIN, PC_SENSOR_PX_MAX, 0, "a whole number of pixels, " STR(PC_SENSOR_PX_MIN) " to " STR(PC_SENSOR_PX_MAX), 0},
+    [K_BEAM_X] = {"beam_x_px", V_REAL, F(beam_x_px), -PC_SENSOR_PX_MAX, 2 * PC_SENSOR_PX_MAX, 0, "a column in px, -sensor_width_px to 2 sensor_width_px", 0},
+    [K_BEAM_Y] = {"beam_y_px", V_REAL, F(beam_y_px), -PC_SENSOR_PX_MAX, 2 * PC_SENSOR_PX_MAX, 0, "a row in px, -sensor_height_px to 2 sensor_height_px", 0},
     [K_RADIUS] = {"beam_radius_mm", V_REAL, F(beam_radius_mm), 0, 50, 1, "a radius in mm, above 0 and at most 50", 0},
     [K_POWER] = {"beam_power_e_per_us", V_REAL, F(beam_power_e_per_us), 0, 1e12, 0, "electrons per us, 0 to 1e12", 0},
-    [K_EXPOSURE] = {"exposure_us", V_U32, F(exposure_us), 1, 60e6, 0, "a whole number of us, 1 to 60000000", 0},
-    [K_AGAIN] = {"analogue_gain", V_REAL, F(analogue_gain), 1, 16, 0, "a gain factor, 1 to 16", 0},
-    [K_GAIN] = {"gain_dn_per_e", V_REAL, F(gain_dn_per_e), 0, 1000, 1, "DN per electron, above 0 and at most 1000", 0},
+    [K_EXPOSURE] = {"exposure_us", V_U32, F(exposure_us), PC_EXPOSURE_US_MIN, PC_EXPOSURE_US_MAX, 0, "a whole number of us, " STR(PC_EXPOSURE_US_MIN) " to " STR(PC_EXPOSURE_US_MAX), 0},
+    [K_AGAIN] = {"analogue_gain", V_REAL, F(analogue_gain), PC_ANALOGUE_GAIN_MIN, PC_ANALOGUE_GAIN_MAX, 0, "a gain factor, " STR(PC_ANALOGUE_GAIN_MIN) " to " STR(PC_ANALOGUE_GAIN_MAX), 0},
+    [K_GAIN] = {"gain_dn_per_e", V_REAL, F(gain_dn_per_e), PC_GAIN_DN_PER_E_MIN_EXCL, PC_GAIN_DN_PER_E_MAX, 1, "DN per electron, above " STR(PC_GAIN_DN_PER_E_MIN_EXCL) " and at most " STR(PC_GAIN_DN_PER_E_MAX), 0},
     [K_BLACK] = {"black_level_dn", V_REAL, F(black_level_dn), 0, 65535, 0, "DN, 0 to 2^bit_depth - 1", 0},
     [K_READ] = {"read_noise_e", V_REAL, F(read_noise_e), 0, 1000, 0, "electrons rms, 0 to 1000", 0},
-    [K_BITS] = {"bit_depth", V_U32, F(bit_depth), 8, 16, 0, "a whole number of bits, 8 to 16", 0},
+    [K_BITS] = {"bit_depth", V_U32, F(bit_depth), PC_BIT_DEPTH_MIN, PC_BIT_DEPTH_MAX, 0, "a whole number of bits, " STR(PC_BIT_DEPTH_MIN) " to " STR(PC_BIT_DEPTH_MAX), 0},
     [K_SEED] = {"seed", V_U64, F(seed), 0, 0, 0, "a whole number, 0 to 18446744073709551615", 0},
     [K_EFFECTS] = {"effects", V_EFFECTS, F(effects), 0, 0, 0, "none, or names from: " FX_LIST, 0},
     [K_MS_PHOTONS] = {"ms_photons", V_U64, F(ms_photons), 1, 1e10, 0, "a whole number of photons, 1 to 10000000000", 0},
@@ -196,9 +200,9 @@ static const struct key_def keys[K_COUNT] = {
     [K_SS_R] = {"ss_r_per_mm", V_REAL, F(chan[0].ss_per_mm), 0, 1, 0, "a scattering coefficient in 1/mm, 0 to 1", 0},
     [K_SS_G] = {"ss_g_per_mm", V_REAL, F(chan[1].ss_per_mm), 0, 1, 0, "a scattering coefficient in 1/mm, 0 to 1", 0},
     [K_SS_B] = {"ss_b_per_mm", V_REAL, F(chan[2].ss_per_mm), 0, 1, 0, "a scattering coefficient in 1/mm, 0 to 1", 0},
-    [K_ST_R] = {"st_r_per_mm", V_REAL, F(chan[0].st_per_mm), 0, 1, 0, "an extinction coefficient in 1/mm, ss_r_per_mm to 1", 0},
-    [K_ST_G] = {"st_g_per_mm", V_REAL, F(chan[1].st_per_mm), 0, 1, 0, "an extinction coefficient in 1/mm, ss_g_per_mm to 1", 0},
-    [K_ST_B] = {"st_b_per_mm", V_REAL, F(chan[2].st_per_mm), 0, 1, 0, "an extinction coefficient in 1/mm, ss_b_per_mm to 1", 0},
+    [K_ST_R] = {"st_r_per_mm", V_REAL, F(chan[0].st_per_mm), PC_ST_PER_MM_MIN, PC_ST_PER_MM_MAX, 0, "an extinction coefficient in 1/mm, ss_r_per_mm to " STR(PC_ST_PER_MM_MAX), 0},
+    [K_ST_G] = {"st_g_per_mm", V_REAL, F(chan[1].st_per_mm), PC_ST_PER_MM_MIN, PC_ST_PER_MM_MAX, 0, "an extinction coefficient in 1/mm, ss_g_per_mm to " STR(PC_ST_PER_MM_MAX), 0},
+    [K_ST_B] = {"st_b_per_mm", V_REAL, F(chan[2].st_per_mm), PC_ST_PER_MM_MIN, PC_ST_PER_MM_MAX, 0, "an extinction coefficient in 1/mm, ss_b_per_mm to " STR(PC_ST_PER_MM_MAX), 0},
     [K_P_R] = {"beam_power_r_e_per_us", V_REAL, F(chan[0].beam_power_e_per_us), 0, 1e12, 0, "electrons per us, 0 to 1e12", 0},
     [K_P_G] = {"beam_power_g_e_per_us", V_REAL, F(chan[1].beam_power_e_per_us), 0, 1e12, 0, "electrons per us, 0 to 1e12", 0},
     [K_P_B] = {"beam_power_b_e_per_us", V_REAL, F(chan[2].beam_power_e_per_us), 0, 1e12, 0, "electrons per us, 0 to 1e12", 0},
@@ -831,8 +835,8 @@ static int check_across(struct sim_scene *s, const unsigned *seen, const char *p
                     c->st_per_mm, keys[k_ss].name, c->ss_per_mm, keys[k_st].name, keys[k_ss].name);
             return -EINVAL;
         }
-        if (!(c->st_per_mm <= 1.0)) {
-            (void)hal_errf(0, err, len, "%s:%u: %s %g is out of range, expected at most 1", path,
+        if (!(c->st_per_mm <= PC_ST_PER_MM_MAX)) {
+            (void)hal_errf(0, err, len, "%s:%u: %s %g is out of range, expected at most " STR(PC_ST_PER_MM_MAX), path,
                     seen[k_ss] ? seen[k_ss] : seen[K_SS], keys[k_st].name, c->st_per_mm);
             return -EINVAL;
         }
