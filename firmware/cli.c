@@ -142,7 +142,7 @@ _Static_assert(NOPTS(measure_opts) <= MAX_OPTS, "raise MAX_OPTS");
 static const char *shown(char *buf, size_t n, const char *v)
 {
     size_t used = 0, i = 0;
-    for (; v[i] && i < 60 && used + 5 < n; i++) {
+    for (; i < 60 && used + 5 < n && v[i]; i++) {
         unsigned char c = (unsigned char)v[i];
         if (c >= 0x20 && c < 0x7f)
             buf[used++] = (char)c;

@@ -60,6 +60,9 @@ static void defects(struct sim_scene *s)
     s->effects |= (1u << SIM_FX_HOT_PIXELS) | (1u << SIM_FX_DEAD_PIXELS);
 }
 
+/* A point on the log-log plot needs a positive, finite time and error. */
+static int plottable(double t, double e) { return t > 0 && isfinite(t) && e > 0 && isfinite(e); }
+
 int main(void)
 {
     const char *s97 = "tests/scenes/hg097_12bit.scene", *milk = "tests/scenes/bench_milk_hg09.scene";
@@ -170,13 +173,23 @@ int main(void)
     if (!fp) { perror("build/bench/knobs.svg"); return 1; }
     const double W = 900, H = 560, L = 80, R = 260, T = 40, B = 60;
     double tmin = 1e9, tmax = 0, emin = 1e9, emax = 0;
+    int plotted = 0;
     for (int i = 0; i < nrows; i++) {
         double tt = rows[i].o.capture_s + rows[i].o.compute_s, e = 100 * rows[i].o.rms;
-        if (!(e > 0) || !isfinite(e)) continue;
+        if (!plottable(tt, e)) continue;
+        plotted++;
         if (tt < tmin) tmin = tt;
         if (tt > tmax) tmax = tt;
         if (e < emin) emin = e;
         if (e > emax) emax = e;
+    }
+    if (plotted == 0) { /* nothing for a log-log axis: say so instead of log10(0) */
+        fprintf(fp, "<svg xmlns=\"http://www.w3.org/2000/svg\" width=\"%.0f\" height=\"%.0f\" font-family=\"sans-serif\">"
+                    "<text x=\"%.0f\" y=\"40\">phasecam knobs: n/a (no row with a positive, finite error and time)</text></svg>\n",
+                W, H, L);
+        fclose(fp);
+        printf("wrote build/bench/knobs.svg: n/a, no row to plot\n");
+        return 0;
     }
     double lt0 = floor(log10(tmin)), lt1 = ceil(log10(tmax)), le0 = floor(log10(emin)), le1 = ceil(log10(emax));
     if (lt1 <= lt0) lt1 = lt0 + 1;
@@ -210,7 +223,7 @@ int main(void)
             fprintf(fp, "<polyline fill=\"none\" stroke=\"%s\" stroke-width=\"1.5\" points=\"", col);
         }
         double tt = rows[i].o.capture_s + rows[i].o.compute_s, e = 100 * rows[i].o.rms;
-        if (e > 0 && isfinite(e)) fprintf(fp, "%.1f,%.1f ", X(tt), Y(e));
+        if (plottable(tt, e)) fprintf(fp, "%.1f,%.1f ", X(tt), Y(e));
     }
     if (last) fputs("\"/>\n", fp);
     knob = -1;
@@ -218,7 +231,7 @@ int main(void)
     for (int i = 0; i < nrows; i++) {
         if (!last || strcmp(last, rows[i].knob)) { knob++; last = rows[i].knob; }
         double tt = rows[i].o.capture_s + rows[i].o.compute_s, e = 100 * rows[i].o.rms;
-        if (!(e > 0) || !isfinite(e)) continue;
+        if (!plottable(tt, e)) continue;
         fprintf(fp, "<circle cx=\"%.1f\" cy=\"%.1f\" r=\"%d\" fill=\"%s\"/><text x=\"%.1f\" y=\"%.1f\" font-size=\"9\">%s</text>\n",
                 X(tt), Y(e), rows[i].is_default ? 5 : 3, colours[knob % 10], X(tt) + 6, Y(e) - 4, rows[i].setting);
     }

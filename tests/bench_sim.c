@@ -190,7 +190,7 @@ static void ms_accuracy(const struct sim_scene *base)
             tot_sd += st.order_err_e_per_us[k];
         }
         qsort(rel, n, sizeof *rel, bu_cmp_double);
-        double med = rel[n / 2];
+        double med = n ? rel[n / 2] : NAN; /* no bin with light: nan, not a stale read */
         a_fit += med * sqrt((double)counts[c]) / nc;
         printf("| %.0e | %.3f | %.2f %% | %.2f %% | %.3f %% |\n", (double)counts[c], t, 100.0 * med,
                100.0 * sqrt(fmax(d2, 0.0) / (k1 - k0)), 100.0 * tot_sd / tot);

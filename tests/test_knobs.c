@@ -6,6 +6,7 @@
 #include <stdint.h>
 #include <setjmp.h>
 #include <cmocka.h>
+#include <errno.h>
 #include <math.h>
 #include <stdio.h>
 #include <string.h>
@@ -302,6 +303,7 @@ static void test_protocol_hard_cases(void **state)
     r.exposures_us[0] = 5;
     r.exposures_us[1] = 20000;
     o = run(&r);
+    assert_int_equal(o.rc, -ENODATA); /* no valid bin, reported as such */
     assert_int_equal(res.n_valid, 0);
     assert_true(res.global_flags & PC_GFLAG_NO_HALO);
     tu_run_default(&r, "tests/scenes/bench_milk_hg09.scene"); /* saturation everywhere */

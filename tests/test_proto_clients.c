@@ -886,7 +886,7 @@ static void *rtu_loader(void *arg)
                     have += (size_t)k;
             }
         }
-        uint16_t rc = crc16(r, 253);
+        uint16_t rc = have == 255 ? crc16(r, 253) : 0; /* only bytes that came */
         if (have == 255 && r[1] == 0x04 && r[2] == 250 && r[253] == (rc & 0xFF) &&
             r[254] == (rc >> 8))
             rtu_load_answers++;

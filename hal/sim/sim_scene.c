@@ -218,8 +218,13 @@ static const struct key_def keys[K_COUNT] = {
 /* A printable, bounded copy of untrusted text for an error message. */
 static const char *quote(char *dst, size_t n, const char *src)
 {
+    if (n < 4) {
+        if (n)
+            dst[0] = '\0';
+        return dst;
+    }
     size_t i = 0, max = n - 4;
-    for (; src[i] && i < max; i++)
+    for (; i < max && src[i]; i++)
         dst[i] = isprint((unsigned char)src[i]) ? src[i] : '?';
     if (src[i]) {
         memcpy(dst + i, "...", 3);
