@@ -9,8 +9,10 @@ DESTDIR ?=
 BOARD   ?= sim
 .DEFAULT_GOAL := all
 
-# No function keeps more than 32 KB on the stack: big buffers are static (firmware/) or the caller's.
-WARN      := -Wall -Wextra -Werror -Wframe-larger-than=32768
+WARN      := -Wall -Wextra -Werror
+# In the product (not tests/) no function keeps more than 32 KB on the stack: big buffers are
+# static in firmware/ or the caller's.
+FRAME_LIMIT = $(if $(filter tests/%,$<),,-Wframe-larger-than=32768)
 CSTD      := -std=c11 -D_POSIX_C_SOURCE=200809L -D_DEFAULT_SOURCE
 OPT       ?= -O2 -g
 CFLAGS    ?=
@@ -49,8 +51,8 @@ ALL_LIBS    := $(LIBFW) $(LIBPROTO) $(LIBHAL) $(LIBPIPELINE)
 # Include paths per layer (issue 9): a folder sees its own headers and, of the pipeline's, only
 # those listed, through symlinks in $(INC_DIR)/<layer>. `make check-includes` proves it.
 INC_DIR           := $(BUILD)/include
-INC_HEADERS_hal   := pc_phase.h
-INC_HEADERS_proto := pc_result.h pc_config.h
+INC_HEADERS_hal   := pc_phase.h pc_limits.h pc_config.h
+INC_HEADERS_proto := pc_result.h pc_config.h pc_limits.h
 INC_pipeline := -Ipipeline
 INC_hal      := -Ihal -I$(INC_DIR)/hal
 INC_proto    := -Iproto -I$(INC_DIR)/proto $(MODBUS_CFLAGS)
@@ -69,15 +71,15 @@ all: $(BUILD)/phasecam
 
 $(BUILD)/pipeline/%.o: pipeline/%.c
 	@mkdir -p $(dir $@)
-	$(CC) $(INC_pipeline) $(CPPFLAGS) $(PIPE_CFLAGS) -MMD -MP -c $< -o $@
+	$(CC) $(INC_pipeline) $(CPPFLAGS) $(PIPE_CFLAGS) $(FRAME_LIMIT) -MMD -MP -c $< -o $@
 
 $(BUILD)/%.o: %.c | $(INC_STAMPS)
 	@mkdir -p $(dir $@)
-	$(CC) $(call layer_inc,$<) $(CPPFLAGS) $(BASE_CFLAGS) $(EXTRA_CFLAGS_$(subst /,_,$(dir $<))) -MMD -MP -c $< -o $@
+	$(CC) $(call layer_inc,$<) $(CPPFLAGS) $(BASE_CFLAGS) $(FRAME_LIMIT) $(EXTRA_CFLAGS_$(subst /,_,$(dir $<))) -MMD -MP -c $< -o $@
 
 $(BUILD)/%.o: %.cpp | $(INC_STAMPS)
 	@mkdir -p $(dir $@)
-	$(CXX) $(call layer_inc,$<) $(CPPFLAGS) $(CXX_FLAGS) -MMD -MP -c $< -o $@
+	$(CXX) $(call layer_inc,$<) $(CPPFLAGS) $(CXX_FLAGS) $(FRAME_LIMIT) -MMD -MP -c $< -o $@
 
 # A layer's allowed pipeline headers: relative symlinks (a header's edits rebuild through them);
 # a header taken off the list loses its link.
@@ -120,9 +122,9 @@ space := $(subst ,, )
 INC_ALLOW_pipeline  := pc.h pc_internal.h
 INC_FORBID_pipeline := hal.h sim/sim.h mb_server.h regmap.h measurement.h
 INC_ALLOW_hal       := hal.h sim/sim.h replay/replay.h $(INC_HEADERS_hal)
-INC_FORBID_hal      := pc.h pc_internal.h pc_result.h pc_config.h mb_server.h regmap.h measurement.h board.h
+INC_FORBID_hal      := pc.h pc_internal.h pc_result.h pc_measurement.h mb_server.h regmap.h measurement.h board.h
 INC_ALLOW_proto     := mb_server.h regmap.h $(INC_HEADERS_proto)
-INC_FORBID_proto    := pc.h pc_internal.h pc_phase.h hal.h sim/sim.h measurement.h board.h
+INC_FORBID_proto    := pc.h pc_internal.h pc_phase.h pc_measurement.h hal.h sim/sim.h measurement.h board.h
 PROBE_DIR := $(BUILD)/include-probes
 probe_cflags = $(call layer_inc,$(1)/) $(CPPFLAGS) $(if $(filter pipeline,$(1)),$(PIPE_CFLAGS),$(BASE_CFLAGS))
 # $(1) layer, $(2) header, $(3) compiler and flags, $(4) file suffix, $(5) allow or forbid
