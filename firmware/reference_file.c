@@ -8,6 +8,7 @@
 #include <stdio.h>
 #include <string.h>
 #include "atomic_file.h"
+#include "pc_limits.h"
 
 static int write_ref(FILE *fp, void *ctx, char *err, size_t err_len)
 {
@@ -65,13 +66,24 @@ int fw_reference_load(const char *path, pc_reference *ref, char *err, size_t err
     }
     static const char *keys[] = {"r_max_px", "spot_total_dn_per_us", "spot_total_err",
                                  "aperture_px", "spot_exposure_us", "center_x_px", "center_y_px"};
-    static const double lo[] = {1, 1e-300, 0, 0.5, 1, -1e6, -1e6};
-    static const double hi[] = {PC_MAX_FRAME_SIDE, 1e30, 1e30, 1e4, 6e7, 1e6, 1e6};
-    if ((rc = header_value(fp, path, &line, "bins", PC_MIN_BINS, PC_MAX_BINS, &bins, err, err_len)))
+    static const double lo[] = {1, 1e-300, 0, 0.5, PC_EXPOSURE_US_MIN, -PC_CENTER_PX_ABS_MAX,
+                                -PC_CENTER_PX_ABS_MAX};
+    static const double hi[] = {PC_MAX_FRAME_SIDE, 1e30, 1e30, 1e4, PC_EXPOSURE_US_MAX,
+                                PC_CENTER_PX_ABS_MAX, PC_CENTER_PX_ABS_MAX};
+    if ((rc = header_value(fp, path, &line, "bins", PC_BINS_MIN, PC_BINS_MAX, &bins, err, err_len)))
         goto out;
+    if (bins != floor(bins)) {
+        rc = fw_errf(-EINVAL, err, err_len, "%s:2: bins = %g, expected a whole number", path, bins);
+        goto out;
+    }
     for (int i = 0; i < 7; i++)
         if ((rc = header_value(fp, path, &line, keys[i], lo[i], hi[i], &v[i], err, err_len)))
             goto out;
+    if (v[4] != floor(v[4])) {
+        rc = fw_errf(-EINVAL, err, err_len, "%s:7: spot_exposure_us = %g, expected a whole number of us",
+                     path, v[4]);
+        goto out;
+    }
     ref->bins = (uint32_t)bins;
     ref->r_max_px = v[0];
     ref->spot_dn_per_us = v[1];
