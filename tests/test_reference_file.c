@@ -10,6 +10,7 @@
 #include <math.h>
 #include <stdio.h>
 #include <string.h>
+#include <unistd.h>
 #include "pc.h"
 #include "reference_file.h"
 #include "testutil.h"
