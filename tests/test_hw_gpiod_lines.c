@@ -577,16 +577,6 @@ static void test_output_beside_the_light(void **state)
     assert_int_equal(held(), 0);
 }
 
-static uint16_t crc16(const uint8_t *p, size_t n)
-{
-    uint16_t c = 0xFFFF;
-    for (size_t i = 0; i < n; i++) {
-        c ^= p[i];
-        for (int b = 0; b < 8; b++)
-            c = (c & 1u) ? (uint16_t)((c >> 1) ^ 0xA001u) : (uint16_t)(c >> 1);
-    }
-    return c;
-}
 
 /* Reads fd (non-blocking) into buf[*have..] until it holds `until` (NULL: end of file) or
  * timeout_ms passes; 1 if it did. */
@@ -690,7 +680,7 @@ static void test_serve_switches_the_de_line(void **state)
     assert_string_equal(lv, "00");
     for (int round = 0; round < 2; round++) {
         uint8_t q[8] = {1, 0x04, 0, 0, 0, 6};
-        uint16_t c = crc16(q, 6);
+        uint16_t c = tu_crc16(q, 6);
         q[6] = (uint8_t)(c & 0xFF);
         q[7] = (uint8_t)(c >> 8);
         assert_int_equal(write(master, q, sizeof q), (ssize_t)sizeof q);

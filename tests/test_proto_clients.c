@@ -723,17 +723,6 @@ static void test_clients_together(void **state)
 /* ---- RTU frames by hand: what libmodbus 3.1.6 gets wrong on a serial line ---- */
 static int rtu_fd = -1;
 
-static uint16_t crc16(const uint8_t *p, size_t n)
-{
-    /* the Modbus serial line's CRC, written out again here (not proto/'s) */
-    uint16_t c = 0xFFFF;
-    for (size_t i = 0; i < n; i++) {
-        c ^= p[i];
-        for (int b = 0; b < 8; b++)
-            c = (c & 1u) ? (uint16_t)((c >> 1) ^ 0xA001u) : (uint16_t)(c >> 1);
-    }
-    return c;
-}
 
 static void rtu_open_cli(void)
 {
@@ -754,7 +743,7 @@ static int rtu_xfer(const uint8_t *adu, size_t n, int bad_crc, uint8_t *rsp, siz
 {
     uint8_t f[260];
     memcpy(f, adu, n);
-    uint16_t c = crc16(adu, n);
+    uint16_t c = tu_crc16(adu, n);
     f[n] = (uint8_t)(c & 0xFF);
     f[n + 1] = (uint8_t)((c >> 8) ^ (bad_crc ? 0x5A : 0));
     assert_int_equal(write(rtu_fd, f, n + 2), (ssize_t)(n + 2));
@@ -777,7 +766,7 @@ static int rtu_xfer(const uint8_t *adu, size_t n, int bad_crc, uint8_t *rsp, siz
 static void expect_crc_ok(const uint8_t *r, int n)
 {
     assert_true(n >= 4);
-    uint16_t c = crc16(r, (size_t)n - 2);
+    uint16_t c = tu_crc16(r, (size_t)n - 2);
     assert_true(r[n - 2] == (c & 0xFF) && r[n - 1] == (c >> 8));
 }
 
@@ -831,7 +820,7 @@ static void test_rtu_frames(void **state)
     /* a frame in two pieces 5 ms apart (a USB adapter's burst) is one frame */
     {
         uint8_t f[8] = {1, 0x04, 0, 2, 0, 1};
-        uint16_t c = crc16(f, 6);
+        uint16_t c = tu_crc16(f, 6);
         f[6] = (uint8_t)(c & 0xFF);
         f[7] = (uint8_t)(c >> 8);
         assert_int_equal(write(rtu_fd, f, 3), 3);
@@ -867,7 +856,7 @@ static void *rtu_loader(void *arg)
 {
     (void)arg;
     uint8_t q[8] = {1, 0x04, 0x0F, 0xA0, 0, 125};
-    uint16_t c = crc16(q, 6);
+    uint16_t c = tu_crc16(q, 6);
     q[6] = (uint8_t)(c & 0xFF);
     q[7] = (uint8_t)(c >> 8);
     while (!rtu_load_stop) {
@@ -886,7 +875,7 @@ static void *rtu_loader(void *arg)
                     have += (size_t)k;
             }
         }
-        uint16_t rc = have == 255 ? crc16(r, 253) : 0; /* only bytes that came */
+        uint16_t rc = have == 255 ? tu_crc16(r, 253) : 0; /* only bytes that came */
         if (have == 255 && r[1] == 0x04 && r[2] == 250 && r[253] == (rc & 0xFF) &&
             r[254] == (rc >> 8))
             rtu_load_answers++;

@@ -30,6 +30,7 @@
 #include <sys/socket.h>
 #include <cmocka.h>
 #include "mb_server.h"
+#include "testutil.h"
 
 /* ---- the counting allocator ---- */
 extern void *__libc_malloc(size_t n);
@@ -137,22 +138,12 @@ static void tcp(int fd, const uint8_t *adu, size_t n, size_t want)
 #define TCP(fd, want, ...) \
     tcp(fd, (const uint8_t[]){__VA_ARGS__}, sizeof((const uint8_t[]){__VA_ARGS__}), want)
 
-static uint16_t crc16(const uint8_t *p, size_t n)
-{
-    uint16_t c = 0xFFFF;
-    for (size_t i = 0; i < n; i++) {
-        c ^= p[i];
-        for (int b = 0; b < 8; b++)
-            c = (c & 1u) ? (uint16_t)((c >> 1) ^ 0xA001u) : (uint16_t)(c >> 1);
-    }
-    return c;
-}
 
 static void rtu(const uint8_t *frame, size_t n, size_t want)
 {
     uint8_t f[260], buf[300];
     memcpy(f, frame, n);
-    uint16_t c = crc16(frame, n);
+    uint16_t c = tu_crc16(frame, n);
     f[n] = (uint8_t)(c & 0xFF);
     f[n + 1] = (uint8_t)(c >> 8);
     assert_int_equal(write(rtu_master, f, n + 2), (ssize_t)(n + 2));
@@ -318,7 +309,7 @@ static void test_rtu_noise(void **state)
             /* a well-formed frame for us somewhere in the burst: any function, any fields */
             size_t at = next_u32() % (n - 8), len = 2 + next_u32() % 6;
             burst[at] = 1;
-            uint16_t c = crc16(burst + at, len);
+            uint16_t c = tu_crc16(burst + at, len);
             burst[at + len] = (uint8_t)(c & 0xFF);
             burst[at + len + 1] = (uint8_t)(c >> 8);
             framed++;
@@ -327,7 +318,7 @@ static void test_rtu_noise(void **state)
         size_t have = 0;
         steps_for(30, sink, &have, sizeof sink); /* the silence after it */
         uint8_t good[8] = {1, 0x04, 0, 0, 0, 6};
-        uint16_t c = crc16(good, 6);
+        uint16_t c = tu_crc16(good, 6);
         good[6] = (uint8_t)(c & 0xFF);
         good[7] = (uint8_t)(c >> 8);
         assert_int_equal(write(rtu_master, good, 8), 8);
@@ -341,7 +332,7 @@ static void test_rtu_noise(void **state)
         }
         if (got != 17 || r[0] != 1 || r[1] != 4 || r[3] != 0x50 || r[4] != 0x43)
             fail_msg("round %u (%zu bytes of noise): the good request got %zu bytes", k, n, got);
-        uint16_t rc = crc16(r, 15);
+        uint16_t rc = tu_crc16(r, 15);
         assert_true(r[15] == (rc & 0xFF) && r[16] == (rc >> 8));
     }
     print_message("  %u bursts of noise (%u with a well-formed frame inside): every good request "
@@ -381,7 +372,7 @@ static void send_rtu(const uint8_t *frame, size_t n)
 {
     uint8_t f[260];
     memcpy(f, frame, n);
-    uint16_t c = crc16(frame, n);
+    uint16_t c = tu_crc16(frame, n);
     f[n] = (uint8_t)(c & 0xFF);
     f[n + 1] = (uint8_t)(c >> 8);
     assert_int_equal(write(rtu_master, f, n + 2), (ssize_t)(n + 2));

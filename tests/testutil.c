@@ -63,6 +63,17 @@ double tu_rms_log_error(const double *p, const double *truth, const uint8_t *use
     return sqrt(ss / (double)k);
 }
 
+uint16_t tu_crc16(const uint8_t *p, size_t n)
+{
+    uint16_t c = 0xFFFF;
+    for (size_t i = 0; i < n; i++) {
+        c ^= p[i];
+        for (int b = 0; b < 8; b++)
+            c = (c & 1u) ? (uint16_t)((c >> 1) ^ 0xA001u) : (uint16_t)(c >> 1);
+    }
+    return c;
+}
+
 const char *tu_path(const char *rel)
 {
     return rel;

@@ -31,6 +31,9 @@ int tu_mkdtemp(char *dir, size_t n, const char *template_path);
 const char *tu_write_file(const char *dir, const char *name, const void *data, size_t len);
 /* Removes a folder and all it holds; 0, or -1. */
 int tu_rm_rf(const char *dir);
+/* The Modbus RTU CRC (polynomial 0xA001, start 0xFFFF), written here apart from proto/'s so the
+ * tests check the server against an independent one. */
+uint16_t tu_crc16(const uint8_t *p, size_t n);
 /* Runs a shell command made with printf's format; its exit status, or 128 + the signal. */
 int tu_sh(const char *fmt, ...) __attribute__((format(printf, 1, 2)));
 
