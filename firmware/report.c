@@ -13,11 +13,12 @@ static const char *const bin_flag_names[] = {"in_spot",      "beyond_frame", "lo
 static const char *const global_flag_names[] = {"no_beam",   "center_outside", "all_saturated",
                                                 "no_halo",   "fit_failed",     "too_few_radii",
                                                 "too_clear", "too_turbid",     "ms_thick",
-                                                "ms_corrected", "spot_saturated"};
+                                                "ms_corrected", "spot_saturated", "fit_at_bound",
+                                                "fit_poor", "dark_above_frame", "slant_uncorrected"};
 #define N_BIN_FLAGS (sizeof bin_flag_names / sizeof bin_flag_names[0])
 #define N_GLOBAL_FLAGS (sizeof global_flag_names / sizeof global_flag_names[0])
 _Static_assert(PC_FLAG_EDGE_OF_FIT == 1u << (N_BIN_FLAGS - 1), "bin flag names out of step with pc.h");
-_Static_assert(PC_GFLAG_SPOT_SATURATED == 1u << (N_GLOBAL_FLAGS - 1),
+_Static_assert(PC_GFLAG_SLANT_UNCORRECTED == 1u << (N_GLOBAL_FLAGS - 1),
                "global flag names out of step with pc.h");
 
 static const char *flag_name(uint32_t bit, const char *const *names, size_t n)
@@ -65,14 +66,16 @@ static int stream_status(FILE *fp) { return ferror(fp) ? -EIO : 0; }
 /* ---- CSV ---- */
 int fw_report_write_csv(FILE *fp, const pc_result *r)
 {
-    fputs("theta_deg,p,p_err,valid\n", fp);
+    fputs("theta_deg,p,p_err,valid,resolution_deg\n", fp);
     for (uint32_t i = 0; i < nbins(r); i++) {
         put_num(fp, r->theta_deg[i], "0");
         fputc(',', fp);
         put_num(fp, r->p[i], "0");
         fputc(',', fp);
         put_num(fp, r->p_err[i], "0");
-        fprintf(fp, ",%d\n", fw_bin_valid(r, i));
+        fprintf(fp, ",%d,", fw_bin_valid(r, i));
+        put_num(fp, r->resolution_deg[i], "0");
+        fputc('\n', fp);
     }
     return stream_status(fp);
 }
@@ -154,7 +157,7 @@ static void kv_str(FILE *fp, const char *indent, const char *k, const char *v, i
     fputs(last ? "\n" : ",\n", fp);
 }
 
-enum arr { A_THETA, A_P, A_P_ERR, A_R, A_VALID, A_FLAGS, A_BETA, A_BETA_ERR };
+enum arr { A_THETA, A_P, A_P_ERR, A_R, A_VALID, A_FLAGS, A_BETA, A_BETA_ERR, A_RESOLUTION };
 
 static void kv_array(FILE *fp, const pc_result *r, const char *k, enum arr which)
 {
@@ -172,6 +175,7 @@ static void kv_array(FILE *fp, const pc_result *r, const char *k, enum arr which
         case A_FLAGS: fprintf(fp, "%u", (unsigned)r->flags[i]); break;
         case A_BETA: put_num(fp, r->beta_per_mm_sr[i], "0"); break;
         case A_BETA_ERR: put_num(fp, r->beta_err_per_mm_sr[i], "0"); break;
+        case A_RESOLUTION: put_num(fp, r->resolution_deg[i], "0"); break;
         }
     }
     fputs("],\n", fp);
@@ -211,6 +215,8 @@ int fw_report_write_json(FILE *fp, const pc_result *r, const pc_settings *s,
     kv_array(fp, r, "p", A_P);
     kv_array(fp, r, "p_err", A_P_ERR);
     kv_array(fp, r, "valid", A_VALID);
+    kv_array(fp, r, "resolution_deg", A_RESOLUTION);
+    kv_num(fp, I, "independent_bins", r->independent_bins, 0);
     kv_array(fp, r, "r_px", A_R);
     kv_array(fp, r, "flags", A_FLAGS);
     key(fp, I, "flag_bits");
@@ -240,6 +246,7 @@ int fw_report_write_json(FILE *fp, const pc_result *r, const pc_settings *s,
     kv_num(fp, II, "chi2_red", r->fit.chi2_red, 0);
     kv_num(fp, II, "scale", r->fit.scale, 0);
     kv_uint(fp, II, "n_bins", r->fit.n_bins, 0);
+    kv_uint(fp, II, "at_bound", r->fit.ok && r->fit.at_bound ? 1 : 0, 0);
     kv_uint(fp, II, "ok", r->fit.ok ? 1 : 0, 1);
     fputs("  },\n", fp);
     key(fp, I, "tthg_fit");
@@ -254,6 +261,7 @@ int fw_report_write_json(FILE *fp, const pc_result *r, const pc_settings *s,
     kv_num(fp, II, "scale", r->fit2.scale, 0);
     kv_uint(fp, II, "n_bins", r->fit2.n_bins, 0);
     kv_uint(fp, II, "improves_on_hg", r->fit2.improves_on_hg ? 1 : 0, 0);
+    kv_uint(fp, II, "determined", r->fit2.determined ? 1 : 0, 0);
     kv_uint(fp, II, "ok", r->fit2.ok ? 1 : 0, 1);
     fputs("  },\n", fp);
     key(fp, I, "global_flags");
@@ -546,15 +554,24 @@ void fw_report_table(FILE *fp, const pc_result *r, unsigned max_rows)
             fmt(a, sizeof a, "%.2f", r->center.x_px), fmt(b, sizeof b, "%.2f", r->center.y_px),
             fmt(c, sizeof c, "%.2f", r->center.err_px), r->center.found ? "" : " (not found)",
             fmt(fl, sizeof fl, "%.1f", r->center.spot_radius_px));
-    if (r->fit.ok)
-        fprintf(fp, "HG fit: g = %s +- %s, chi2_red %s over %u bins\n",
+    if (r->fit.ok && r->fit.at_bound)
+        fprintf(fp, "HG fit: g %s %s, at the search bound: a limit, not a measurement (fit_at_bound)\n",
+                r->fit.g < 0 ? "<=" : ">=", fmt(a, sizeof a, "%.4f", r->fit.g));
+    else if (r->fit.ok)
+        fprintf(fp, "HG fit: g = %s +- %s, chi2_red %s over %u bins (about %s independent)\n",
                 fmt(a, sizeof a, "%.4f", r->fit.g), fmt(b, sizeof b, "%.4f", r->fit.g_err),
-                fmt(c, sizeof c, "%.3g", r->fit.chi2_red), r->fit.n_bins);
+                fmt(c, sizeof c, "%.3g", r->fit.chi2_red), r->fit.n_bins,
+                fmt(d2, sizeof d2, "%.0f", r->independent_bins));
     else
         fprintf(fp, "HG fit: failed\n");
     if (r->fit2.ok && !r->fit2.improves_on_hg)
         fprintf(fp, "two-term HG: no better than HG (chi2_red %s): a second term is not needed\n",
                 fmt(a, sizeof a, "%.3g", r->fit2.chi2_red));
+    else if (r->fit2.ok && !r->fit2.determined)
+        fprintf(fp, "two-term HG: not determined (g1 %s, g2 %s, w %s +- %s: a parameter at its bound "
+                "or w unbounded); HG is the model used\n", fmt(a, sizeof a, "%.4f", r->fit2.g1),
+                fmt(b, sizeof b, "%.3f", r->fit2.g2), fmt(c, sizeof c, "%.3f", r->fit2.w),
+                fmt(d2, sizeof d2, "%.3g", r->fit2.w_err));
     else if (r->fit2.ok)
         fprintf(fp, "two-term HG: g1 = %s +- %s, g2 = %s +- %s, w = %s +- %s, chi2_red %s\n",
                 fmt(a, sizeof a, "%.4f", r->fit2.g1), fmt(b, sizeof b, "%.4f", r->fit2.g1_err),
@@ -637,10 +654,15 @@ int fw_report_beta_csv(const char *path, const pc_result *r, char *err, size_t e
 }
 
 /* ---- Mitsuba 3 tabphase ---- */
+int fw_tthg_used(const pc_result *r)
+{
+    return r->fit2.ok && r->fit2.improves_on_hg && r->fit2.determined;
+}
+
 /* The fitted model used outside the measured range: two-term HG when it fits clearly better. */
 static double model_p(const pc_result *r, double c)
 {
-    if (r->fit2.ok && r->fit2.improves_on_hg)
+    if (fw_tthg_used(r))
         return r->fit2.scale * (r->fit2.w * pc_hg(r->fit2.g1, c) + (1 - r->fit2.w) * pc_hg(r->fit2.g2, c));
     return pc_hg(r->fit.g, c);
 }
@@ -674,7 +696,7 @@ static int tabphase_writer(FILE *fp, void *ctx, char *err, size_t err_len)
     uint32_t n = fw_tabphase_nodes(r);
     double dmu = 2.0 / (n - 1);
     double t_lo = r->theta_deg[first], t_hi = r->theta_deg[last];
-    const char *model = r->fit2.ok && r->fit2.improves_on_hg ? "two-term HG" : "HG";
+    const char *model = fw_tthg_used(r) ? "two-term HG" : "HG";
     fprintf(fp, "<!-- phasecam %s: Mitsuba 3 tabphase, %u values uniform in cos(theta) from -1 "
                 "(backward) to +1 (forward); Mitsuba normalises them.\n", FW_VERSION, n);
     fprintf(fp, "     Measured: %.3f to %.3f deg (valid bins, linear in log p between them).\n", t_lo, t_hi);

@@ -24,6 +24,8 @@ int fw_bin_valid(const pc_result *r, uint32_t i);
 /* Name of one flag bit (a power of two), NULL if it has none. */
 const char *fw_bin_flag_name(uint32_t bit);
 const char *fw_global_flag_name(uint32_t bit);
+/* The two-term HG is the model of the exports: it fits clearly better and is determined. */
+int fw_tthg_used(const pc_result *r);
 /* The names of the bits set in flags, comma-separated ("none" or "-" when none is set). */
 void fw_flag_list(char *buf, size_t n, uint32_t flags, int global);
 /* The normalisation statement the JSON and the table carry. */

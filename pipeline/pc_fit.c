@@ -114,4 +114,5 @@ void pc_fit_hg(const double *theta_deg, const double *p, const double *p_err,
         out->scale_err = shh > 0 ? sqrt((out->chi2_red > 1 ? out->chi2_red : 1.0) / shh) : INFINITY;
     }
     out->ok = isfinite(g) && scale > 0 && isfinite(scale) && isfinite(out->chi2_red);
+    out->at_bound = g <= G_LO + 1e-6 || g >= G_HI - 1e-6;
 }

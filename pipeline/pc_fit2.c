@@ -170,4 +170,9 @@ void pc_fit_tthg(const double *theta_deg, const double *p, const double *p_err,
     out->ok = best[0] > 0 && isfinite(out->chi2_red);
     double hg_chi2 = hg.chi2_red * (used > 2 ? (double)(used - 2) : 1.0);
     out->improves_on_hg = out->ok && hg_chi2 - best_chi2 > 11.8;
+    /* a parameter at its bound, or a weight its error does not bound, is not measured */
+    const double lo = -0.95 + 1e-6, hi = 0.9995 - 1e-6;
+    out->determined = out->ok && out->g1 < hi && out->g1 > lo && out->g2 < hi && out->g2 > lo &&
+                      out->w > 1e-6 && out->w < 1 - 1e-6 && out->w_err <= 1.0 &&
+                      out->g1_err < 1.0 && out->g2_err < 1.0;
 }

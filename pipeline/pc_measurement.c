@@ -208,6 +208,31 @@ static void merge_exposures(pc_measurement *m, pc_result *out)
     if (all_saturated) out->global_flags |= PC_GFLAG_ALL_SATURATED;
 }
 
+/* The halo darker than the dark: more than a few usable bins outside the spot significantly
+ * below zero (noise puts 0.13 % of bins below -3 sigma). Judged before any reference subtraction. */
+static int dark_above_frame(const pc_profile *p, const pc_center *c, double margin_px)
+{
+    const double spot_edge = c->found ? c->spot_radius_px + margin_px : 0.0;
+    uint32_t usable = 0, below = 0;
+    for (uint32_t k = 0; k < p->bins; k++) {
+        if (p->flags[k] & (PC_FLAG_FEW_PIXELS | PC_FLAG_SATURATED)) continue;
+        if (p->dr_px * (double)k < spot_edge || !(p->psi_err[k] > 0)) continue;
+        usable++;
+        below += p->psi[k] < -3.0 * p->psi_err[k];
+    }
+    return (double)below > 2.0 + 0.05 * (double)usable;
+}
+
+/* chi2_red a fit may reach by noise: about n_eff independent bins, 5 sigma of chi^2's spread. */
+static int fits_poor(const pc_result *o)
+{
+    double n_eff = o->independent_bins > 1 ? o->independent_bins : 1;
+    double allowed = 1.0 + 5.0 * sqrt(2.0 / n_eff);
+    double best = o->fit.chi2_red;
+    if (o->fit2.determined && o->fit2.chi2_red < best) best = o->fit2.chi2_red;
+    return o->fit.ok && !(best <= allowed);
+}
+
 static pc_status ready(const pc_measurement *m, pc_result *out)
 {
     memset(out, 0, sizeof *out);
@@ -272,6 +297,7 @@ pc_status pc_measurement_finish(pc_measurement *m, pc_result *out)
     double d_us, d_err;
     const int spot_ok = spot(m, &d_us, &d_err);
 
+    if (dark_above_frame(&ws->merged, c, s.spot_margin_px)) out->global_flags |= PC_GFLAG_DARK_ABOVE_FRAME;
     /* a saturated spot says nothing of the transmission: no st, no glare scale (spot_saturated) */
     if (ref && spot_ok) {
         pc_extinction(d_us, d_err, ref->spot_dn_per_us, ref->spot_err_dn_per_us, s.depth_mm, out);
@@ -315,6 +341,9 @@ pc_status pc_measurement_finish(pc_measurement *m, pc_result *out)
         pc_absolute(&s, d_us, d_err, out);
     }
     if (!out->fit.ok) out->global_flags |= PC_GFLAG_FIT_FAILED;
+    if (out->fit.ok && out->fit.at_bound) out->global_flags |= PC_GFLAG_FIT_AT_BOUND;
+    if (fits_poor(out)) out->global_flags |= PC_GFLAG_FIT_POOR;
+    if (s.st_per_mm < 0) out->global_flags |= PC_GFLAG_SLANT_UNCORRECTED;
     if (st != PC_OK || out->n_valid == 0) {
         out->global_flags |= PC_GFLAG_NO_HALO;
         return PC_ERR_NO_DATA;

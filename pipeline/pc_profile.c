@@ -140,6 +140,13 @@ static double slant_integral(const pc_result *o, uint32_t k, double st_r_mm, con
     return total;
 }
 
+/* Scattering angle at screen radius r_px, as pc_invert maps bin centres. */
+static double theta_deg_at(const pc_settings *s, double r_px)
+{
+    double x = r_px * s->pixel_mm / s->depth_mm;
+    return (s->exact_geometry ? atan(x) : x) * (180.0 / M_PI);
+}
+
 static void set_validity(pc_result *o, const pc_settings *s)
 {
     o->n_valid = 0;
@@ -258,8 +265,10 @@ pc_status pc_invert(const pc_profile *pr, const pc_settings *s, const pc_center 
         if (h_max < s->deriv_half_width) h_max = s->deriv_half_width;
         o->dphi[k] = 0;
         o->dphi_err[k] = 0;
+        o->resolution_deg[k] = 0;
         if (o->flags[k] & BIN_UNUSABLE) continue;
         int got = 0;
+        uint32_t used_lo = k, used_hi = k;
         for (uint32_t h = s->deriv_half_width; h <= h_max; h = h < 24 ? h + 1 : h + h / 8) {
             uint32_t lo, hi;
             double d, d_err;
@@ -269,10 +278,14 @@ pc_status pc_invert(const pc_profile *pr, const pc_settings *s, const pc_center 
                 break;
             o->dphi[k] = d;
             o->dphi_err[k] = d_err;
+            used_lo = lo;
+            used_hi = hi;
             got = 1;
             if (s->deriv_rel_err <= 0 || d_err <= s->deriv_rel_err * fabs(d)) break;
         }
         if (!got) o->flags[k] |= PC_FLAG_EDGE_OF_FIT;
+        else o->resolution_deg[k] = theta_deg_at(s, dr * (double)(used_hi + 1)) -
+                                    theta_deg_at(s, dr * (double)used_lo);
     }
 
     /* inversion: p ~ -dPhi/dr exp(st Z (1/cos - 1)) / cos^3 (raw scale) */
@@ -307,5 +320,12 @@ pc_status pc_invert(const pc_profile *pr, const pc_settings *s, const pc_center 
     }
     set_validity(o, s);
     pc_fit_tthg(o->theta_deg, o->p, o->p_err, o->valid, n, &o->fit2);
+    /* each valid bin stands for 1 / (its window's width in bins) of an independent one */
+    o->independent_bins = 0;
+    for (uint32_t k = 0; k < n; k++)
+        if (o->valid[k] && o->resolution_deg[k] > 0) {
+            double t_in = theta_deg_at(s, dr * (double)k), t_out = theta_deg_at(s, dr * (double)(k + 1));
+            o->independent_bins += (t_out - t_in) / o->resolution_deg[k];
+        }
     return PC_OK;
 }

@@ -29,7 +29,11 @@ enum {
     PC_GFLAG_TOO_TURBID = 1u << 7,     /* transmission too low: st and single scattering not usable */
     PC_GFLAG_MS_THICK = 1u << 8,       /* ss Z too large for single scattering: p is broadened */
     PC_GFLAG_MS_CORRECTED = 1u << 9,   /* second-order scattering removed (moderate thickness) */
-    PC_GFLAG_SPOT_SATURATED = 1u << 10 /* no exposure left the direct spot unsaturated: no absolute */
+    PC_GFLAG_SPOT_SATURATED = 1u << 10, /* no exposure left the direct spot unsaturated: no absolute */
+    PC_GFLAG_FIT_AT_BOUND = 1u << 11,   /* HG g at its search bound: a limit, not a measurement */
+    PC_GFLAG_FIT_POOR = 1u << 12,       /* neither HG nor two-term HG fits within the noise */
+    PC_GFLAG_DARK_ABOVE_FRAME = 1u << 13, /* the dark brighter than the frame in the halo */
+    PC_GFLAG_SLANT_UNCORRECTED = 1u << 14 /* st unknown: the slant attenuation left in p */
 };
 
 typedef struct {
@@ -49,6 +53,7 @@ typedef struct {
     double chi2_red;        /* reduced chi-square of the fit; >> 1: HG does not describe p */
     uint32_t n_bins;        /* bins used */
     int ok;
+    int at_bound;           /* g at the search bound (-0.95 or 0.9995): g is a limit there */
 } pc_hg_fit;
 
 /* Two-term HG: p = scale * (w HG(g1) + (1 - w) HG(g2)), each with its 1-sigma uncertainty. */
@@ -61,6 +66,8 @@ typedef struct {
     int improves_on_hg;     /* chi^2 lower than HG's by more than 11.8 (2 more parameters, 3 sigma);
                                if 0 the data do not need a second term and its parameters are
                                not determined */
+    int determined;         /* no parameter at its bound, w_err <= 1 and g1_err, g2_err < 1:
+                               the two terms are measured; else not, whatever chi^2 says */
 } pc_tthg_fit;
 
 /* Everything a measurement reports. Arrays hold `bins` entries. */
@@ -69,6 +76,8 @@ typedef struct {
     double dr_px, r_max_px;
     double r_px[PC_MAX_BINS];        /* bin centre radius */
     double theta_deg[PC_MAX_BINS];   /* scattering angle of the bin centre */
+    double resolution_deg[PC_MAX_BINS]; /* angular full width of the data behind the bin (its
+                                            derivative window); 0 where no window was found */
     double psi_dn[PC_MAX_BINS];      /* mean dark-subtracted sample, DN per pixel */
     double psi_err_dn[PC_MAX_BINS];
     double dphi[PC_MAX_BINS];        /* -dPhi/dr, DN per px^2 */
@@ -79,6 +88,8 @@ typedef struct {
     uint8_t valid[PC_MAX_BINS];
     uint32_t pixels_used, pixels_saturated, pixels_outlier;
     uint32_t n_valid;
+    double independent_bins;         /* valid bins over their windows' widths: neighbours share
+                                        data, so about this many are independent */
     double r_full_circle_px;         /* largest circle about the centre inside the frame */
     double read_noise_dn;            /* used by the outlier test */
     pc_center center;

@@ -84,7 +84,7 @@ static void test_bracket_and_reference_from_files(void **state)
 
     snprintf(path, sizeof path, "%s/p.csv", dir);
     slurp(path);
-    assert_int_equal(strncmp(text, "theta_deg,p,p_err,valid\n", 24), 0);
+    assert_int_equal(strncmp(text, "theta_deg,p,p_err,valid,resolution_deg\n", 39), 0);
     static double lr[1024];
     int n = 0, rows = 0;
     double mean = 0;

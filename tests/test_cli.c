@@ -309,6 +309,7 @@ static void make_result(void)
         res.r_px[i] = (i + 0.5) * res.dr_px;
         res.theta_deg[i] = atan(res.r_px[i] * 0.05 / 50.0) * 180.0 / M_PI;
         res.p[i] = pc_hg(0.85, cos(res.theta_deg[i] * M_PI / 180.0));
+        res.resolution_deg[i] = 0.4 + 0.01 * i;
         res.p_err[i] = 0.02 * res.p[i];
         res.valid[i] = i >= 5;
     }
@@ -349,13 +350,14 @@ static void test_csv(void **state)
     assert_int_equal(fw_report_csv(p, &res, err, sizeof err), 0);
     tu_slurp(p, text, sizeof text);
     assert_false(has_nan_or_inf(text));
-    assert_int_equal(strncmp(text, "theta_deg,p,p_err,valid\n", 24), 0);
+    assert_int_equal(strncmp(text, "theta_deg,p,p_err,valid,resolution_deg\n", 39), 0);
     int rows = 0, valid = 0;
     for (char *line = strchr(text, '\n') + 1; *line; line = strchr(line, '\n') + 1) {
-        double t, pv, e;
+        double t, pv, e, res_deg;
         int v;
-        assert_int_equal(sscanf(line, "%lf,%lf,%lf,%d", &t, &pv, &e, &v), 4);
+        assert_int_equal(sscanf(line, "%lf,%lf,%lf,%d,%lf", &t, &pv, &e, &v, &res_deg), 5);
         assert_true(v == 0 || v == 1);
+        assert_true(res_deg == res.resolution_deg[rows] || fabs(res_deg - res.resolution_deg[rows]) < 1e-8);
         if (rows == 0 || rows == 50 || rows == 70)
             assert_true(v == 0);
         if (rows == 0)

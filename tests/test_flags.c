@@ -1,6 +1,7 @@
 /* Every global flag of README.md "Reading the output" (no_beam, center_outside, all_saturated,
  * no_halo, fit_failed, too_few_radii, too_clear, too_turbid, ms_thick, ms_corrected,
- * spot_saturated) fires through build/phasecam, where a user reads it:
+ * spot_saturated; the guard rails fit_at_bound, fit_poor, dark_above_frame, slant_uncorrected
+ * through measure) fires through build/phasecam, where a user reads it:
  *   - `phasecam measure` on PGM files that `phasecam simulate --exposure-us` renders;
  *   - `phasecam run` on a simulated board and scene written here.
  * When a result is written the flag must be in result.json's "global_flags" and on the terminal
@@ -24,6 +25,7 @@
 #include <stdlib.h>
 #include <string.h>
 #include <unistd.h>
+#include "report.h"
 #include "testutil.h"
 
 static char dir[64];
@@ -134,6 +136,7 @@ static void simulate(const char *scene_name, unsigned us, unsigned seed)
 /* phasecam measure on SCENE's frames at the n exposures (rendered here, seeds 1, 2, ...), each
  * with its dark, and REF_SCENE's frames at the same exposures as --reference when not NULL (the
  * darks are the same sensor's: light off). */
+static const char *geometry = "--depth-mm 50 --pixel-mm 0.05"; /* the scene's, unless a test lies */
 static int measure(const char *scene_name, const unsigned *us, int n, const char *ref_scene,
                    const char *extra)
 {
@@ -153,8 +156,8 @@ static int measure(const char *scene_name, const unsigned *us, int n, const char
     char path[128];
     snprintf(path, sizeof path, "%s/m.json", dir);
     unlink(path);
-    int rc = phasecam("measure%s --depth-mm 50 --pixel-mm 0.05 --json %s/m.json --csv %s/m.csv %s",
-                      args, dir, dir, extra);
+    int rc = phasecam("measure%s %s --json %s/m.json --csv %s/m.csv %s", args, geometry, dir, dir,
+                      extra);
     load_json("m.json");
     return rc;
 }
@@ -620,6 +623,155 @@ static void test_spot_saturated_run(void **state)
     expect_no_flag("spot_saturated");
 }
 
+/* ---- the guard rails (issue 10): what a fit or an input cannot support ---- */
+/* fit_at_bound: HG -0.5 in the forward cone of 8.5 degrees is nearly flat and the fit runs to
+ * its lower search bound, -0.95: a limit, said so on the terminal. */
+static void test_fit_at_bound_measure(void **state)
+{
+    (void)state;
+    scene back = MILK;
+    back.medium = "hg -0.5";
+    write_scene("back", &back);
+    assert_int_equal(measure("back", bracket_us, 2, NULL, ""), 0);
+    print_message("  hg -0.5: g %.4f\n", json_num("\"hg_fit\"", "g"));
+    expect_flag("fit_at_bound");
+    assert_true(json_num("\"hg_fit\"", "at_bound") == 1);
+    assert_non_null(strstr(out_txt, "at the search bound: a limit, not a measurement"));
+    write_scene("milk", &MILK);
+    assert_int_equal(measure("milk", bracket_us, 2, NULL, ""), 0);
+    expect_no_flag("fit_at_bound");
+    assert_true(json_num("\"hg_fit\"", "at_bound") == 0);
+}
+
+/* fit_poor: a colour sensor read as mono (the simulator's bayer effect, RGGB, channel powers
+ * 0.5 : 1 : 0.6 as a white LED gives): each 2x2 cell mixes three levels, the annular means
+ * wander and neither HG (chi2_red about 8) nor a determined two-term HG follows the bins, far
+ * beyond 1 + 5 sqrt(2 / n_eff) with about 4 independent bins. The same medium in mono: not. */
+static void test_fit_poor_measure(void **state)
+{
+    (void)state;
+    char text[2048];
+    snprintf(text, sizeof text,
+             "# test_flags.c: the 400x300 milk bench behind an RGGB mosaic\n"
+             "medium = hg 0.9\nss_per_mm = 0.004\nst_per_mm = 0.0047\ndepth_mm = 50\npixel_mm = 0.05\n"
+             "sensor_width_px = 400\nsensor_height_px = 300\nbeam_x_px = 200.3\nbeam_y_px = 150.6\n"
+             "beam_radius_mm = 0.2\nbeam_power_e_per_us = 1.7515e4\nexposure_us = 20000\n"
+             "analogue_gain = 1\ngain_dn_per_e = 1\nblack_level_dn = 256\nread_noise_e = 2.5\n"
+             "bit_depth = 12\nseed = 1\nbayer_order = RGGB\n"
+             "medium_r = hg 0.9\nss_r_per_mm = 0.004\nst_r_per_mm = 0.0047\nbeam_power_r_e_per_us = 0.876e4\n"
+             "medium_g = hg 0.9\nss_g_per_mm = 0.004\nst_g_per_mm = 0.0047\nbeam_power_g_e_per_us = 1.7515e4\n"
+             "medium_b = hg 0.9\nss_b_per_mm = 0.004\nst_b_per_mm = 0.0047\nbeam_power_b_e_per_us = 1.05e4\n"
+             "effects = single_scattering direct_spot shot_noise read_noise black_level quantisation "
+             "clipping bayer\n");
+    assert_non_null(tu_write_file(dir, "bayer.scene", text, strlen(text)));
+    assert_int_equal(measure("bayer", bracket_us, 2, NULL, ""), 0);
+    print_message("  RGGB read as mono: chi2_red %.3g (two-term %.3g, determined %.0f) over about %.0f "
+                  "independent bins\n", json_num("\"hg_fit\"", "chi2_red"), json_num("\"tthg_fit\"", "chi2_red"),
+                  json_num("\"tthg_fit\"", "determined"), json_num("\"independent_bins\"", "independent_bins"));
+    expect_flag("fit_poor");
+    write_scene("milk", &MILK);
+    assert_int_equal(measure("milk", bracket_us, 2, NULL, ""), 0);
+    print_message("  mono: chi2_red %.3g\n", json_num("\"hg_fit\"", "chi2_red"));
+    expect_no_flag("fit_poor");
+}
+
+/* A copy of a 16-bit PGM with offset added to every sample (clipped to maxval). */
+static void pgm_offset(const char *in, const char *out, int offset)
+{
+    static unsigned char buf[1 << 20];
+    FILE *f = fopen(in, "rb");
+    assert_non_null(f);
+    size_t n = fread(buf, 1, sizeof buf, f);
+    fclose(f);
+    unsigned w, h, maxval;
+    int head = 0;
+    char magic[3];
+    /* simulate writes "P5\n# comment\nW H\nMAXVAL\n" */
+    const char *nl = memchr(buf, '\n', n), *nl2 = nl ? memchr(nl + 1, '\n', n - (size_t)(nl + 1 - (char *)buf)) : NULL;
+    assert_non_null(nl2);
+    assert_int_equal(sscanf((const char *)buf, "%2s", magic), 1);
+    assert_int_equal(sscanf(nl2 + 1, "%u %u %u%n", &w, &h, &maxval, &head), 3);
+    size_t data = (size_t)(nl2 + 1 - (char *)buf) + (size_t)head + 1;
+    assert_true(maxval > 255 && data + 2ull * w * h == n);
+    for (size_t i = data; i + 1 < n; i += 2) {
+        int v = buf[i] << 8 | buf[i + 1];
+        v += offset;
+        if (v > (int)maxval) v = (int)maxval;
+        buf[i] = (unsigned char)(v >> 8);
+        buf[i + 1] = (unsigned char)(v & 0xff);
+    }
+    f = fopen(out, "wb");
+    assert_non_null(f);
+    assert_int_equal(fwrite(buf, 1, n, f), n);
+    fclose(f);
+}
+
+/* dark_above_frame: a dark 300 DN above the frame's own black level (light leaking in while it
+ * was taken): the outer halo, about 150 DN at 8 degrees, goes below zero by many sigma. 100 DN
+ * more is not above the frame there (the fit suffers: fit_poor) and is not flagged so. */
+static void test_dark_above_frame_measure(void **state)
+{
+    (void)state;
+    write_scene("milk", &MILK);
+    simulate("milk", 20000, 1);
+    char f[160], d[160], bright[160];
+    snprintf(f, sizeof f, "%s/milk_20000/frame.pgm", dir);
+    snprintf(d, sizeof d, "%s/milk_20000/dark.pgm", dir);
+    snprintf(bright, sizeof bright, "%s/bright_dark.pgm", dir);
+    pgm_offset(d, bright, 300);
+    assert_int_equal(phasecam("measure --frame %s --dark %s %s --json %s/m.json", f, bright, geometry, dir), 0);
+    load_json("m.json");
+    expect_flag("dark_above_frame");
+    assert_int_equal(phasecam("measure --frame %s --dark %s %s --json %s/m.json", f, d, geometry, dir), 0);
+    load_json("m.json");
+    expect_no_flag("dark_above_frame");
+}
+
+/* slant_uncorrected: without a reference or --st-per-mm, st is unknown and the slant attenuation
+ * stays in p (README: g about +0.0004 high on bench_milk_hg09); given st, or measured against
+ * clear water, it is removed. */
+static void test_slant_uncorrected_measure(void **state)
+{
+    (void)state;
+    write_scene("milk", &MILK);
+    write_scene("water", &WATER);
+    assert_int_equal(measure("milk", bracket_us, 2, NULL, ""), 0);
+    expect_flag("slant_uncorrected");
+    assert_int_equal(measure("milk", bracket_us, 2, NULL, "--st-per-mm 0.0047"), 0);
+    expect_no_flag("slant_uncorrected");
+    assert_int_equal(measure("milk", bracket_us, 2, "water", ""), 0);
+    expect_no_flag("slant_uncorrected");
+}
+
+/* The docs keep up with the code: every flag the report can name is in README.md (in backquotes)
+ * and every global flag in the register map's description with its bit value (REGISTERS.md and
+ * registers.csv are generated from proto/regmap.c; tests/test_proto.c checks they are current). */
+static void test_docs_list_every_flag(void **state)
+{
+    (void)state;
+    static char readme[1 << 18], regs[1 << 17];
+    assert_true(tu_slurp(tu_path("README.md"), readme, sizeof readme) > 0);
+    assert_true(tu_slurp(tu_path("proto/REGISTERS.md"), regs, sizeof regs) > 0);
+    int n = 0;
+    for (uint32_t i = 0; i < 32; i++) {
+        uint32_t bit = 1u << i;
+        char q[80];
+        const char *g = fw_global_flag_name(bit), *b = fw_bin_flag_name(bit);
+        if (g) {
+            snprintf(q, sizeof q, "`%s`", g);
+            if (!strstr(readme, q)) fail_msg("README.md does not name the global flag %s", q);
+            snprintf(q, sizeof q, " %u %s", bit, g);
+            if (!strstr(regs, q)) fail_msg("proto/REGISTERS.md does not list '%s'", q + 1);
+            n++;
+        }
+        if (b) {
+            snprintf(q, sizeof q, "`%s`", b);
+            if (!strstr(readme, q)) fail_msg("README.md does not name the bin flag %s", q);
+        }
+    }
+    assert_int_equal(n, 15);
+}
+
 #define T(f) cmocka_unit_test_setup_teardown(f, setup, teardown)
 int main(void)
 {
@@ -637,6 +789,9 @@ int main(void)
         T(test_ms_thick_measure),         T(test_ms_thick_run),
         T(test_ms_corrected_measure),     T(test_ms_corrected_run),
         T(test_spot_saturated_measure),   T(test_spot_saturated_run),
+        T(test_fit_at_bound_measure),     T(test_fit_poor_measure),
+        T(test_dark_above_frame_measure), T(test_slant_uncorrected_measure),
+        T(test_docs_list_every_flag),
     };
     return cmocka_run_group_tests(tests, NULL, NULL);
 }

@@ -12,6 +12,7 @@
 #include <math.h>
 #include <stdio.h>
 #include <stdlib.h>
+#include <string.h>
 #include "testutil.h"
 
 #define ROWS 256
@@ -73,11 +74,57 @@ static void test_absolute_scattering_unchanged(void **state)
     same_as_golden("tests/golden/make_run_result_beta.csv", "result_beta.csv");
 }
 
+/* The renderer export describes the medium that was measured: its mean cosine (trapezoid over
+ * the nodes, uniform in cos theta) equals the HG fit's g to 0.005. make run's two-term fit is
+ * degenerate (g1 at its bound, w = 0.15 +- 26): not determined, so not the export's model (built
+ * from it, the export's mean cosine was 0.9993 against g = 0.9025). */
+static void test_export_mean_cosine(void **state)
+{
+    (void)state;
+    static char xml[1 << 20], json[1 << 20];
+    char path[300];
+    snprintf(path, sizeof path, "%s/result.tabphase.xml", dir);
+    assert_true(tu_slurp(path, xml, sizeof xml) > 0);
+    snprintf(path, sizeof path, "%s/result.json", dir);
+    assert_true(tu_slurp(path, json, sizeof json) > 0);
+    const char *g_at = strstr(json, "\"hg_fit\"");
+    assert_non_null(g_at);
+    g_at = strstr(g_at, "\"g\": ");
+    assert_non_null(g_at);
+    double g = strtod(g_at + 5, NULL);
+    const char *det = strstr(json, "\"determined\": ");
+    assert_non_null(det);
+    assert_int_equal(atoi(det + 14), 0);
+    assert_non_null(strstr(xml, "from the fitted HG (g = "));
+    const char *v = strstr(xml, "name=\"values\" value=\"");
+    assert_non_null(v);
+    v += strlen("name=\"values\" value=\"");
+    static double val[70000];
+    int n = 0;
+    for (char *end; n < 70000; v = end) {
+        while (*v == ',' || *v == ' ') v++;
+        val[n] = strtod(v, &end);
+        if (end == v) break;
+        n++;
+    }
+    assert_true(n >= 1025);
+    double dmu = 2.0 / (n - 1), num = 0, den = 0;
+    for (int i = 0; i + 1 < n; i++) {
+        double mu0 = -1.0 + dmu * i, mu1 = mu0 + dmu;
+        num += 0.5 * (val[i] * mu0 + val[i + 1] * mu1) * dmu;
+        den += 0.5 * (val[i] + val[i + 1]) * dmu;
+    }
+    double mean_cos = num / den;
+    print_message("  export: %d nodes, mean cosine %.5f, HG g %.5f\n", n, mean_cos, g);
+    assert_true(fabs(mean_cos - g) < 0.005);
+}
+
 int main(void)
 {
     const struct CMUnitTest tests[] = {
         cmocka_unit_test(test_phase_function_unchanged),
         cmocka_unit_test(test_absolute_scattering_unchanged),
+        cmocka_unit_test(test_export_mean_cosine),
     };
     return cmocka_run_group_tests(tests, setup, teardown);
 }
