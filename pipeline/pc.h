@@ -98,6 +98,11 @@ typedef struct {
     double scratch_a[PC_MAX_BINS];
     double scratch_b[PC_MAX_BINS];
     double scratch_c[PC_MAX_BINS];
+    /* each bin's derivative window as a linear map of Phi (pc_profile.c), kept for the HG fit's
+     * covariance: bins lo..hi, the power a, the weights' polynomial in r - r_k */
+    uint16_t win_lo[PC_MAX_BINS], win_hi[PC_MAX_BINS];
+    double win_a[PC_MAX_BINS], win_poly[PC_MAX_BINS][3];
+    double pull_g[PC_MAX_BINS], pull_scale[PC_MAX_BINS]; /* the fit's sensitivity to each Phi */
 } pc_workspace;
 
 /* ---- stages ---- */

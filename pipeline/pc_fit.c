@@ -10,7 +10,7 @@ typedef struct {
     uint32_t n;
 } fit_data;
 
-static double weight(double p, double e)
+double pc_fit_weight(double p, double e)
 {
     double floor_e = 1e-6 * fabs(p) + 1e-300;
     if (!(e > floor_e)) e = floor_e;
@@ -24,7 +24,7 @@ static double chi2_at(const fit_data *d, double g, double *scale)
     for (uint32_t i = 0; i < d->n; i++) {
         if (!d->valid[i]) continue;
         double h = pc_hg(g, cos(d->theta_deg[i] * (M_PI / 180.0)));
-        double w = weight(d->p[i], d->p_err[i]);
+        double w = pc_fit_weight(d->p[i], d->p_err[i]);
         sph += w * d->p[i] * h;
         shh += w * h * h;
     }
@@ -34,7 +34,7 @@ static double chi2_at(const fit_data *d, double g, double *scale)
         if (!d->valid[i]) continue;
         double h = pc_hg(g, cos(d->theta_deg[i] * (M_PI / 180.0)));
         double r = d->p[i] - a * h;
-        chi2 += weight(d->p[i], d->p_err[i]) * r * r;
+        chi2 += pc_fit_weight(d->p[i], d->p_err[i]) * r * r;
     }
     if (scale) *scale = a;
     return chi2;
@@ -109,7 +109,7 @@ void pc_fit_hg(const double *theta_deg, const double *p, const double *p_err,
         for (uint32_t i = 0; i < n; i++) {
             if (!valid[i]) continue;
             double h = pc_hg(g, cos(theta_deg[i] * (M_PI / 180.0)));
-            shh += weight(p[i], p_err[i]) * h * h;
+            shh += pc_fit_weight(p[i], p_err[i]) * h * h;
         }
         out->scale_err = shh > 0 ? sqrt((out->chi2_red > 1 ? out->chi2_red : 1.0) / shh) : INFINITY;
     }

@@ -27,8 +27,9 @@ static void bin_profile(const pc_annuli *a, uint32_t k, double r_c, double *psi,
     *psi_err = sqrt(var * (1.0 / n + lever) + 1.0 / (12.0 * n));
 }
 
-/* Weighted quadratic fit of y over [lo, hi] about x0: value c0, slope c1, their covariance. */
-typedef struct { double c0, c1, v00, v11, v01; } quad_fit;
+/* Weighted quadratic fit of y over [lo, hi] about x0: value c0, slope c1, and the inverse of the
+ * normal matrix (symmetric: v00 v01 v02 / v11 v12), which makes c0, c1 linear maps of y. */
+typedef struct { double c0, c1, v00, v11, v01, v02, v12; } quad_fit;
 
 static int local_quadratic(const double *x, const double *y, const double *ey, uint32_t lo,
                            uint32_t hi, double x0, quad_fit *q)
@@ -53,6 +54,8 @@ static int local_quadratic(const double *x, const double *y, const double *ey, u
     q->v00 = c00 / det;
     q->v11 = c11 / det;
     q->v01 = c01 / det;
+    q->v02 = c02 / det;
+    q->v12 = c12 / det;
     return isfinite(q->c1) && isfinite(q->c0) && q->v11 >= 0 && q->v00 >= 0 ? 0 : -1;
 }
 
@@ -60,9 +63,13 @@ static int local_quadratic(const double *x, const double *y, const double *ey, u
  * badly over a wide window; so the fit is made on u = Phi (r / r_k)^-a, with a fixed from the
  * window's ends. u is linear in Phi (no log of noisy values), nearly flat, and
  * dPhi/dr = u' + u a / r at r_k. */
+/* The derivative as a linear map: d = -sum_j w_j m_j (P0 + P1 u + P2 u^2) Phi_j, u = r_j - r_k,
+ * m_j = (r_j / r_k)^-a, w_j = 1 / (Phi_err_j m_j)^2. */
+typedef struct { double a, poly[3]; } window_map;
+
 static int window_derivative(const double *r, const double *phi, const double *phi_err,
                              double *uy, double *ue, uint32_t lo, uint32_t hi, uint32_t k,
-                             double *d, double *d_err)
+                             double *d, double *d_err, window_map *map)
 {
     uint32_t ends = (hi - lo + 1) / 4;
     if (ends < 1) ends = 1;
@@ -85,6 +92,10 @@ static int window_derivative(const double *r, const double *phi, const double *p
     if (local_quadratic(r, uy, ue, lo, hi, r[k], &q) != 0) return -1;
     double b = a / r[k];
     *d = -(q.c1 + q.c0 * b);
+    map->a = a;
+    map->poly[0] = q.v01 + b * q.v00;
+    map->poly[1] = q.v11 + b * q.v01;
+    map->poly[2] = q.v12 + b * q.v02;
     double var = q.v11 + b * b * q.v00 + 2.0 * b * q.v01;
     *d_err = sqrt(var > 0 ? var : 0);
     return isfinite(*d) && isfinite(*d_err) ? 0 : -1;
@@ -226,6 +237,61 @@ void pc_profile_subtract(pc_profile *p, const pc_profile *ref, double scale, dou
     }
 }
 
+/* d HG(g, mu) / dg */
+static double hg_dg(double g, double mu)
+{
+    double q = 1.0 + g * g - 2.0 * g * mu;
+    return (-2.0 * g * q - 1.5 * (1.0 - g * g) * (2.0 * g - 2.0 * mu)) / (q * q * sqrt(q));
+}
+
+/* The HG fit's errors from the bins' real covariance. The fit weighs bins as independent, but
+ * neighbours share Phi through their windows; so the sandwich: with J the model's derivatives
+ * (g, scale), W the weights and M = J'WJ, cov = M^-1 (J'W C W J) M^-1, where C is the bins'
+ * covariance. J'W C W J is taken back onto the independent Phi_j: each bin's sensitivity t_j =
+ * sum_k (W J)_k dp_k/dPhi_j, then sum_j t_j t_j' Phi_err_j^2. The slant term's dependence on p
+ * is left out (a smooth integral over many bins). Raw units, before the normalisation. */
+static void fit_covariance(pc_result *o, const double *phi_err, const double *fac, pc_workspace *ws)
+{
+    pc_hg_fit *f = &o->fit;
+    if (!f->ok) return;
+    const uint32_t n = o->bins;
+    double m_gg = 0, m_ga = 0, m_aa = 0;
+    for (uint32_t j = 0; j < n; j++) ws->pull_g[j] = ws->pull_scale[j] = 0;
+    for (uint32_t k = 0; k < n; k++) {
+        if (!o->valid[k]) continue;
+        double mu = cos(o->theta_deg[k] * (M_PI / 180.0));
+        double jg = f->scale * hg_dg(f->g, mu), ja = pc_hg(f->g, mu);
+        double w = pc_fit_weight(o->p[k], o->p_err[k]);
+        m_gg += w * jg * jg;
+        m_ga += w * jg * ja;
+        m_aa += w * ja * ja;
+        const double *pl = ws->win_poly[k], a = ws->win_a[k], rk = o->r_px[k];
+        for (uint32_t j = ws->win_lo[k]; j <= ws->win_hi[k]; j++) {
+            double u = o->r_px[j] - rk, mj = a != 0 ? pow(o->r_px[j] / rk, -a) : 1.0;
+            double e = phi_err[j] * mj;
+            double dp = -fac[k] * mj * (pl[0] + pl[1] * u + pl[2] * u * u) / (e * e);
+            ws->pull_g[j] += w * jg * dp;
+            ws->pull_scale[j] += w * ja * dp;
+        }
+    }
+    double s_gg = 0, s_ga = 0, s_aa = 0;
+    for (uint32_t j = 0; j < n; j++) {
+        double v = phi_err[j] * phi_err[j];
+        s_gg += ws->pull_g[j] * ws->pull_g[j] * v;
+        s_ga += ws->pull_g[j] * ws->pull_scale[j] * v;
+        s_aa += ws->pull_scale[j] * ws->pull_scale[j] * v;
+    }
+    double det = m_gg * m_aa - m_ga * m_ga;
+    if (!(det > 0) || !isfinite(det)) return;
+    /* M^-1 = [m_aa -m_ga; -m_ga m_gg] / det */
+    double i_gg = m_aa / det, i_ga = -m_ga / det, i_aa = m_gg / det;
+    double c_gg = i_gg * (i_gg * s_gg + i_ga * s_ga) + i_ga * (i_gg * s_ga + i_ga * s_aa);
+    double c_aa = i_ga * (i_ga * s_gg + i_aa * s_ga) + i_aa * (i_ga * s_ga + i_aa * s_aa);
+    double inflate = f->chi2_red > 1.0 ? f->chi2_red : 1.0;
+    if (c_gg > 0 && isfinite(c_gg)) f->g_err = sqrt(c_gg * inflate);
+    if (c_aa > 0 && isfinite(c_aa)) f->scale_err = sqrt(c_aa * inflate);
+}
+
 pc_status pc_invert(const pc_profile *pr, const pc_settings *s, const pc_center *c,
                     double r_full_circle_px, pc_workspace *ws, pc_result *o)
 {
@@ -273,9 +339,14 @@ pc_status pc_invert(const pc_profile *pr, const pc_settings *s, const pc_center 
             uint32_t lo, hi;
             double d, d_err;
             if (pick_window(o->flags, n, k, h, &lo, &hi) != 0) break;
+            window_map map;
             if (window_derivative(o->r_px, phi, phi_err, o->p, o->p_err, lo, hi, k, &d,
-                                  &d_err) != 0)
+                                  &d_err, &map) != 0)
                 break;
+            ws->win_lo[k] = (uint16_t)lo;
+            ws->win_hi[k] = (uint16_t)hi;
+            ws->win_a[k] = map.a;
+            memcpy(ws->win_poly[k], map.poly, sizeof map.poly);
             o->dphi[k] = d;
             o->dphi_err[k] = d_err;
             used_lo = lo;
@@ -310,6 +381,7 @@ pc_status pc_invert(const pc_profile *pr, const pc_settings *s, const pc_center 
         pc_fit_hg(o->theta_deg, o->p, o->p_err, o->valid, n, &o->fit);
     }
 
+    fit_covariance(o, phi_err, fac, ws);
     /* normalisation: the fitted HG integrates to 4 pi, so p is in the same convention */
     if (o->fit.ok) {
         double inv = 1.0 / o->fit.scale;
