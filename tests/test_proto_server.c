@@ -650,8 +650,10 @@ static void test_latency_under_load(void **state)
         load_requests[k] = 0;
         assert_int_equal(pthread_create(&th[k], NULL, loader, (void *)(uintptr_t)k), 0);
     }
-    uint64_t t_start = mh_now_ms(), end = t_start + 8000;
-    while (mh_now_ms() < end) {
+    /* at least 8 s and two measurements started (the first one finished): on a loaded machine
+     * the worker (nice 10) may take longer than 8 s per measurement; 180 s is the hang guard */
+    uint64_t t_start = mh_now_ms(), end = t_start + 8000, give_up = t_start + 180000;
+    while ((mh_now_ms() < end || measurements < 2) && mh_now_ms() < give_up) {
         assert_int_equal(mh_read(ctl, 4, 10, 1, v), 0);
         if (!(v[0] & MB_STATUS_BUSY)) {
             assert_int_equal(mh_command(ctl, MB_CMD_MEASURE, (uint16_t)measurements), 0);
