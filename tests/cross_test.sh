@@ -89,7 +89,10 @@ main() {
     # The suites' make calls (check-nomalloc, install) see the same cross build; the suites that
     # run the phasecam binary (PHASECAM) get its wrapper.
     set +e
-    CROSS=$CROSS BOARD=rpi5 BUILD=$BUILD PHASECAM=$PWD/$wrap/phasecam bash tests/run_suites.sh "${bins[@]}" | tee "$BUILD/suites.log"
+    # PHASECAM_EMULATION tells a suite it runs under qemu-user: test_hw_gpiod_lines then leaves
+    # out its one test that forks a threaded server (qemu-user aborts the child), and says so.
+    CROSS=$CROSS BOARD=rpi5 BUILD=$BUILD PHASECAM=$PWD/$wrap/phasecam PHASECAM_EMULATION=$QEMU \
+        bash tests/run_suites.sh "${bins[@]}" | tee "$BUILD/suites.log"
     suites_rc=${PIPESTATUS[0]}
     set -e
     t3=$(date +%s)

@@ -27,7 +27,12 @@ for bin in "$@"; do
     if [ "$f" -gt 0 ]; then
         echo "suite $name: $p passed, $f failed (exit $rc)"; grep -E '^\[  (FAILED|ERROR) |Failure|error:' "$log" | head -20
     else
-        echo "suite $name: $p passed"
+        sk=$(sed -n 's/^\[  SKIPPED \] \([0-9]*\) test(s), listed below:/\1/p' "$log" | awk '{s+=$1} END {print s+0}')
+        if [ "$sk" -gt 0 ]; then
+            echo "suite $name: $p passed, $sk not run here (the suite says why: $log)"
+        else
+            echo "suite $name: $p passed"
+        fi
     fi
 done
 echo "$passed passed, $failed failed"

@@ -783,5 +783,14 @@ int main(void)
         cmocka_unit_test(test_serve_switches_the_de_line),
         cmocka_unit_test(test_serve_refuses_a_bad_de_line),
     };
+    /* qemu-user 7.2 aborts a forked child that starts a thread (qemu_plugin_vcpu_init_hook:
+     * assertion failed), and serve starts its worker: under emulation that one test cannot run
+     * (tests/cross_test.sh sets PHASECAM_EMULATION); natively it always runs */
+    if (getenv("PHASECAM_EMULATION")) {
+        fprintf(stderr, "test_hw_gpiod_lines: under %s, test_serve_switches_the_de_line is not run "
+                        "(a forked child that starts a thread aborts in qemu-user)\n",
+                getenv("PHASECAM_EMULATION"));
+        cmocka_set_skip_filter("test_serve_switches_the_de_line");
+    }
     return cmocka_run_group_tests_name("hw_gpiod_lines", tests, setup, teardown);
 }
