@@ -569,7 +569,7 @@ void fw_report_table(FILE *fp, const pc_result *r, unsigned max_rows)
                 fmt(a, sizeof a, "%.3g", r->fit2.chi2_red));
     else if (r->fit2.ok && !r->fit2.determined)
         fprintf(fp, "two-term HG: not determined (g1 %s, g2 %s, w %s +- %s: a parameter at its bound "
-                "or w unbounded); HG is the model used\n", fmt(a, sizeof a, "%.4f", r->fit2.g1),
+                "or not bounded by the data); HG is the model used\n", fmt(a, sizeof a, "%.4f", r->fit2.g1),
                 fmt(b, sizeof b, "%.3f", r->fit2.g2), fmt(c, sizeof c, "%.3f", r->fit2.w),
                 fmt(d2, sizeof d2, "%.3g", r->fit2.w_err));
     else if (r->fit2.ok)
