@@ -157,7 +157,7 @@ static void kv_str(FILE *fp, const char *indent, const char *k, const char *v, i
     fputs(last ? "\n" : ",\n", fp);
 }
 
-enum arr { A_THETA, A_P, A_P_ERR, A_R, A_VALID, A_FLAGS, A_BETA, A_BETA_ERR, A_RESOLUTION };
+enum arr { A_THETA, A_P, A_P_ERR, A_R, A_VALID, A_FLAGS, A_BETA, A_BETA_ERR, A_RESOLUTION, A_P_SYS };
 
 static void kv_array(FILE *fp, const pc_result *r, const char *k, enum arr which)
 {
@@ -176,6 +176,7 @@ static void kv_array(FILE *fp, const pc_result *r, const char *k, enum arr which
         case A_BETA: put_num(fp, r->beta_per_mm_sr[i], "0"); break;
         case A_BETA_ERR: put_num(fp, r->beta_err_per_mm_sr[i], "0"); break;
         case A_RESOLUTION: put_num(fp, r->resolution_deg[i], "0"); break;
+        case A_P_SYS: put_num(fp, r->p_sys_ms[i], "0"); break;
         }
     }
     fputs("],\n", fp);
@@ -214,6 +215,7 @@ int fw_report_write_json(FILE *fp, const pc_result *r, const pc_settings *s,
     kv_array(fp, r, "theta_deg", A_THETA);
     kv_array(fp, r, "p", A_P);
     kv_array(fp, r, "p_err", A_P_ERR);
+    kv_array(fp, r, "p_sys_ms", A_P_SYS);
     kv_array(fp, r, "valid", A_VALID);
     kv_array(fp, r, "resolution_deg", A_RESOLUTION);
     kv_num(fp, I, "independent_bins", r->independent_bins, 0);
@@ -247,6 +249,7 @@ int fw_report_write_json(FILE *fp, const pc_result *r, const pc_settings *s,
     kv_num(fp, II, "scale", r->fit.scale, 0);
     kv_uint(fp, II, "n_bins", r->fit.n_bins, 0);
     kv_uint(fp, II, "at_bound", r->fit.ok && r->fit.at_bound ? 1 : 0, 0);
+    kv_num(fp, II, "g_sys_ms", r->fit.g_sys_ms, 0);
     kv_uint(fp, II, "ok", r->fit.ok ? 1 : 0, 1);
     fputs("  },\n", fp);
     key(fp, I, "tthg_fit");
@@ -297,6 +300,7 @@ int fw_report_write_json(FILE *fp, const pc_result *r, const pc_settings *s,
     kv_num(fp, II, "spot_err_dn_per_us", r->spot_err_dn_per_us, 0);
     kv_num(fp, II, "ss_per_mm", r->absolute_ok ? r->ss_per_mm : NAN, 0);
     kv_num(fp, II, "ss_err_per_mm", r->absolute_ok ? r->ss_err_per_mm : NAN, 0);
+    kv_num(fp, II, "ss_sys_ms_per_mm", r->absolute_ok ? r->ss_sys_ms_per_mm : NAN, 0);
     kv_num(fp, II, "ss_cone_per_mm", r->absolute_ok ? r->ss_cone_per_mm : NAN, 0);
     kv_num(fp, II, "ss_cone_err_per_mm", r->absolute_ok ? r->ss_cone_err_per_mm : NAN, 0);
     kv_num(fp, II, "cone_min_deg", r->cone_min_deg, 0);

@@ -103,6 +103,7 @@ typedef struct {
     uint16_t win_lo[PC_MAX_BINS], win_hi[PC_MAX_BINS];
     double win_a[PC_MAX_BINS], win_poly[PC_MAX_BINS][3];
     double pull_g[PC_MAX_BINS], pull_scale[PC_MAX_BINS]; /* the fit's sensitivity to each Phi */
+    double p_before_ms[PC_MAX_BINS];  /* p before the multiple-scattering correction */
 } pc_workspace;
 
 /* ---- stages ---- */
@@ -175,6 +176,9 @@ void pc_absolute(const pc_settings *s, double d_dn_per_us, double d_err, pc_resu
  * flagged too thick; between PC_TAU_MS_CORRECT and it, second-order scattering is removed. */
 #define PC_TAU_THICK 0.35
 #define PC_TAU_MS_CORRECT 0.02
+/* The small-angle correction's model error: this fraction of what it changes, in every bin at
+ * once (a systematic, fully correlated between bins), in g and in ss. */
+#define PC_MS_MODEL_ERR 0.2
 
 /* Second-order correction, small-angle: the doubly scattered irradiance is the 2D self-
  * convolution of the singly scattered one over 2 D (the two scattering heights are independent

@@ -55,6 +55,15 @@ void pc_extinction(double d, double d_err, double dref, double dref_err, double 
     else out->st_measured = 1;
 }
 
+void pc_beta_errors(pc_result *o)
+{
+    const double ss = o->ss_per_mm, rel_ss = ss > 0 ? o->ss_err_per_mm / ss : 0;
+    for (uint32_t k = 0; k < o->bins; k++) {
+        double e = o->p_err[k], ps = o->p[k] * rel_ss;
+        o->beta_err_per_mm_sr[k] = ss * sqrt(e * e + ps * ps) / (4.0 * M_PI);
+    }
+}
+
 void pc_absolute(const pc_settings *s, double d, double d_err, pc_result *o)
 {
     o->absolute_ok = 0;
@@ -74,7 +83,7 @@ void pc_absolute(const pc_settings *s, double d, double d_err, pc_result *o)
     o->cone_max_deg = 0;
     for (uint32_t k = 0; k < o->bins; k++) {
         o->beta_per_mm_sr[k] = ss * o->p[k] / (4.0 * M_PI);
-        o->beta_err_per_mm_sr[k] = ss * o->p_err[k] / (4.0 * M_PI);
+        o->beta_err_per_mm_sr[k] = 0;
         if (!o->valid[k]) continue;
         double t = o->theta_deg[k] * (M_PI / 180.0);
         double b = 2.0 * M_PI * o->beta_per_mm_sr[k] * sin(t);
@@ -91,6 +100,7 @@ void pc_absolute(const pc_settings *s, double d, double d_err, pc_result *o)
         e_prev = e;
         have = 1;
     }
+    pc_beta_errors(o);
     /* the cone shares D's error fully */
     o->ss_cone_per_mm = cone;
     o->ss_cone_err_per_mm = sqrt(cone_var + cone * cone * (d_err / d) * (d_err / d));

@@ -24,6 +24,9 @@ static inline int pc_finite(double v) { return isfinite(v); }
 /* The HG fits' weight of a bin, 1 / err^2 with err floored at 1e-6 of p (pc_fit.c). */
 double pc_fit_weight(double p, double err);
 
+/* beta's errors: p's own and ss's (the scale every bin shares), from o->p_err and o->ss_err. */
+void pc_beta_errors(pc_result *o);
+
 /* Shape of the single-scattering Phi(r) for HG g, up to a constant (pc_absolute.c). */
 double pc_model_phi_shape(const pc_settings *s, double g, double r_px);
 

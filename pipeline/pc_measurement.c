@@ -233,6 +233,23 @@ static int fits_poor(const pc_result *o)
     return o->fit.ok && !(best <= allowed);
 }
 
+/* The correction's model error, PC_MS_MODEL_ERR of what it moved, as one systematic: in every
+ * bin with the same sign (p_sys_ms), and in g and ss, added to their errors. */
+static void ms_systematic(pc_result *o, double g_before, double ss_before, const double *p_before)
+{
+    for (uint32_t k = 0; k < o->bins; k++)
+        o->p_sys_ms[k] = o->valid[k] && p_before[k] > 0 ? PC_MS_MODEL_ERR * (o->p[k] - p_before[k]) : 0;
+    if (o->fit.ok) {
+        o->fit.g_sys_ms = PC_MS_MODEL_ERR * fabs(o->fit.g - g_before);
+        o->fit.g_err = hypot(o->fit.g_err, o->fit.g_sys_ms);
+    }
+    if (o->absolute_ok) {
+        o->ss_sys_ms_per_mm = PC_MS_MODEL_ERR * fabs(o->ss_per_mm - ss_before);
+        o->ss_err_per_mm = hypot(o->ss_err_per_mm, o->ss_sys_ms_per_mm);
+        pc_beta_errors(o);
+    }
+}
+
 static pc_status ready(const pc_measurement *m, pc_result *out)
 {
     memset(out, 0, sizeof *out);
@@ -334,11 +351,16 @@ pc_status pc_measurement_finish(pc_measurement *m, pc_result *out)
     /* multiple scattering: ss Z from the absolute scale, else st Z as its upper bound */
     double st_used = s.st_per_mm > 0 ? s.st_per_mm : 0;
     out->tau_s = out->absolute_ok ? out->ss_per_mm * s.depth_mm : st_used * s.depth_mm;
-    if (out->tau_s > PC_TAU_THICK) out->global_flags |= PC_GFLAG_MS_THICK;
-    else if (m->bracket.ms_correction && out->absolute_ok && out->tau_s > PC_TAU_MS_CORRECT &&
-             pc_ms_correct(&ws->merged, &s, c, r_full, d_us, ws, out) == PC_OK) {
-        out->global_flags |= PC_GFLAG_MS_CORRECTED;
-        pc_absolute(&s, d_us, d_err, out);
+    if (out->tau_s > PC_TAU_THICK) {
+        out->global_flags |= PC_GFLAG_MS_THICK;
+    } else if (m->bracket.ms_correction && out->absolute_ok && out->tau_s > PC_TAU_MS_CORRECT) {
+        const double g0 = out->fit.g, ss0 = out->ss_per_mm;
+        memcpy(ws->p_before_ms, out->p, out->bins * sizeof out->p[0]);
+        if (pc_ms_correct(&ws->merged, &s, c, r_full, d_us, ws, out) == PC_OK) {
+            out->global_flags |= PC_GFLAG_MS_CORRECTED;
+            pc_absolute(&s, d_us, d_err, out);
+            ms_systematic(out, g0, ss0, ws->p_before_ms);
+        }
     }
     if (!out->fit.ok) out->global_flags |= PC_GFLAG_FIT_FAILED;
     if (out->fit.ok && out->fit.at_bound) out->global_flags |= PC_GFLAG_FIT_AT_BOUND;

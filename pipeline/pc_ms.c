@@ -81,8 +81,7 @@ pc_status pc_ms_correct(pc_profile *p, const pc_settings *s, const pc_center *c,
     for (uint32_t k = 0; k < n; k++) {
         if (!o->valid[k]) continue;
         p->psi[k] -= corr[k];
-        /* the small-angle model of the correction: 20 % of it as a systematic uncertainty */
-        p->psi_err[k] = sqrt(p->psi_err[k] * p->psi_err[k] + 0.04 * corr[k] * corr[k]);
+        /* the model's own error is not noise: pc_measurement_finish carries it as a systematic */
     }
     return pc_invert(p, s, c, r_full_circle_px, ws, o);
 }

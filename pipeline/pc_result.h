@@ -54,6 +54,7 @@ typedef struct {
     uint32_t n_bins;        /* bins used */
     int ok;
     int at_bound;           /* g at the search bound (-0.95 or 0.9995): g is a limit there */
+    double g_sys_ms;        /* the multiple-scattering correction's systematic in g (in g_err) */
 } pc_hg_fit;
 
 /* Two-term HG: p = scale * (w HG(g1) + (1 - w) HG(g2)), each with its 1-sigma uncertainty. */
@@ -102,6 +103,9 @@ typedef struct {
     double beta_per_mm_sr[PC_MAX_BINS];          /* volume scattering function ss p / (4 pi) */
     double beta_err_per_mm_sr[PC_MAX_BINS];
     double ss_per_mm, ss_err_per_mm;             /* ss implied by p's normalisation */
+    double ss_sys_ms_per_mm;                     /* the correction's systematic in ss (in ss_err) */
+    double p_sys_ms[PC_MAX_BINS];                /* the correction's systematic in p, the same
+                                                    sign in every bin (not in p_err); 0 without */
     double ss_cone_per_mm, ss_cone_err_per_mm;   /* Int beta dOmega over the valid bins only */
     double cone_min_deg, cone_max_deg;
     /* Extinction from the reference (docs/PHYSICS.md "A reference frame of clear water") */

@@ -1,6 +1,9 @@
-/* make run's result against a recorded golden: the measurement moved from firmware/ into the
- * pipeline (pc_measurement) without changing a number. tests/golden/make_run_result*.csv are the
- * files `make run` wrote at commit e0a16a9, before the move (same scene, board and reference).
+/* make run's result against a recorded golden. Issue 9 moved the measurement from firmware/ into
+ * the pipeline (pc_measurement) without changing a number: the files `make run` wrote at commit
+ * e0a16a9, before the move, matched byte for byte. Issue 10 then changed the numbers on purpose
+ * (the multiple-scattering correction's model error is a systematic, no longer per-bin noise;
+ * columns and guard rails added), and the golden was recorded again from that code: it now
+ * guards every later change that should not move a number.
  * Tolerance: the files print 9 significant digits; 1e-7 relative (plus 1e-12 absolute for the
  * zeros of invalid bins) leaves room for libm's last-bit differences on another architecture
  * (the qemu cross run) and nothing else: on x86-64 the files are byte for byte the same. */
