@@ -28,14 +28,15 @@ main() {
     done
 
     # Under emulation a suite runs 10 to 80 times slower than natively (qemu-user 7.2 on two cores:
-    # all of them take about 15 minutes). By default every suite runs but four, which repeat what the
+    # all of them take about 15 minutes). By default every suite runs but five, which repeat what the
     # others cover or which emulation cannot time: alloc (the whole firmware under an allocation
     # counter, 3.5 min), knobs (accuracy against every knob over many scenes, 3.6 min), proto_server
     # and proto_clients (Modbus over sockets and ptys against host clients, with byte and idle
     # timeouts that emulation's slowness makes flaky). The pipeline (pipeline, golden_render), the
     # simulated board end to end (sim, sim_effects, recovery), the CLI, boards, PGM, registers, the
     # real backends and the installation run.
-    CROSS_SKIP=${CROSS_SKIP-alloc knobs proto_server proto_clients}
+    # honesty (pulls over 32 simulated measurements, 1 min natively) repeats on the same code.
+    CROSS_SKIP=${CROSS_SKIP-alloc knobs honesty proto_server proto_clients}
     all_suites=$(for f in tests/test_*.c; do f=${f#tests/test_}; echo "${f%.c}"; done)
     if [ -n "${CROSS_SUITES:-}" ]; then
         SUITES=$CROSS_SUITES

@@ -3,7 +3,7 @@
  * given, so the slant is corrected and the truth is 0.9), through the shipped measurement.
  * Neighbouring bins share their derivative windows, so g_err must come from the bins'
  * correlation (pipeline/pc_profile.c, the sandwich), not from a fit that takes them as
- * independent: that one was 1.6 to 2.5 times too small. */
+ * independent: that one was 1.6 to 2.5 times too small. Then make run's whole protocol. */
 #include <stdarg.h>
 #include <stddef.h>
 #include <stdint.h>
@@ -62,10 +62,61 @@ static void test_g_pulls_single_exposure(void **state)
     assert_true(fabs(pm) < 1.0);
 }
 
+/* make run's protocol (bench_ms_milk_hg09 after bench_clear_water, the board's bracket 5, 100,
+ * 1000, 20000 us, multiple scattering simulated and corrected): the correction's model error is
+ * a systematic carried in g_err and in p_sys_ms. g must be within 2 sigma of 0.9 in every run
+ * (the issue asks 90 %: 8 of 8 here), and the bins' pulls against the truth, with p_err and
+ * p_sys_ms in quadrature, must spread with std 0.8 to 1.25 (12 seeds gave 0.87, mean -0.36: a
+ * residual multiple-scattering bias the systematic covers). */
+#define RUN_SEEDS 8
+static void test_pulls_make_run_protocol(void **state)
+{
+    (void)state;
+    int within = 0;
+    double zs[RUN_SEEDS], s1 = 0, s2 = 0;
+    long nb = 0;
+    for (int i = 0; i < RUN_SEEDS; i++) {
+        tu_run r;
+        tu_run_default(&r, "tests/scenes/bench_ms_milk_hg09.scene");
+        r.reference_scene = "tests/scenes/bench_clear_water.scene";
+        r.st_from_scene = 0;  /* st from the reference, as make run measures it */
+        r.ms_correction = 1;
+        const uint32_t bracket[4] = {5, 100, 1000, 20000};
+        memcpy(r.exposures_us, bracket, sizeof bracket);
+        r.n_exposures = 4;
+        seed_now = 1 + (uint64_t)i * 7919;
+        r.edit = set_seed;
+        tu_outcome o;
+        assert_int_equal(tu_run_scene(&r, &res, &o), 0);
+        assert_true(res.global_flags & PC_GFLAG_MS_CORRECTED);
+        assert_true(res.fit.g_sys_ms > 0 && res.fit.g_err >= res.fit.g_sys_ms);
+        zs[i] = (res.fit.g - 0.9) / res.fit.g_err;
+        within += fabs(zs[i]) < 2.0;
+        for (uint32_t k = 0; k < res.bins; k++) {
+            double th = res.theta_deg[k];
+            if (!res.valid[k] || th < 1.5 || th > 35.0) continue;
+            /* p is normalised by its own HG fit; the truth is HG 0.9 in the same convention */
+            double z = (res.p[k] - pc_hg(0.9, cos(th * M_PI / 180.0))) / hypot(res.p_err[k], res.p_sys_ms[k]);
+            s1 += z;
+            s2 += z * z;
+            nb++;
+        }
+    }
+    double zm, zsd;
+    spread(zs, RUN_SEEDS, &zm, &zsd);
+    double bm = s1 / (double)nb, bsd = sqrt(s2 / (double)nb - bm * bm);
+    print_message("  make run's protocol, %d seeds: g pulls mean %.2f (within 2 sigma: %d); bin pulls "
+                  "mean %.2f, std %.2f over %ld bins\n", RUN_SEEDS, zm, within, bm, bsd, nb);
+    assert_int_equal(within, RUN_SEEDS);
+    assert_true(bsd > 0.8 && bsd < 1.25);
+    assert_true(fabs(bm) < 0.5);
+}
+
 int main(void)
 {
     const struct CMUnitTest tests[] = {
         cmocka_unit_test(test_g_pulls_single_exposure),
+        cmocka_unit_test(test_pulls_make_run_protocol),
     };
     return cmocka_run_group_tests(tests, NULL, NULL);
 }
