@@ -159,7 +159,8 @@ void mb_image_put_result(struct mb_image *img, const pc_result *r, const struct 
         int in = i < bins;
         mb_image_set_f32(img, MB_R_THETA_DEG, i, in ? r->theta_deg[i] : NAN);
         mb_image_set_f32(img, MB_R_P, i, in ? r->p[i] : NAN);
-        mb_image_set_f32(img, MB_R_P_ERR, i, in ? r->p_err[i] : NAN);
+        /* one number per bin for a PLC: the noise and the correction's systematic together */
+        mb_image_set_f32(img, MB_R_P_ERR, i, in ? hypot(r->p_err[i], r->p_sys_ms[i]) : NAN);
         mb_image_set_u16(img, MB_R_FLAGS, i, in ? r->flags[i] : 0);
         mb_image_set_bit(img, MB_R_VALID, i, in && r->valid[i]);
     }

@@ -70,7 +70,8 @@ const struct mb_reg mb_regs[MB_R_COUNT] = {
     R(MB_R_HG_G, "hg_g", MB_INPUT, 106, 1, MB_F32, MB_RO, "",
       "fitted Henyey-Greenstein asymmetry g; NaN when the fit failed"),
     R(MB_R_HG_G_ERR, "hg_g_err", MB_INPUT, 108, 1, MB_F32, MB_RO, "",
-      "1-sigma uncertainty of hg_g; NaN when the fit failed"),
+      "1-sigma uncertainty of hg_g, from the bins' covariance, with the multiple-scattering "
+      "correction's systematic when there is one; NaN when the fit failed"),
     R(MB_R_HG_CHI2_RED, "hg_chi2_red", MB_INPUT, 110, 1, MB_F32, MB_RO, "",
       "reduced chi-square of the HG fit; NaN when the fit failed"),
     R(MB_R_ST_PER_MM, "st_per_mm", MB_INPUT, 112, 1, MB_F32, MB_RO, "1/mm",
@@ -89,7 +90,8 @@ const struct mb_reg mb_regs[MB_R_COUNT] = {
     R(MB_R_P, "p", MB_INPUT, TABLE_P, MB_MAX_BINS, MB_F32, MB_RO, "",
       "phase function of each bin (integral over the sphere 4 pi); NaN past bins"),
     R(MB_R_P_ERR, "p_err", MB_INPUT, TABLE_P_ERR, MB_MAX_BINS, MB_F32, MB_RO, "",
-      "1-sigma uncertainty of p; NaN past bins"),
+      "1-sigma uncertainty of p: noise and, when ms_corrected, the correction's systematic "
+      "(the same sign in every bin) in quadrature; NaN past bins"),
     R(MB_R_FLAGS, "flags", MB_INPUT, TABLE_FLAGS, MB_MAX_BINS, MB_U16, MB_RO, "",
       "per-bin flags (PC_FLAG_*: 1 in spot, 2 beyond frame, 4 low SNR, 8 few pixels, "
       "16 not positive, 32 saturated, 64 edge of fit); 0 past bins"),
