@@ -71,9 +71,10 @@ static void socat_spawn(void)
     char a[160], b[160];
     snprintf(a, sizeof a, "pty,raw,echo=0,link=%s", pty_srv);
     snprintf(b, sizeof b, "pty,raw,echo=0,link=%s", pty_cli);
-    pid_t pid = fork();
+    pid_t parent = getpid(), pid = fork();
     assert_true(pid >= 0);
     if (pid == 0) {
+        mh_die_with_parent(parent);
         int nul = open("/dev/null", O_RDWR);
         dup2(nul, 0);
         dup2(nul, 1);
@@ -264,11 +265,13 @@ struct link {
 };
 
 /* One mbpoll run: reads `count` values of `type` from `ref` (PDU addressing, -0), or writes
- * `values` there. Read values into out (NAN where none came). mbpoll's exit status; its output
- * is in `text`. */
+ * `values` there. Read values into out (cap of them; NAN where none came). mbpoll's exit
+ * status; its output is in `text`. */
 static int mbpoll(const struct link *l, const char *type, unsigned ref, unsigned count,
-                  const char *const *values, double *out)
+                  const char *const *values, double *out, size_t cap)
 {
+    if (out && count > cap)
+        fail_msg("mbpoll -r %u: %u values asked into room for %zu", ref, count, cap);
     char port[16], refs[16], cnt[16];
     snprintf(port, sizeof port, "%u", (unsigned)l->port);
     snprintf(refs, sizeof refs, "%u", ref);
@@ -335,16 +338,19 @@ static int mbpoll(const struct link *l, const char *type, unsigned ref, unsigned
     return rc == 0 && got != count ? -2 : rc;
 }
 
+/* out: an array (its length bounds count) */
 #define MBPOLL_READ(l, type, ref, count, out) \
+    MBPOLL_READ_N(l, type, ref, count, out, sizeof(out) / sizeof((out)[0]))
+#define MBPOLL_READ_N(l, type, ref, count, out, cap) \
     do { \
-        int rc_ = mbpoll(l, type, ref, count, NULL, out); \
+        int rc_ = mbpoll(l, type, ref, count, NULL, out, cap); \
         if (rc_ != 0) \
             fail_msg("mbpoll -t %s -r %u -c %u: exit %d: %s", type, (unsigned)(ref), \
                      (unsigned)(count), rc_, text); \
     } while (0)
 #define MBPOLL_WRITE(l, type, ref, ...) \
     do { \
-        int rc_ = mbpoll(l, type, ref, 0, (const char *const[]){__VA_ARGS__, NULL}, NULL); \
+        int rc_ = mbpoll(l, type, ref, 0, (const char *const[]){__VA_ARGS__, NULL}, NULL, 0); \
         if (rc_ != 0) \
             fail_msg("mbpoll write -t %s -r %u: exit %d: %s", type, (unsigned)(ref), rc_, text); \
     } while (0)
@@ -353,8 +359,8 @@ static int mbpoll(const struct link *l, const char *type, unsigned ref, unsigned
 static void mbpoll_refused(const struct link *l, const char *type, unsigned ref,
                            const char *value, const char *exception)
 {
-    int rc = value ? mbpoll(l, type, ref, 0, (const char *const[]){value, NULL}, NULL)
-                   : mbpoll(l, type, ref, 1, NULL, NULL);
+    int rc = value ? mbpoll(l, type, ref, 0, (const char *const[]){value, NULL}, NULL, 0)
+                   : mbpoll(l, type, ref, 1, NULL, NULL, 0);
     if (rc != 1 || !strstr(text, exception))
         fail_msg("mbpoll -t %s -r %u %s: expected exit 1 and \"%s\", got exit %d: %s", type, ref,
                  value ? value : "(read)", exception, rc, text);
@@ -367,7 +373,7 @@ static void mbpoll_table(const struct link *l, const char *type, unsigned base, 
     unsigned step = strstr(type, ":float") ? 2 : 1, per = step == 2 ? 62 : 125;
     for (unsigned i = 0; i < n; i += per) {
         unsigned k = n - i < per ? n - i : per;
-        MBPOLL_READ(l, type, base + i * step, k, out + i);
+        MBPOLL_READ_N(l, type, base + i * step, k, out + i, n - i);
     }
 }
 
@@ -383,7 +389,7 @@ static void mbpoll_session(const struct link *l, unsigned bins, unsigned seq, st
     assert_true(v[0] == (double)MB_MAGIC);
     if (l->rtu) {
         /* Report Server ID (mbpoll -u, RTU only): ours, not libmodbus's version */
-        assert_int_equal(mbpoll(l, "3", 0, 1, (const char *const[]){"-u", NULL}, NULL), 0);
+        assert_int_equal(mbpoll(l, "3", 0, 1, (const char *const[]){"-u", NULL}, NULL, 0), 0);
         if (!strstr(text, "Id    : 0x01") || !strstr(text, "Status: On") ||
             !strstr(text, "phasecam 0.1.0 map 1"))
             fail_msg("mbpoll -u: %s", text);
@@ -658,9 +664,10 @@ static void test_clients_together(void **state)
     char log[] = "/tmp/phasecam-pymodbus-XXXXXX";
     int lfd = mkstemp(log);
     assert_true(lfd >= 0);
-    pid_t pm = fork();
+    pid_t parent = getpid(), pm = fork();
     assert_true(pm >= 0);
     if (pm == 0) {
+        mh_die_with_parent(parent);
         dup2(lfd, 1);
         dup2(lfd, 2);
         execv(argv[0], (char *const *)argv);
@@ -928,7 +935,7 @@ static void test_rtu_driver_enable(void **state)
     if (!strstr(srv.startup, "8N1, unit 1, driver enable none"))
         fail_msg("serve --rtu-de auto on a pseudo-terminal: %s", srv.startup);
     struct link rtu = {1, 0};
-    double v[2];
+    double v[6]; /* the identity: 6 registers */
     MBPOLL_READ(&rtu, "3", 2, 1, v);
     assert_true(v[0] == MB_MAP_VERSION);
     assert_int_equal(mh_stop(&srv, SIGTERM), 0);
@@ -1022,7 +1029,7 @@ static void test_rtu_line_lost_and_back(void **state)
     int back = 0;
     while (!back && mh_now_ms() < end) {
         assert_int_equal(mh_read(fd, 4, 2, 1, &w), 0);
-        back = mbpoll(&rtu, "3", 2, 1, NULL, v) == 0 && v[0] == MB_MAP_VERSION;
+        back = mbpoll(&rtu, "3", 2, 1, NULL, v, sizeof v / sizeof v[0]) == 0 && v[0] == MB_MAP_VERSION;
         if (!back)
             mh_sleep_ms(200);
     }
@@ -1030,6 +1037,54 @@ static void test_rtu_line_lost_and_back(void **state)
     assert_true(mh_log_contains(&srv, "open again"));
     close(fd);
     assert_int_equal(mh_stop(&srv, SIGTERM), 0);
+}
+
+/* ---- a suite killed mid-run leaves no server behind ---- */
+static void test_server_dies_with_the_suite(void **state)
+{
+    (void)state;
+    /* a child starts a server through the harness, says its pid and is killed; this process
+     * adopts the orphan, so its end is waited for here */
+    assert_int_equal(prctl(PR_SET_CHILD_SUBREAPER, 1), 0);
+    int p[2];
+    assert_int_equal(pipe(p), 0);
+    pid_t child = fork();
+    assert_true(child >= 0);
+    if (child == 0) {
+        close(p[0]);
+        struct mh_server s;
+        const char *args[] = {"--board", MH_BOARD, "--scene", SCENE_TCP, NULL};
+        pid_t pid = mh_start(&s, args) == 0 ? s.pid : 0;
+        if (write(p[1], &pid, sizeof pid) != (ssize_t)sizeof pid)
+            _exit(1);
+        raise(SIGKILL);
+    }
+    close(p[1]);
+    pid_t server = 0;
+    ssize_t got = read(p[0], &server, sizeof server);
+    close(p[0]);
+    int st = 0;
+    waitpid(child, &st, 0);
+    int child_killed = WIFSIGNALED(st) && WTERMSIG(st) == SIGKILL;
+    pid_t r = 0;
+    uint64_t t0 = mh_now_ms();
+    while (got == (ssize_t)sizeof server && server > 0 &&
+           (r = waitpid(server, &st, WNOHANG)) == 0 && mh_now_ms() < t0 + 2000)
+        mh_sleep_ms(10);
+    uint64_t ms = mh_now_ms() - t0;
+    if (server > 0 && r == 0) { /* still running: end it before failing */
+        kill(server, SIGKILL);
+        waitpid(server, NULL, 0);
+    }
+    prctl(PR_SET_CHILD_SUBREAPER, 0);
+    if (got != (ssize_t)sizeof server || server <= 0 || !child_killed)
+        fail_msg("the child did not start a server and die of SIGKILL");
+    if (r != server)
+        fail_msg("phasecam serve (pid %d) still running 2 s after the process that started it "
+                 "was killed, expected it to die with it", (int)server);
+    assert_true(WIFSIGNALED(st) && WTERMSIG(st) == SIGKILL);
+    print_message("  the server died %llu ms after the process that started it\n",
+                  (unsigned long long)ms);
 }
 
 int main(void)
@@ -1045,6 +1100,7 @@ int main(void)
         cmocka_unit_test_teardown(test_rtu_frames, teardown),
         cmocka_unit_test_teardown(test_rtu_driver_enable, teardown),
         cmocka_unit_test_teardown(test_rtu_line_lost_and_back, teardown),
+        cmocka_unit_test_teardown(test_server_dies_with_the_suite, teardown),
     };
     return cmocka_run_group_tests(tests, NULL, NULL);
 }

@@ -17,6 +17,7 @@
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
+#include <sys/prctl.h>
 #include <sys/resource.h>
 #include <sys/socket.h>
 #include <sys/stat.h>
@@ -56,6 +57,14 @@ MH_FN void mh_sleep_ms(unsigned ms)
 
 MH_FN const char *mh_build(void) { return tu_build_dir(); }
 
+/* In a child just forked by parent: SIGKILL when the forking thread ends (a suite killed or
+ * crashed leaves no server behind). The parent may be gone already: then exit now. */
+MH_FN void mh_die_with_parent(pid_t parent)
+{
+    if (prctl(PR_SET_PDEATHSIG, SIGKILL) != 0 || getppid() != parent)
+        _exit(126);
+}
+
 /* The server's stderr so far. */
 MH_FN int mh_log_contains(const struct mh_server *s, const char *needle)
 {
@@ -84,7 +93,8 @@ MH_FN void mh_dump_log(const struct mh_server *s)
 /* Starts `phasecam serve ARGS...` (args NULL-terminated; --listen 127.0.0.1:0 is added unless
  * no_tcp). fill_low_fds: the child occupies descriptors 3..FD_SETSIZE-1 first, so every
  * socket the server opens is at or past FD_SETSIZE. Waits for "modbus tcp on ...:PORT" (and
- * "modbus rtu on" if want_rtu). 0, or -1 with the reason on stderr. */
+ * "modbus rtu on" if want_rtu). The server dies with the calling thread (mh_die_with_parent).
+ * 0, or -1 with the reason on stderr. */
 MH_FN int mh_start_ex(struct mh_server *s, const char *const *args, int no_tcp, int want_rtu,
                        int fill_low_fds)
 {
@@ -109,10 +119,11 @@ MH_FN int mh_start_ex(struct mh_server *s, const char *const *args, int no_tcp, 
     for (int i = 0; args && args[i] && n < 62; i++)
         argv[n++] = args[i];
     argv[n] = NULL;
-    pid_t pid = fork();
+    pid_t parent = getpid(), pid = fork();
     if (pid < 0)
         return -1;
     if (pid == 0) {
+        mh_die_with_parent(parent);
         dup2(p[1], 1);
         dup2(lfd, 2);
         close(p[0]);
@@ -390,10 +401,11 @@ MH_FN int mh_wait_status(int fd, uint16_t mask, unsigned timeout_ms)
  * or -1. */
 MH_FN int mh_run(const char *const *argv, const char *out_path, unsigned timeout_s)
 {
-    pid_t pid = fork();
+    pid_t parent = getpid(), pid = fork();
     if (pid < 0)
         return -1;
     if (pid == 0) {
+        mh_die_with_parent(parent);
         int fd = open(out_path, O_WRONLY | O_CREAT | O_TRUNC, 0644);
         if (fd >= 0) {
             dup2(fd, 1);
