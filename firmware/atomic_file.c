@@ -1,4 +1,5 @@
 /* Write to a temporary beside the target, fsync, rename: readers see the old file or the new. */
+#define _GNU_SOURCE /* fopencookie: a failed write's errno is kept until it is reported */
 #include "atomic_file.h"
 
 #include <errno.h>
@@ -9,9 +10,45 @@
 #include <sys/stat.h>
 #include <unistd.h>
 
+/* The stream's writes: the first failure's errno stays in f->write_errno (stdio keeps only
+ * the error flag, and errno is long overwritten by the time the caller looks). */
+static ssize_t stream_write(void *cookie, const char *buf, size_t n)
+{
+    struct fw_atomic_file *f = cookie;
+    size_t done = 0;
+    while (done < n) {
+        ssize_t w = write(f->fd, buf + done, n - done);
+        if (w < 0 && errno == EINTR)
+            continue;
+        if (w <= 0) {
+            if (!f->write_errno)
+                f->write_errno = w < 0 ? errno : EIO;
+            break;
+        }
+        done += (size_t)w;
+    }
+    return (ssize_t)done; /* short: stdio sets the stream's error flag */
+}
+
+static int stream_close(void *cookie)
+{
+    struct fw_atomic_file *f = cookie;
+    int rc = close(f->fd);
+    f->fd = -1;
+    return rc;
+}
+
+/* errno of the failed write, else fallback */
+static int write_error(const struct fw_atomic_file *f, int fallback)
+{
+    return f->write_errno ? f->write_errno : fallback ? fallback : EIO;
+}
+
 int fw_atomic_open(struct fw_atomic_file *f, const char *path, char *err, size_t err_len)
 {
     f->fp = NULL;
+    f->fd = -1;
+    f->write_errno = 0;
     f->tmp_path[0] = '\0';
     size_t n = strlen(path);
     if (n == 0)
@@ -33,10 +70,12 @@ int fw_atomic_open(struct fw_atomic_file *f, const char *path, char *err, size_t
         f->tmp_path[0] = '\0';
         return fw_errf(-e, err, err_len, "cannot write %s: %s", path, strerror(e));
     }
-    f->fp = fdopen(fd, "w");
+    f->fd = fd;
+    f->fp = fopencookie(f, "w", (cookie_io_functions_t){NULL, stream_write, NULL, stream_close});
     if (!f->fp) {
         int e = errno;
         close(fd);
+        f->fd = -1;
         fw_atomic_abort(f);
         return fw_errf(-e, err, err_len, "cannot write %s: %s", path, strerror(e));
     }
@@ -74,13 +113,12 @@ int fw_atomic_commit(struct fw_atomic_file *f, char *err, size_t err_len)
     if (!f->fp)
         return fw_errf(-EBADF, err, err_len, "%s: commit without an open file", f->path);
     int e = 0;
-    errno = 0;
     if (fflush(f->fp) != 0 || ferror(f->fp))
-        e = errno ? errno : EIO;
-    else if (fsync(fileno(f->fp)) != 0)
+        e = write_error(f, 0);
+    else if (fsync(f->fd) != 0)
         e = errno;
     if (fclose(f->fp) != 0 && !e)
-        e = errno;
+        e = write_error(f, errno);
     f->fp = NULL;
     if (!e && rename(f->tmp_path, f->path) != 0)
         e = errno;
@@ -106,6 +144,9 @@ int fw_atomic_write_file(const char *path, fw_atomic_writer writer, void *ctx, c
     if (err && err_len)
         err[0] = '\0';
     rc = writer(f.fp, ctx, err, err_len);
+    /* a failed write is the cause, whatever the writer made of it (stream writers say -EIO) */
+    if (rc && f.write_errno && !(err && err_len && err[0]))
+        rc = -f.write_errno;
     if (rc) {
         fw_atomic_abort(&f);
         if (err && err_len && !err[0])

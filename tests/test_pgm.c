@@ -7,7 +7,9 @@
 #include <stdint.h>
 #include <stdio.h>
 #include <stdlib.h>
+#include <signal.h>
 #include <string.h>
+#include <sys/resource.h>
 #include <sys/stat.h>
 #include <unistd.h>
 #include <cmocka.h>
@@ -450,6 +452,74 @@ static void test_atomic_stale_temporary_replaced(void **state)
     assert_int_equal(dir_entries(dir), 1);
 }
 
+/* n bytes, then the stream's state, as report.c's writers end */
+static int write_n_bytes(FILE *fp, void *ctx, char *e, size_t n)
+{
+    (void)e;
+    (void)n;
+    for (size_t i = 0, len = *(const size_t *)ctx; i < len; i++)
+        fputc('x', fp);
+    return ferror(fp) ? -EIO : 0;
+}
+
+/* Files capped at limit bytes (RLIMIT_FSIZE: a write past it fails with EFBIG, as one on a
+ * full disk fails with ENOSPC) until uncap_files. Nothing may print meanwhile. */
+static struct rlimit fsize_was;
+static void (*xfsz_was)(int);
+static void cap_files(rlim_t limit)
+{
+    assert_int_equal(getrlimit(RLIMIT_FSIZE, &fsize_was), 0);
+    struct rlimit capped = {limit, fsize_was.rlim_max};
+    xfsz_was = signal(SIGXFSZ, SIG_IGN);
+    assert_int_equal(setrlimit(RLIMIT_FSIZE, &capped), 0);
+}
+static void uncap_files(void)
+{
+    assert_int_equal(setrlimit(RLIMIT_FSIZE, &fsize_was), 0);
+    signal(SIGXFSZ, xfsz_was);
+}
+static int write_capped(const char *p, rlim_t limit, size_t bytes)
+{
+    cap_files(limit);
+    int rc = fw_atomic_write_file(p, write_n_bytes, &bytes, err, sizeof err);
+    uncap_files();
+    return rc;
+}
+
+static void expect_efbig(int rc, const char *p)
+{
+    char want[512];
+    snprintf(want, sizeof want, "cannot write %s: %s", p, strerror(EFBIG));
+    if (rc != -EFBIG || !strstr(err, want))
+        fail_msg("got %d '%s', expected %d '%s'", rc, err, -EFBIG, want);
+    char got[16] = {0};
+    FILE *f = fopen(p, "r");
+    assert_non_null(f);
+    assert_non_null(fgets(got, sizeof got, f));
+    fclose(f);
+    assert_string_equal(got, "old\n");
+    assert_int_equal(dir_entries(dir), 1); /* the temporary is gone */
+}
+
+/* A write that fails is reported with its own errno, not as an I/O error: in the writer (past
+ * stdio's buffer), at commit's flush (inside it), through the PGM writer. */
+static void test_atomic_failed_write_says_why(void **state)
+{
+    (void)state;
+    const char *p = tmp_path("full.txt");
+    write_bytes(p, "old\n", 4);
+    expect_efbig(write_capped(p, 1000, 256 * 1024), p);
+    expect_efbig(write_capped(p, 1000, 3000), p);
+    static uint16_t px[64 * 64];
+    cap_files(1000);
+    int rc = fw_pgm_write(p, px, 64, 64, 64, 255, NULL, err, sizeof err);
+    uncap_files();
+    expect_efbig(rc, p);
+    /* under the cap, the same write succeeds */
+    assert_int_equal(write_capped(p, 100000, 3000), 0);
+    assert_int_equal(dir_entries(dir), 1);
+}
+
 static void test_atomic_open_abort(void **state)
 {
     (void)state;
@@ -491,6 +561,7 @@ int main(void)
         T(test_atomic_read_only_directory),
         T(test_atomic_stale_temporary_replaced),
         T(test_atomic_open_abort),
+        T(test_atomic_failed_write_says_why),
     };
     return cmocka_run_group_tests_name("pgm", tests, setup, teardown);
 }
