@@ -181,7 +181,7 @@ int fw_measure_pairs(const struct fw_pair_source *src, const struct fw_capture_p
     for (uint32_t i = 0; i < b->n_exposures; i++) {
         const uint32_t exposure_us = pc_measurement_exposure_us(m, i);
         for (uint32_t j = 0; j < b->frames_per_exposure; j++) {
-            if (plan->abort_flag && *plan->abort_flag)
+            if (plan->abort_flag && atomic_load_explicit(plan->abort_flag, memory_order_relaxed))
                 return fw_errf(-ECANCELED, err, err_len, "measurement aborted after %u of %u frames",
                                done, total);
             pc_frame f, d;

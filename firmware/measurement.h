@@ -4,6 +4,7 @@
 #ifndef MEASUREMENT_H
 #define MEASUREMENT_H
 
+#include <stdatomic.h>
 #include <stddef.h>
 #include <stdint.h>
 #include "board.h"
@@ -40,7 +41,9 @@ struct fw_capture_plan {
     fw_progress_fn progress;
     void *progress_ctx;        /* progress's and stage's */
     fw_stage_fn stage;         /* may be NULL */
-    const volatile int *abort_flag; /* non-zero: stop at the next capture, light off, -ECANCELED */
+    /* non-zero: stop at the next capture, light off, -ECANCELED. Another thread sets it:
+     * read relaxed (it carries no data; the caller orders the job around it). */
+    const atomic_int *abort_flag;
 };
 
 /* A captured pair: views into the static buffers plus what the camera reported. */

@@ -18,6 +18,7 @@
 #include <math.h>
 #include <pthread.h>
 #include <signal.h>
+#include <stdatomic.h>
 #include <stdio.h>
 #include <string.h>
 #include <sys/resource.h>
@@ -63,8 +64,8 @@ struct serve {
     int ref_front, ref_valid;
     uint32_t duration_ms;
     int reference_used;
-    /* written by the loop, polled by the worker between captures (fw_capture_plan's type) */
-    volatile int abort_flag;
+    /* set by the loop (under lock too), polled by the worker between captures without it */
+    atomic_int abort_flag;
     /* the loop's own */
     uint16_t encoded_seq;
     int encoded;
@@ -369,7 +370,7 @@ static void hook_written(void *ctx, struct mb_image *img, const struct mb_reques
         } else {
             s->job = job;
             s->pending = 1;
-            s->abort_flag = 0;
+            atomic_store_explicit(&s->abort_flag, 0, memory_order_relaxed);
             s->error_code = MB_ERR_NONE;
             s->progress_pct = 0;
             pthread_cond_signal(&s->wake);
@@ -378,7 +379,7 @@ static void hook_written(void *ctx, struct mb_image *img, const struct mb_reques
         if (ev != FW_EV_ABORT) /* abort with nothing running: nothing happens */
             log_refused(s, ev);
     } else if (ev == FW_EV_ABORT) {
-        s->abort_flag = 1;
+        atomic_store_explicit(&s->abort_flag, 1, memory_order_relaxed);
     } else {
         s->error_code = MB_ERR_NONE;
         s->progress_pct = 0;
@@ -538,7 +539,7 @@ int fw_cmd_serve(const struct fw_serve_args *a, FILE *out, FILE *errs)
     /* stop: abort a running job at its next capture, wait for the worker, light off */
     pthread_mutex_lock(&sv.lock);
     sv.quit = 1;
-    sv.abort_flag = 1;
+    atomic_store_explicit(&sv.abort_flag, 1, memory_order_relaxed);
     pthread_cond_signal(&sv.wake);
     pthread_mutex_unlock(&sv.lock);
     pthread_join(worker, NULL);

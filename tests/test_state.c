@@ -3,6 +3,7 @@
 #include <errno.h>
 #include <setjmp.h>
 #include <stdarg.h>
+#include <stdatomic.h>
 #include <stddef.h>
 #include <stdint.h>
 #include <stdio.h>
@@ -177,7 +178,7 @@ static uint16_t frame_px[W * H], dark_px[W * H];
 
 struct trace {
     int gets, fail_at, abort_after;  /* fail_at: the get that fails (1-based); 0 never */
-    int abort_flag;
+    atomic_int abort_flag;
     int stages, gets_at_stage, pct_at_stage, last_pct, hundred_before_stage;
     char log[256];
 };
@@ -201,7 +202,7 @@ static int get_pair(void *ctx, uint32_t exposure_us, uint32_t index, pc_frame *f
         return -EIO;
     }
     if (t->gets == t->abort_after)
-        t->abort_flag = 1;
+        atomic_store(&t->abort_flag, 1);
     pc_frame v = {frame_px, PC_PIXFMT_U16, W, H, W, 65535};
     *f = v;
     v.data = dark_px;
