@@ -2,6 +2,7 @@
 #include "measurement.h"
 
 #include <errno.h>
+#include <stdio.h>
 #include <string.h>
 #include "report.h"
 
@@ -144,8 +145,8 @@ int fw_capture_pair(const struct fw_devices *dev, const struct fw_capture_plan *
     if (rc)
         return rc;
     if (off)
-        return fw_errf(off, err, err_len, "light '%s': cannot switch off after the frame: %s (%d)",
-                       dev_name(dev->light.name), strerror(-off), off);
+        return fw_errf(off, err, err_len, "light '%s': cannot switch off after the frame: %s (%d); "
+                       "the beam may be on", dev_name(dev->light.name), strerror(-off), off);
     if (out->frame.stride != out->dark.stride)
         return fw_errf(-EPROTO, err, err_len, "camera '%s': frame stride %u but dark stride %u", cam,
                        out->frame.stride, out->dark.stride);
@@ -256,7 +257,17 @@ static int on_devices(const struct fw_devices *dev, const struct fw_capture_plan
     pc_bracket b;
     fw_bracket_from_plan(plan, &b);
     int rc = fw_measure_pairs(&src, plan, &b, s, ref, ref_out, out, err, err_len);
-    (void)hal_light_set(&dev->light, 0);
+    /* the light goes off whatever happened; the first error is the one reported */
+    int off = hal_light_set(&dev->light, 0);
+    if (off && !rc)
+        rc = fw_errf(off, err, err_len, "light '%s': cannot switch off after the measurement: %s "
+                     "(%d); the beam may be on", dev_name(dev->light.name), strerror(-off), off);
+    else if (off && err && err_len) {
+        char also[160];
+        snprintf(also, sizeof also, "and light '%s' cannot switch off either: %s (%d); the beam "
+                 "may be on", dev_name(dev->light.name), strerror(-off), off);
+        fw_join(err, err_len, "; ", also);
+    }
     return rc;
 }
 

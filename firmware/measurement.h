@@ -88,7 +88,8 @@ FW_MUST_CHECK int fw_measure_pairs(const struct fw_pair_source *src,
                                    pc_reference *ref_out, pc_result *out, char *err, size_t err_len);
 
 /* fw_measure_pairs with the devices as the source (fw_capture_pair per pair) and the plan's
- * bracket; the light is off afterwards whatever happened. ref may be NULL. */
+ * bracket; the light is switched off afterwards whatever happened: if that fails, its -errno
+ * (unless the measurement failed first: then its error, said too). ref may be NULL. */
 FW_MUST_CHECK int fw_measure_devices(const struct fw_devices *dev,
                                      const struct fw_capture_plan *plan, const pc_settings *s,
                                      const pc_reference *ref, pc_result *out, char *err,

@@ -480,7 +480,12 @@ int fw_cmd_serve(const struct fw_serve_args *a, FILE *out, FILE *errs)
         return fail(errs, fw_exit_status(rc, FW_ORIGIN_INPUT), err);
     }
     /* a stopped server leaves the light off, whatever state it was started in */
-    (void)hal_light_set(&session.dev.light, 0);
+    if ((rc = hal_light_set(&session.dev.light, 0))) {
+        snprintf(err, sizeof err, "light '%s': cannot switch off at start: %s (%d); the beam may "
+                 "be on", session.dev.light.name ? session.dev.light.name : "?", strerror(-rc), rc);
+        fw_devices_close(&session);
+        return fail(errs, FW_EXIT_FAIL, err);
+    }
 
     sv.board = &board;
     sv.board_path = a->board_path;

@@ -483,11 +483,13 @@ static void test_report_write_failure_leaves_nothing(void **state)
 
 /* ---- fw_measure through the simulated HAL, with faults injected ---- */
 /* A spy wraps the sim camera and light: it records the light's state at each capture and can
- * fail the n-th capture or the switch-on, as a broken device would. */
+ * fail the n-th capture, the switch-on or the n-th switch (with fail_set_errno), as a broken
+ * device would. */
 static struct {
     struct hal_camera cam;
     struct hal_light light;
     int captures, fail_capture_at, fail_light_on;
+    int sets, fail_set_at, fail_set_errno;
     int light_at_capture[4];
 } spy;
 
@@ -511,6 +513,8 @@ static int spy_light_set(const struct hal_light *l, int on)
     (void)l;
     if (on && spy.fail_light_on)
         return -EIO;
+    if (++spy.sets == spy.fail_set_at)
+        return spy.fail_set_errno;
     return hal_light_set(&spy.light, on);
 }
 static int spy_light_get(const struct hal_light *l, int *on) { (void)l; return hal_light_get(&spy.light, on); }
@@ -611,6 +615,36 @@ static void test_fw_measure_light_off_on_every_failure(void **state)
     sim_bench_fail_next_capture(bench, -EBUSY);
     assert_int_equal(fw_measure_devices(&dev, &plan, &settings, NULL, fw_result(), err, sizeof err), -EBUSY);
     assert_int_equal(light_now(), 0);
+    bench_down();
+}
+
+/* The last light-off after the pairs fails (on_devices, shared by measure and reference): a
+ * measurement that succeeded fails with the light's error, said with the beam's risk; one that
+ * had failed keeps its error and says the light's too. */
+static void test_fw_measure_final_light_off_failure(void **state)
+{
+    (void)state;
+    const char *off_failed = "light 'spy': cannot switch off after the measurement: No such "
+                             "device (-19); the beam may be on";
+    bench_up();
+    spy.fail_set_at = 4; /* off, on, off for the pair; then the last */
+    spy.fail_set_errno = -ENODEV;
+    int rc = fw_measure_devices(&dev, &plan, &settings, NULL, fw_result(), err, sizeof err);
+    if (rc != -ENODEV || strcmp(err, off_failed))
+        fail_msg("got %d '%s', expected %d '%s'", rc, err, -ENODEV, off_failed);
+    assert_int_equal(spy.sets, 4);
+    bench_down();
+    /* the dark's capture fails first: off, (capture), off after the pair, then the last */
+    bench_up();
+    spy.fail_capture_at = 1;
+    spy.fail_set_at = 3;
+    spy.fail_set_errno = -ENODEV;
+    rc = fw_measure_devices(&dev, &plan, &settings, NULL, fw_result(), err, sizeof err);
+    const char *first = "camera 'spy': capture of the dark frame (light off) failed: Input/output "
+                        "error (-5); and light 'spy' cannot switch off either: No such device "
+                        "(-19); the beam may be on";
+    if (rc != -EIO || strcmp(err, first))
+        fail_msg("got %d '%s', expected %d '%s'", rc, err, -EIO, first);
     bench_down();
 }
 
@@ -913,6 +947,7 @@ int main(void)
         cmocka_unit_test(test_report_write_failure_leaves_nothing),
         cmocka_unit_test(test_fw_measure_sequence),
         cmocka_unit_test(test_fw_measure_light_off_on_every_failure),
+        cmocka_unit_test(test_fw_measure_final_light_off_failure),
         cmocka_unit_test(test_help_and_version),
         cmocka_unit_test(test_exit_codes_for_bad_flags),
         cmocka_unit_test(test_hostile_argv_never_crashes),

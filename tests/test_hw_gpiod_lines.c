@@ -45,6 +45,7 @@ struct gpiod_chip {
 };
 static struct gpiod_chip chip;
 static int chips_opened, fail_request_at = -1, requests_made;
+static int beam_sets, fail_beam_set_at = -1; /* the n-th set of line 17 fails with EIO */
 static int level_pipe = -1; /* each level set on line level_line written as one byte, '0' or '1' */
 static unsigned level_line = 17;
 
@@ -123,6 +124,10 @@ int gpiod_line_set_value(struct gpiod_line *l, int value)
         errno = EPERM;
         return -1;
     }
+    if (l->offset == 17 && ++beam_sets == fail_beam_set_at) {
+        errno = EIO;
+        return -1;
+    }
     set_level(l, (value != 0) != l->active_low);
     return 0;
 }
@@ -159,6 +164,8 @@ static void reset_chip(void)
     chips_opened = 0;
     fail_request_at = -1;
     requests_made = 0;
+    beam_sets = 0;
+    fail_beam_set_at = -1;
 }
 
 static struct hal_gpiod_config pi5(int active_low)
@@ -450,6 +457,76 @@ static void test_run_that_fails_leaves_the_beam_off(void **state)
     assert_null(strstr(errs, "capture"));
     assert_int_equal(chip.line[17].level, 0);
     assert_int_equal(held(), 0);
+}
+
+/* A recording of the simulated bench (400x300, HG 0.9) and a board replaying it with the
+ * beam on line 17; the board's path into board. */
+static void recorded_board(char *board, size_t n)
+{
+    char scene[128], outs[2048], errs[2048];
+    write_file("small.scene", "medium = hg 0.9\nsensor_width_px = 400\nsensor_height_px = 300\n"
+                              "exposure_us = 1000\n");
+    snprintf(scene, sizeof scene, "%s/small.scene", dir);
+    char *const sim[] = {"phasecam", "simulate", "--scene", scene, "--out", dir, NULL};
+    if (run_main(sim, outs, errs, sizeof outs) != 0)
+        fail_msg("simulate: %s", errs);
+    write_file("index.txt", "dark.pgm off file\nframe.pgm on file\n");
+    char text[512];
+    snprintf(text, sizeof text, "name = t\ncamera = replay\ncamera_id = %s\nlight = gpiod\n"
+             "clock = system\nsensor_width_px = 400\nsensor_height_px = 300\nbit_depth = 12\n"
+             "depth_mm = 50\npixel_mm = 0.05\nexposure_us = 1000\ngpio_chip = gpiochip0\n"
+             "beam_line = 17\n", dir);
+    write_file("rec.conf", text);
+    snprintf(board, n, "%s/rec.conf", dir);
+}
+
+/* The beam's switch-off fails after a run that measured: exit 1, said with the beam's risk
+ * (not 0 and silence); and serve refuses to start when it cannot switch the beam off. */
+static void test_failed_switch_off_is_reported(void **state)
+{
+    (void)state;
+    reset_chip();
+    char board[128], outs[4096], errs[4096];
+    recorded_board(board, sizeof board);
+    char out_dir[128];
+    snprintf(out_dir, sizeof out_dir, "%s/out", dir);
+    char *const argv[] = {"phasecam", "run", "--board", board, "--out", out_dir, NULL};
+    if (run_main(argv, outs, errs, sizeof outs) != 0) /* the recording measures */
+        fail_msg("run: %s", errs);
+    assert_int_equal(beam_sets, 5); /* off, on, off for the pair; the last off; at close */
+    reset_chip();
+    fail_beam_set_at = 4;
+    int code = run_main(argv, outs, errs, sizeof outs);
+    if (code != 1 || !strstr(errs, "light 'gpiochip0': cannot switch off after the measurement: "
+                             "Input/output error (-5); the beam may be on"))
+        fail_msg("run with the last switch-off failing: exit %d, '%s'", code, errs);
+    assert_int_equal(chip.line[17].level, 0); /* closing forced it off */
+    assert_int_equal(held(), 0);
+    /* serve: the first switch-off, at start, fails (a child: a serve that started would stay) */
+    reset_chip();
+    fail_beam_set_at = 1;
+    char log[160];
+    snprintf(log, sizeof log, "%s/serve.log", dir);
+    fflush(NULL);
+    pid_t pid = fork();
+    assert_true(pid >= 0);
+    if (pid == 0) {
+        alarm(10);
+        FILE *out = fopen("/dev/null", "w"), *e = fopen(log, "w");
+        if (!out || !e)
+            _exit(97);
+        char *const sv[] = {"phasecam", "serve", "--board", board, "--listen", "127.0.0.1:0", NULL};
+        int c = fw_main(6, sv, out, e);
+        fclose(e);
+        _exit(c);
+    }
+    int st = 0;
+    assert_int_equal(waitpid(pid, &st, 0), pid);
+    tu_slurp(log, errs, sizeof errs);
+    if (!WIFEXITED(st) || WEXITSTATUS(st) != 1 ||
+        !strstr(errs, "light 'gpiochip0': cannot switch off at start: Input/output error (-5); "
+                      "the beam may be on"))
+        fail_msg("serve with the switch-off failing: status %d, '%s'", st, errs);
 }
 
 /* ---- the output line (gpiod_output.h): serve's RS-485 driver enable ---- */
@@ -777,6 +854,7 @@ int main(void)
         cmocka_unit_test(test_exit_and_signal_leave_the_beam_off),
         cmocka_unit_test(test_light_off_command),
         cmocka_unit_test(test_run_that_fails_leaves_the_beam_off),
+        cmocka_unit_test(test_failed_switch_off_is_reported),
         cmocka_unit_test(test_output_levels),
         cmocka_unit_test(test_output_failures),
         cmocka_unit_test(test_output_beside_the_light),
