@@ -23,6 +23,8 @@
 
 static_assert(PC_MAX_BINS >= PC_MIN_BINS, "PC_MAX_BINS below PC_MIN_BINS");
 static_assert(PC_MAX_BINS <= 65535, "bin index must fit in 16 bits");
-static_assert((double)PC_MAX_FRAME_SIDE * PC_MAX_FRAME_SIDE < 4.0e9, "pixel counts must fit in uint32");
+/* integer arithmetic: a floating-point static_assert is not an integer constant (clang) */
+static_assert((unsigned long long)PC_MAX_FRAME_SIDE * PC_MAX_FRAME_SIDE < 4000000000ull,
+              "pixel counts must fit in uint32");
 
 #endif

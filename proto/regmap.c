@@ -11,14 +11,17 @@
 #define STR(x) XSTR(x)
 
 /* The float registers' bounds must be exact in float32, so a client's value at a bound is
- * what the pipeline checks; the 16-bit ones must fit. */
-_Static_assert((float)PC_DEPTH_MM_MIN_EXCL == PC_DEPTH_MM_MIN_EXCL &&
-                   (float)PC_DEPTH_MM_MAX == PC_DEPTH_MM_MAX, "depth bounds not exact in float32");
-_Static_assert((float)PC_PIXEL_MM_MIN_EXCL == PC_PIXEL_MM_MIN_EXCL &&
-                   (float)PC_PIXEL_MM_MAX == PC_PIXEL_MM_MAX, "pixel bounds not exact in float32");
+ * what the pipeline checks; the 16-bit ones must fit. The bounds are integer literals
+ * (pc_limits.h), exact in float32 up to 2^24 (a static assertion takes no floating point,
+ * C11 6.6, and clang holds to it); test_proto checks each in float32 at run time. */
+#define EXACT_IN_F32(x) ((x) >= -(1L << 24) && (x) <= (1L << 24))
+_Static_assert(EXACT_IN_F32(PC_DEPTH_MM_MIN_EXCL) && EXACT_IN_F32(PC_DEPTH_MM_MAX),
+               "depth bounds not exact in float32");
+_Static_assert(EXACT_IN_F32(PC_PIXEL_MM_MIN_EXCL) && EXACT_IN_F32(PC_PIXEL_MM_MAX),
+               "pixel bounds not exact in float32");
 _Static_assert(PC_BINS_MAX <= 65535 && PC_FRAMES_AVERAGED_MAX <= 65535 && PC_EXPOSURES_MAX <= 65535,
                "a uint16 register holds the range");
-_Static_assert(PC_EXPOSURE_US_MAX <= 4294967295.0, "a uint32 register holds the exposure");
+_Static_assert(PC_EXPOSURE_US_MAX <= 4294967295u, "a uint32 register holds the exposure");
 
 #define TABLE_THETA MB_TABLE_THETA_ADDR
 #define TABLE_P MB_TABLE_P_ADDR

@@ -317,6 +317,9 @@ static void test_settings_range_edges(void **state)
         assert_true(r->check == MB_CHECK_RANGE && r->min == k[i].lo && r->max == k[i].hi &&
                     r->min_open == k[i].open);
         int f = r->type == MB_F32;
+        if (f && ((double)(float)r->min != r->min || (double)(float)r->max != r->max))
+            fail_msg("%s: bounds %.17g and %.17g, expected them exact in float32", r->name, r->min,
+                     r->max);
         double in_lo = k[i].open ? nextafterf((float)k[i].lo, 1.0f) : k[i].lo;
         double out_lo = k[i].open ? k[i].lo : f ? nextafterf((float)k[i].lo, -INFINITY) : k[i].lo - 1;
         double out_hi = f ? nextafterf((float)k[i].hi, INFINITY) : k[i].hi + 1;
