@@ -5,6 +5,7 @@
 
 #include <errno.h>
 #include <math.h>
+#include <stdint.h>
 #include <stdio.h>
 #include <string.h>
 #include "atomic_file.h"
@@ -47,6 +48,52 @@ static int header_value(FILE *fp, const char *path, unsigned *line, const char *
         fw_parse_double(val, v) || !(*v >= lo && *v <= hi))
         return fw_errf(-EINVAL, err, err_len, "%s:%u: expected '%s = <a number from %g to %g>'",
                        path, *line, key, lo, hi);
+    return 0;
+}
+
+/* The flags a reference profile carries (pc.h's pc_profile). */
+#define ROW_FLAGS (PC_FLAG_FEW_PIXELS | PC_FLAG_SATURATED)
+
+/* One bin's row "bin,psi,psi_err,exposure_us,count,flags" into p, every field whole and in
+ * range (no sign: sscanf's %u took -1 as 4294967295). */
+static int bin_row(FILE *fp, const char *path, unsigned line, uint32_t k, char *buf, size_t n,
+                   pc_profile *p, char *err, size_t err_len)
+{
+    char *f[7];
+    int nf = 0;
+    if (fgets(buf, (int)n, fp)) {
+        buf[strcspn(buf, "\r\n")] = '\0';
+        for (char *c = buf; nf < 7; c++) {
+            f[nf++] = c;
+            if (!(c = strchr(c, ',')))
+                break;
+            *c = '\0';
+        }
+    }
+    uint64_t idx, e, cnt, fl;
+    double psi, pe;
+    if (nf != 6 || fw_parse_u64(f[0], PC_MAX_BINS, &idx) || idx != k ||
+        fw_parse_double(f[1], &psi) || fw_parse_double(f[2], &pe) || pe < 0)
+        return fw_errf(-EINVAL, err, err_len,
+                       "%s:%u: expected 'bin,psi,psi_err,exposure_us,count,flags' for bin %u",
+                       path, line, k);
+    if (fw_parse_u64(f[3], PC_EXPOSURE_US_MAX, &e) || (e != 0 && e < PC_EXPOSURE_US_MIN))
+        return fw_errf(-EINVAL, err, err_len, "%s:%u: bin %u: exposure_us '%.24s', expected 0 (none) "
+                       "or whole microseconds %d to %d", path, line, k, f[3], PC_EXPOSURE_US_MIN,
+                       PC_EXPOSURE_US_MAX);
+    if (fw_parse_u64(f[4], UINT32_MAX, &cnt))
+        return fw_errf(-EINVAL, err, err_len, "%s:%u: bin %u: count '%.24s', expected a whole "
+                       "number 0 to %u", path, line, k, f[4], UINT32_MAX);
+    if (fw_parse_u64(f[5], ROW_FLAGS, &fl) || (fl & ~(uint64_t)ROW_FLAGS))
+        return fw_errf(-EINVAL, err, err_len, "%s:%u: bin %u: flags '%.24s', expected 0 or a sum of "
+                       "%u (few_pixels) and %u (saturated)", path, line, k, f[5],
+                       (unsigned)PC_FLAG_FEW_PIXELS, (unsigned)PC_FLAG_SATURATED);
+    p->psi[k] = psi;
+    p->psi_err[k] = pe;
+    p->exposure_us[k] = (uint32_t)e;
+    p->count[k] = (uint32_t)cnt;
+    p->saturated[k] = 0;
+    p->flags[k] = (uint16_t)fl;
     return 0;
 }
 
@@ -100,23 +147,9 @@ int fw_reference_load(const char *path, pc_reference *ref, char *err, size_t err
     ref->profile.bins = ref->bins;
     ref->profile.dr_px = ref->r_max_px / ref->bins;
     for (uint32_t k = 0; k < ref->bins; k++) {
-        unsigned idx, e, cnt, fl;
-        double psi, pe;
         line++;
-        if (!fgets(buf, sizeof buf, fp) ||
-            sscanf(buf, "%u,%lf,%lf,%u,%u,%u", &idx, &psi, &pe, &e, &cnt, &fl) != 6 || idx != k ||
-            !isfinite(psi) || !isfinite(pe) || pe < 0 || fl > 0xffff) {
-            rc = fw_errf(-EINVAL, err, err_len,
-                         "%s:%u: expected 'bin,psi,psi_err,exposure_us,count,flags' for bin %u",
-                         path, line, k);
+        if ((rc = bin_row(fp, path, line, k, buf, sizeof buf, &ref->profile, err, err_len)))
             goto out;
-        }
-        ref->profile.psi[k] = psi;
-        ref->profile.psi_err[k] = pe;
-        ref->profile.exposure_us[k] = e;
-        ref->profile.count[k] = cnt;
-        ref->profile.saturated[k] = 0;
-        ref->profile.flags[k] = (uint16_t)fl;
     }
     if (fgets(buf, sizeof buf, fp)) {
         rc = fw_errf(-EINVAL, err, err_len, "%s:%u: data after the last bin", path, line + 1);

@@ -149,11 +149,45 @@ static void test_malformed_files_are_refused(void **state)
     expect_refused(10, "theta,p", ":10: expected the column header line");
     expect_refused(11, "1,0.5,0.01,5,10,0", ":11: expected 'bin,psi,psi_err,exposure_us,count,flags' for bin 0");
     expect_refused(12, "1,0.5,-0.01,5,10,0", ":12: expected 'bin,psi,psi_err,exposure_us,count,flags' for bin 1");
-    expect_refused(12, "1,0.5,0.01,5,10,70000", ":12: expected");
     expect_refused(12, "1,nan,0.01,5,10,0", ":12: expected");
+    expect_refused(12, "1,0.5,0.01,5,10", ":12: expected 'bin,psi"); /* five fields */
+    expect_refused(12, "1,0.5,0.01,5,10,0,0", ":12: expected 'bin,psi"); /* seven */
+    expect_refused(12, "-1,0.5,0.01,5,10,0", ":12: expected 'bin,psi");
+    /* whole numbers in range, no sign: sscanf's %u took -1 as 4294967295 */
+    const char *exposure = ":12: bin 1: exposure_us '%s', expected 0 (none) or whole microseconds "
+                           "1 to 60000000";
+    const char *count = ":12: bin 1: count '%s', expected a whole number 0 to 4294967295";
+    const char *flags = ":12: bin 1: flags '%s', expected 0 or a sum of 8 (few_pixels) and 32 "
+                        "(saturated)";
+    struct { const char *row, *fmt, *field; } bad[] = {
+        {"1,0.5,0.01,-1,10,0", exposure, "-1"},
+        {"1,0.5,0.01,60000001,10,0", exposure, "60000001"},
+        {"1,0.5,0.01,4294967295,10,0", exposure, "4294967295"},
+        {"1,0.5,0.01,5.5,10,0", exposure, "5.5"},
+        {"1,0.5,0.01,5,-1,0", count, "-1"},
+        {"1,0.5,0.01,5,4294967296,0", count, "4294967296"},
+        {"1,0.5,0.01,5,+3,0", count, "+3"},
+        {"1,0.5,0.01,5,10,-1", flags, "-1"},
+        {"1,0.5,0.01,5,10,70000", flags, "70000"},
+        {"1,0.5,0.01,5,10,1", flags, "1"}, /* in_spot: a result's flag, not a profile's */
+        {"1,0.5,0.01,5,10,0x8", flags, "0x8"},
+        {"1,0.5,0.01,5,10,", flags, ""},
+    };
+    for (size_t i = 0; i < sizeof bad / sizeof bad[0]; i++) {
+        char needle[256];
+        snprintf(needle, sizeof needle, bad[i].fmt, bad[i].field);
+        expect_refused(12, bad[i].row, needle);
+    }
+    /* the edges are taken: no exposure, both flags, the largest count */
+    char err[512] = "";
+    const char *edge = variant(12, "1,0.5,0.01,0,4294967295,40\r");
+    assert_non_null(edge);
+    if (fw_reference_load(edge, &back, err, sizeof err))
+        fail_msg("the edge row refused: %s", err);
+    assert_true(back.profile.exposure_us[1] == 0 && back.profile.count[1] == 4294967295u &&
+                back.profile.flags[1] == 40);
     expect_refused(74, NULL, "for bin 63"); /* the last bin's row missing */
     expect_refused(0, "64,1,1,1,1,0\n", ":75: data after the last bin");
-    char err[512] = "";
     char missing[300];
     snprintf(missing, sizeof missing, "%s/nowhere.ref", dir);
     assert_int_equal(fw_reference_load(missing, &back, err, sizeof err), -ENOENT);
