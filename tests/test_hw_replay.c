@@ -357,6 +357,15 @@ static void test_index_refusals(void **state)
         {"a.pgm off 10\nw.pgm on file\n", -EINVAL, NULL},
         {"gone.pgm on 10\n", -ENOENT, NULL},
         {"junk.bin on 10\n", -EIO, NULL}, /* LibRaw reads past its end: an I/O error */
+        /* FILE stays inside the recording's folder */
+        {"a.pgm on 10\n/tmp/a.pgm off 10\n", -EINVAL, ":2: file '/tmp/a.pgm' is an absolute path, "
+         "expected one relative to the recording's folder"},
+        {"../a.pgm on 10\n", -EINVAL, ":1: file '../a.pgm' has a '..' component, expected a path "
+         "inside the recording's folder"},
+        {"sub/../../a.pgm on 10\n", -EINVAL, ":1: file 'sub/../../a.pgm' has a '..' component, "
+         "expected a path inside the recording's folder"},
+        {"sub/.. on 10\n", -EINVAL, ":1: file 'sub/..' has a '..' component, expected a path "
+         "inside the recording's folder"},
     };
     for (size_t i = 0; i < sizeof cases / sizeof cases[0]; i++) {
         int rc = open_index(cases[i].index, err, sizeof err);
@@ -383,6 +392,10 @@ static void test_index_refusals(void **state)
     open_index("junk.bin on 10\n", err, sizeof err);
     assert_non_null(strstr(err, "junk.bin: cannot open: "));
     assert_non_null(strstr(err, "expected a camera raw file LibRaw reads"));
+    /* what only looks like climbing out is inside */
+    write_pgm16(in_dir(0, "..a.pgm"), px, 4, 4, 4095, "no metadata here");
+    if (open_index("./a.pgm on 10\n..a.pgm off 10\n.//a.pgm on 10\n", err, sizeof err))
+        fail_msg("./a.pgm, ..a.pgm and .//a.pgm refused: %s", err);
     /* no index at all */
     unlink(in_dir(1, "index.txt"));
     struct hal_camera cam = {0};

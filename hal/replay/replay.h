@@ -9,7 +9,8 @@
  *     frame.png    on     file         2.0
  *     IMG_0042.CR2 on     file
  *
- * FILE is relative to the folder (no blanks in it): binary PGM (P5), 8- or 16-bit greyscale
+ * FILE is relative to the folder and inside it (no blanks, not absolute, no `..` component:
+ * a recording moves as one folder): binary PGM (P5), 8- or 16-bit greyscale
  * PNG, or a camera raw file LibRaw reads (DNG, CR2, NEF, ARW, ...), told apart by their first
  * bytes. LIGHT is on or off. EXPOSURE_US is whole microseconds (the index is the recording's
  * sidecar, for files that do not say), or `file` to take it from the file's own metadata: a PGM

@@ -93,6 +93,15 @@ int rp_parse_u32(const char *s, uint32_t lo, uint32_t hi, uint32_t *out)
     return 0;
 }
 
+/* Does a relative path have a ".." component? */
+static int climbs_out(const char *p)
+{
+    for (const char *c = p; *c; c += strcspn(c, "/"), c += *c == '/')
+        if (c[0] == '.' && c[1] == '.' && (c[2] == '/' || c[2] == '\0'))
+            return 1;
+    return 0;
+}
+
 /* One index line (comment cut, not blank) into e; the frame's header is read here. */
 static int parse_entry(char *line, const char *dir, unsigned lineno, struct rp_entry *e, char *err,
                        size_t n)
@@ -111,8 +120,13 @@ static int parse_entry(char *line, const char *dir, unsigned lineno, struct rp_e
                        ip, lineno, nt);
     memset(e, 0, sizeof *e);
     e->line = lineno;
-    int len = tok[0][0] == '/' ? snprintf(e->path, sizeof e->path, "%s", tok[0])
-                               : snprintf(e->path, sizeof e->path, "%s/%s", dir, tok[0]);
+    if (tok[0][0] == '/')
+        return hal_errf(-EINVAL, err, n, "%s:%u: file '%.60s' is an absolute path, expected one "
+                       "relative to the recording's folder", ip, lineno, tok[0]);
+    if (climbs_out(tok[0]))
+        return hal_errf(-EINVAL, err, n, "%s:%u: file '%.60s' has a '..' component, expected a "
+                       "path inside the recording's folder", ip, lineno, tok[0]);
+    int len = snprintf(e->path, sizeof e->path, "%s/%s", dir, tok[0]);
     if (len < 0 || (size_t)len >= sizeof e->path)
         return hal_errf(-ENAMETOOLONG, err, n, "%s:%u: path of '%.60s' longer than %d bytes", ip,
                        lineno, tok[0], HAL_REPLAY_PATH_MAX - 1);
