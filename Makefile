@@ -65,7 +65,7 @@ layer_inc = $(or $(INC_$(firstword $(subst /, ,$(1)))),$(error $(1): no include 
 include tests/tests.mk
 -include tests/bench.mk
 
-.PHONY: all deps test run bench clean install check-nomalloc check-includes
+.PHONY: all deps test check-all run bench clean install check-nomalloc check-includes
 BENCH_PROGRAMS += $(BUILD)/tests/bench_pipeline $(BUILD)/tests/bench_knobs
 all: $(BUILD)/phasecam
 
@@ -155,9 +155,28 @@ deps:
 	  $$SUDO apt-get update -qq && DEBIAN_FRONTEND=noninteractive $$SUDO apt-get install -y -qq $$missing >/dev/null || { echo "deps: apt-get failed for$$missing"; exit 1; }; \
 	else echo "deps: all Debian packages present"; fi
 
+# The quick loop: every suite, JOBS at a time (default: the machine's cores); the last line on
+# stdout is "N passed, N failed". One suite: make test TEST_SUITES=test_flags; one test of it:
+# TEST_FILTER='test_hg*' (tests/cmocka_env.c). On a failure make exits 2 and, GNU make being what it
+# is, adds its own "make: *** [Makefile:N: test] Error 1" on stderr after that line: a failing
+# recipe always gets it, and ignoring the error (a '-' recipe) would make the exit status 0.
+JOBS ?= $(shell nproc 2>/dev/null || echo 1)
 test: deps
 	@$(MAKE) --no-print-directory test-build
-	@BUILD=$(BUILD) bash tests/run_suites.sh $(TEST_SUITES:%=$(BUILD)/tests/%)
+	@BUILD=$(BUILD) JOBS=$(JOBS) TEST_APART='$(TEST_APART)' bash tests/run_suites.sh $(TEST_SUITES:%=$(BUILD)/tests/%)
+
+# The whole loop: the quick one, the aarch64 build and its suites under qemu-user (installs the
+# cross toolchain when missing), the benchmarks. Runs all three, then says which failed.
+check-all: deps
+	@$(MAKE) --no-print-directory test; t=$$?; \
+	JOBS=$(JOBS) bash tests/cross_test.sh; c=$$?; \
+	$(MAKE) --no-print-directory bench; b=$$?; \
+	echo "check-all: make test exit $$t, tests/cross_test.sh exit $$c, make bench exit $$b"; \
+	[ $$t = 0 ] && [ $$c = 0 ] && [ $$b = 0 ]
+
+# `make print-VAR`: a variable's value (tests/cross_test.sh reads TEST_APART so)
+print-%:
+	@echo '$($*)'
 
 # the milk scene with multiple scattering simulated (ss Z = 0.2), as a real tank of diluted milk is
 RUN_SCENE ?= tests/scenes/bench_ms_milk_hg09.scene

@@ -3,7 +3,8 @@
 #   1. installs Debian's cross toolchain, qemu-user and the arm64 -dev packages (multiarch);
 #   2. builds phasecam and every suite: make BOARD=rpi5 CROSS=aarch64-linux-gnu- (-mcpu=cortex-a76,
 #      hal/cross.mk) into build/aarch64-linux-gnu;
-#   3. runs the suites below under qemu-aarch64 with tests/run_suites.sh (its "N passed, N failed");
+#   3. runs the suites below under qemu-aarch64 with tests/run_suites.sh (its "N passed, N failed"),
+#      JOBS at a time (default: nproc);
 #   4. runs the aarch64 phasecam itself: a measurement on the simulated board, whose result.csv
 #      must equal the native build's byte for byte, and the Pi 5 board failing fast here.
 # Usage: bash tests/cross_test.sh [--no-install] [--all]   (root or sudo for the install)
@@ -91,6 +92,8 @@ main() {
     set +e
     # PHASECAM_EMULATION tells a suite it runs under qemu-user: test_hw_gpiod_lines then leaves
     # out its one test that forks a threaded server (qemu-user aborts the child), and says so.
+    # The suites run JOBS at a time (default: nproc), TEST_APART (tests/tests.mk) never together.
+    TEST_APART=$(make -s --no-print-directory print-TEST_APART) \
     CROSS=$CROSS BOARD=rpi5 BUILD=$BUILD PHASECAM=$PWD/$wrap/phasecam PHASECAM_EMULATION=$QEMU \
         bash tests/run_suites.sh "${bins[@]}" | tee "$BUILD/suites.log"
     suites_rc=${PIPESTATUS[0]}

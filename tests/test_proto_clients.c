@@ -413,9 +413,9 @@ static void mbpoll_session(const struct link *l, unsigned bins, unsigned seq, st
     MBPOLL_WRITE(l, "4", 0, "1", s);
     MBPOLL_READ(l, "3", 10, 4, v);
     assert_true(v[3] == seq);
-    uint64_t end = mh_now_ms() + 60000;
+    struct mh_deadline end = mh_deadline_ms(60000);
     unsigned status = (unsigned)v[0], polls = 0;
-    while (!(status & (MB_STATUS_DONE | MB_STATUS_FAULT)) && mh_now_ms() < end) {
+    while (!(status & (MB_STATUS_DONE | MB_STATUS_FAULT)) && !mh_expired(&end)) {
         mh_sleep_ms(50);
         MBPOLL_READ(l, "3", 10, 1, v);
         status = (unsigned)v[0];
@@ -675,8 +675,8 @@ static void test_clients_together(void **state)
     unsigned n_tcp = 0, n_rtu = 0, n_raw = 0, busy_seen = 0;
     int st = 0;
     pid_t done = 0;
-    uint64_t end = mh_now_ms() + 90000;
-    while ((done = waitpid(pm, &st, WNOHANG)) == 0 && mh_now_ms() < end) {
+    struct mh_deadline end = mh_deadline_ms(90000);
+    while ((done = waitpid(pm, &st, WNOHANG)) == 0 && !mh_expired(&end)) {
         double v[6];
         MBPOLL_READ(&tcp, "3", 0, 6, v);
         assert_true(v[0] == 0x5043 && v[1] == 0x414D);
@@ -693,7 +693,7 @@ static void test_clients_together(void **state)
     if (done == pm)
         client_pid = 0;
     if (done != pm) {
-        fail_msg("pymodbus_client.py did not finish in 90 s");
+        fail_msg("pymodbus_client.py did not finish within 90 s of the server's CPU time");
     }
     if (!WIFEXITED(st) || WEXITSTATUS(st) != 0) {
         mh_dump_file(log, "pymodbus");

@@ -253,8 +253,8 @@ static void test_commands(void **state)
     mh_sleep_ms(50);
     assert_int_equal(mh_command(fd, MB_CMD_ABORT, 14), 0);
     st = mh_wait_status(fd, 0xFFFF, 100);
-    uint64_t end = mh_now_ms() + 30000;
-    while ((st & MB_STATUS_BUSY) && mh_now_ms() < end) {
+    struct mh_deadline end = mh_deadline_ms(30000);
+    while ((st & MB_STATUS_BUSY) && !mh_expired(&end)) {
         mh_sleep_ms(20);
         assert_int_equal(mh_read(fd, 4, 10, 1, v), 0);
         st = v[0];
@@ -558,8 +558,11 @@ static void test_no_torn_result(void **state)
     int ctl = mh_connect(srv.port), rd = mh_connect(srv.port);
     uint16_t v, seq = 0;
     unsigned whole = 0, moved = 0, results = 0;
-    uint64_t end = mh_now_ms() + 60000;
-    while (results < 6 && mh_now_ms() < end) {
+    /* one exposure (1000 us) a measurement: the results' shape is what is read here, and the
+     * worker (nice 10) shares a core with this spinning reader and the server's loop */
+    assert_int_equal(mh_write(ctl, 16, 3, (const uint16_t[]){1, 0, 1000}), 0);
+    struct mh_deadline end = mh_deadline_ms(60000);
+    while (results < 6 && !mh_expired(&end)) {
         assert_int_equal(mh_read(ctl, 4, 10, 1, &v), 0);
         if (!(v & MB_STATUS_BUSY)) {
             /* alternate the bin count: a torn read shows as a wrong number of angles */

@@ -56,6 +56,67 @@ MH_FN void mh_sleep_ms(unsigned ms)
 
 MH_FN const char *mh_build(void) { return tu_build_dir(); }
 
+/* ---- deadlines on the server's work ----
+ * A measurement is CPU-bound in the server's worker thread, which runs at nice 10: beside another
+ * suite on a shared core (make test runs nproc suites at once) it gets about a tenth of that core,
+ * so a wall-clock window that holds on an idle machine fails on a busy one. These deadlines count
+ * the server's CPU time instead (user + system, all its threads, /proc/PID/stat): one passes once
+ * the running server (the last mh_start_ex'ed, until its mh_stop) has used `ms` of CPU since it
+ * was set, or, the guard for a server that hangs without using any, after MH_HANG_FACTOR times
+ * `ms` of wall time. With no server running it is `ms` of wall time. */
+#define MH_HANG_FACTOR 10u
+static pid_t mh_server_pid;
+
+struct mh_deadline {
+    pid_t pid;
+    uint64_t cpu_end_ms, wall_end_ms;
+};
+
+/* CPU time a process has used so far (user + system, all threads) in ms; 0 if unknown. */
+MH_FN uint64_t mh_cpu_ms(pid_t pid)
+{
+    char path[64], buf[1024];
+    snprintf(path, sizeof path, "/proc/%ld/stat", (long)pid);
+    FILE *f = fopen(path, "r");
+    if (!f)
+        return 0;
+    size_t n = fread(buf, 1, sizeof buf - 1, f);
+    fclose(f);
+    buf[n] = '\0';
+    /* after "pid (comm)": state ppid pgrp session tty tpgid flags minflt cminflt majflt
+     * cmajflt utime stime, the last two in clock ticks */
+    const char *p = strrchr(buf, ')');
+    unsigned long long ut, st;
+    long hz = sysconf(_SC_CLK_TCK);
+    if (!p || hz <= 0 ||
+        sscanf(p + 1, " %*c %*d %*d %*d %*d %*d %*u %*u %*u %*u %*u %llu %llu", &ut, &st) != 2)
+        return 0;
+    return (ut + st) * 1000u / (unsigned long long)hz;
+}
+
+/* ms of pid's CPU time (0: of wall time) */
+MH_FN struct mh_deadline mh_deadline_for(pid_t pid, unsigned ms)
+{
+    struct mh_deadline d = {pid, 0, 0};
+    uint64_t now = mh_now_ms();
+    if (d.pid) {
+        d.cpu_end_ms = mh_cpu_ms(d.pid) + ms;
+        d.wall_end_ms = now + (uint64_t)MH_HANG_FACTOR * ms;
+    } else {
+        d.wall_end_ms = now + ms;
+    }
+    return d;
+}
+/* ms of the running server's CPU time */
+MH_FN struct mh_deadline mh_deadline_ms(unsigned ms) { return mh_deadline_for(mh_server_pid, ms); }
+
+MH_FN int mh_expired(const struct mh_deadline *d)
+{
+    if (mh_now_ms() >= d->wall_end_ms)
+        return 1;
+    return d->pid && mh_cpu_ms(d->pid) >= d->cpu_end_ms;
+}
+
 /* The server's stderr so far. */
 MH_FN int mh_log_contains(const struct mh_server *s, const char *needle)
 {
@@ -139,8 +200,9 @@ MH_FN int mh_start_ex(struct mh_server *s, const char *const *args, int no_tcp, 
     size_t have = 0;
     buf[0] = '\0';
     int got_tcp = no_tcp, got_rtu = !want_rtu;
-    uint64_t end = mh_now_ms() + 20000;
-    while (!(got_tcp && got_rtu) && mh_now_ms() < end) {
+    mh_server_pid = pid;
+    struct mh_deadline end = mh_deadline_ms(20000);
+    while (!(got_tcp && got_rtu) && !mh_expired(&end)) {
         struct pollfd pf = {s->out_fd, POLLIN, 0};
         if (poll(&pf, 1, 200) <= 0)
             continue;
@@ -164,7 +226,7 @@ MH_FN int mh_start_ex(struct mh_server *s, const char *const *args, int no_tcp, 
         mh_dump_log(s);
         kill(pid, SIGKILL);
         waitpid(pid, NULL, 0);
-        s->pid = 0;
+        s->pid = mh_server_pid = 0;
         return -1;
     }
     return 0;
@@ -176,17 +238,20 @@ MH_FN int mh_start(struct mh_server *s, const char *const *args)
 }
 
 /* Sends sig and waits for the exit: the exit status, 128 + signal if killed by one, -1 if it
- * did not end within 15 s (then it is killed). */
+ * did not end within 15 s of its CPU time (then it is killed; the worker stops at its next
+ * capture). */
 MH_FN int mh_stop(struct mh_server *s, int sig)
 {
     if (!s->pid)
         return -1;
     kill(s->pid, sig);
     int st = 0;
-    uint64_t end = mh_now_ms() + 15000;
+    struct mh_deadline end = mh_deadline_for(s->pid, 15000);
     pid_t r;
-    while ((r = waitpid(s->pid, &st, WNOHANG)) == 0 && mh_now_ms() < end)
+    while ((r = waitpid(s->pid, &st, WNOHANG)) == 0 && !mh_expired(&end))
         mh_sleep_ms(10);
+    if (s->pid == mh_server_pid)
+        mh_server_pid = 0;
     if (r == 0) {
         kill(s->pid, SIGKILL);
         waitpid(s->pid, &st, 0);
@@ -371,11 +436,11 @@ MH_FN int mh_command(int fd, uint16_t code, uint16_t seq)
 }
 
 /* Polls status (input 10) until one of the bits in mask is set; the status, or -1 after
- * timeout_ms. */
+ * timeout_ms (of the server's CPU time: mh_deadline_ms). */
 MH_FN int mh_wait_status(int fd, uint16_t mask, unsigned timeout_ms)
 {
-    uint64_t end = mh_now_ms() + timeout_ms;
-    while (mh_now_ms() < end) {
+    struct mh_deadline end = mh_deadline_ms(timeout_ms);
+    while (!mh_expired(&end)) {
         uint16_t st;
         if (mh_read(fd, 4, 10, 1, &st) != 0)
             return -1;
@@ -386,7 +451,8 @@ MH_FN int mh_wait_status(int fd, uint16_t mask, unsigned timeout_ms)
     return -1;
 }
 
-/* Runs argv with stdout and stderr into out_path; kills it after timeout_s. Its exit status,
+/* Runs argv (a client of the running server) with stdout and stderr into out_path; kills it
+ * after timeout_s (mh_deadline_ms: of the server's CPU time, if one runs). Its exit status,
  * or -1. */
 MH_FN int mh_run(const char *const *argv, const char *out_path, unsigned timeout_s)
 {
@@ -407,9 +473,9 @@ MH_FN int mh_run(const char *const *argv, const char *out_path, unsigned timeout
         _exit(127);
     }
     int st = 0;
-    uint64_t end = mh_now_ms() + 1000u * timeout_s;
+    struct mh_deadline end = mh_deadline_ms(1000u * timeout_s);
     pid_t r;
-    while ((r = waitpid(pid, &st, WNOHANG)) == 0 && mh_now_ms() < end)
+    while ((r = waitpid(pid, &st, WNOHANG)) == 0 && !mh_expired(&end))
         mh_sleep_ms(20);
     if (r == 0) {
         kill(pid, SIGKILL);

@@ -224,11 +224,13 @@ def main():
 
     # wait, timing every status read while the measurement runs (a real client's latency)
     lat = []
-    end = time.monotonic() + 60
+    # a hang guard only: the test that runs this bounds it by the server's CPU time, and beside
+    # other suites the measurement (its worker at nice 10) may take ten times as long as alone
+    end = time.monotonic() + 600
     status = st[0]
     while not status & (ST_DONE | ST_FAULT):
         if time.monotonic() > end:
-            raise Fail(f"no done or fault bit within 60 s (status 0x{status:04x})")
+            raise Fail(f"no done or fault bit within 600 s (status 0x{status:04x})")
         t0 = time.perf_counter()
         status = ok(c.read_input_registers(STATUS, 3, slave=UNIT), "status").registers[0]
         if status & ST_BUSY:
