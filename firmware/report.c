@@ -182,6 +182,34 @@ static void kv_array(FILE *fp, const pc_result *r, const char *k, enum arr which
     fputs("],\n", fp);
 }
 
+/* The band of p's correlation matrix: a row per valid bin k, [k, c(k, k+1), ..., c(k, k+m)] up
+ * to the last bin whose window shares data with k's (zero beyond); null where bin l has no p. */
+static void put_correlation(FILE *fp, const pc_result *r)
+{
+    key(fp, "  ", "p_correlation");
+    fputs("{\n    \"what\": \"correlation of the statistical errors (p_err) of p between bin k and the "
+          "bins after it; each row is [k, c(k,k+1), c(k,k+2), ...] up to the last bin whose "
+          "derivative window shares data with k's, zero beyond; the matrix is symmetric; "
+          "p_sys_ms is fully correlated across bins on top of it\",\n    \"rows\": [", fp);
+    int first = 1;
+    for (uint32_t k = 0; k < nbins(r); k++) {
+        if (!fw_bin_valid(r, k))
+            continue;
+        fprintf(fp, "%s\n      [%u", first ? "" : ",", (unsigned)k);
+        first = 0;
+        uint32_t reach = pc_correlation_reach(r, k);
+        for (uint32_t l = k + 1; l <= reach; l++) {
+            double c = pc_correlation(r, k, l);
+            if (isfinite(c))
+                fprintf(fp, ", %.4f", c);
+            else
+                fputs(", null", fp);
+        }
+        fputc(']', fp);
+    }
+    fputs("\n    ]\n  },\n", fp);
+}
+
 int fw_report_write_json(FILE *fp, const pc_result *r, const pc_settings *s,
                          const struct fw_report_meta *meta)
 {
@@ -219,6 +247,7 @@ int fw_report_write_json(FILE *fp, const pc_result *r, const pc_settings *s,
     kv_array(fp, r, "valid", A_VALID);
     kv_array(fp, r, "resolution_deg", A_RESOLUTION);
     kv_num(fp, I, "independent_bins", r->independent_bins, 0);
+    put_correlation(fp, r);
     kv_array(fp, r, "r_px", A_R);
     kv_array(fp, r, "flags", A_FLAGS);
     key(fp, I, "flag_bits");

@@ -141,6 +141,14 @@ void pc_profile_subtract(pc_profile *p, const pc_profile *ref, double scale, dou
 PC_MUST_CHECK pc_status pc_invert(const pc_profile *p, const pc_settings *s, const pc_center *c,
                                   double r_full_circle_px, pc_workspace *ws, pc_result *out);
 
+/* Correlation of the statistical errors of p in bins k and l (p_err's, not p_sys_ms's, which is
+ * the same in every bin): 1 for k = l, 0 where their windows share no Phi, NAN where either bin
+ * has no window. O(window width). */
+double pc_correlation(const pc_result *o, uint32_t k, uint32_t l);
+/* The last bin after k whose window shares data with k's (k itself if none). */
+uint32_t pc_correlation_reach(const pc_result *o, uint32_t k);
+
+
 /* Henyey-Greenstein fit of p over the valid bins (weights 1/p_err^2). */
 void pc_fit_hg(const double *theta_deg, const double *p, const double *p_err,
                const uint8_t *valid, uint32_t n, pc_hg_fit *out);

@@ -292,6 +292,67 @@ static void fit_covariance(pc_result *o, const double *phi_err, const double *fa
     if (c_aa > 0 && isfinite(c_aa)) f->scale_err = sqrt(c_aa * inflate);
 }
 
+/* The windows as pc_correlation reads them; a bin without one gets lo > hi. */
+static void keep_windows(pc_result *o, const double *phi_err, const pc_workspace *ws)
+{
+    for (uint32_t k = 0; k < o->bins; k++) {
+        o->phi_err[k] = phi_err[k];
+        if (o->flags[k] & (BIN_UNUSABLE | PC_FLAG_EDGE_OF_FIT)) {
+            o->window_lo[k] = 1;
+            o->window_hi[k] = 0;
+            continue;
+        }
+        o->window_lo[k] = ws->win_lo[k];
+        o->window_hi[k] = ws->win_hi[k];
+        o->window_a[k] = ws->win_a[k];
+        memcpy(o->window_poly[k], ws->win_poly[k], sizeof o->window_poly[k]);
+    }
+}
+
+/* p_k = -fac_k sum_j P_k(r_j - r_k) Phi_j / (Phi_err_j^2 m_kj), m_kj = (r_j / r_k)^-a_k (the
+ * map of window_derivative), so with Phi_j independent, cov(p_k, p_l) is proportional to
+ * sum_j P_k P_l / (Phi_err_j^2 m_kj m_lj); fac and the normalisation cancel in the correlation. */
+static double window_coefficient(const pc_result *o, uint32_t k, uint32_t j)
+{
+    const double *pl = o->window_poly[k], a = o->window_a[k], u = o->r_px[j] - o->r_px[k];
+    double m = a != 0 ? pow(o->r_px[j] / o->r_px[k], -a) : 1.0;
+    return (pl[0] + pl[1] * u + pl[2] * u * u) / (o->phi_err[j] * m);
+}
+
+static double window_variance(const pc_result *o, uint32_t k)
+{
+    double v = 0;
+    for (uint32_t j = o->window_lo[k]; j <= o->window_hi[k]; j++) {
+        double c = window_coefficient(o, k, j);
+        v += c * c;
+    }
+    return v;
+}
+
+double pc_correlation(const pc_result *o, uint32_t k, uint32_t l)
+{
+    if (k >= o->bins || l >= o->bins || o->window_lo[k] > o->window_hi[k] ||
+        o->window_lo[l] > o->window_hi[l])
+        return NAN;
+    if (k == l) return 1.0;
+    uint32_t lo = o->window_lo[k] > o->window_lo[l] ? o->window_lo[k] : o->window_lo[l];
+    uint32_t hi = o->window_hi[k] < o->window_hi[l] ? o->window_hi[k] : o->window_hi[l];
+    if (lo > hi) return 0.0;
+    double c = 0;
+    for (uint32_t j = lo; j <= hi; j++) c += window_coefficient(o, k, j) * window_coefficient(o, l, j);
+    double vv = window_variance(o, k) * window_variance(o, l);
+    return vv > 0 && isfinite(vv) ? c / sqrt(vv) : NAN;
+}
+
+uint32_t pc_correlation_reach(const pc_result *o, uint32_t k)
+{
+    uint32_t last = k;
+    if (k >= o->bins || o->window_lo[k] > o->window_hi[k]) return k;
+    for (uint32_t l = k + 1; l < o->bins && l <= (uint32_t)o->window_hi[k] + 2u * PC_MAX_DERIV_HALF_WIDTH + 1u; l++)
+        if (o->window_lo[l] <= o->window_hi[l] && o->window_lo[l] <= o->window_hi[k]) last = l;
+    return last;
+}
+
 pc_status pc_invert(const pc_profile *pr, const pc_settings *s, const pc_center *c,
                     double r_full_circle_px, pc_workspace *ws, pc_result *o)
 {
@@ -382,6 +443,7 @@ pc_status pc_invert(const pc_profile *pr, const pc_settings *s, const pc_center 
     }
 
     fit_covariance(o, phi_err, fac, ws);
+    keep_windows(o, phi_err, ws);
     /* normalisation: the fitted HG integrates to 4 pi, so p is in the same convention */
     if (o->fit.ok) {
         double inv = 1.0 / o->fit.scale;

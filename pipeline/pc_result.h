@@ -91,6 +91,12 @@ typedef struct {
     uint32_t n_valid;
     double independent_bins;         /* valid bins over their windows' widths: neighbours share
                                         data, so about this many are independent */
+    /* Each bin's p as a linear map of the independent annular fluxes Phi_j (pc_profile.c): the
+     * window lo..hi (lo > hi: none), the power a and the polynomial of its weights, and Phi's own
+     * error; pc_correlation reads the bins' correlation back from them. */
+    uint16_t window_lo[PC_MAX_BINS], window_hi[PC_MAX_BINS];
+    double window_a[PC_MAX_BINS], window_poly[PC_MAX_BINS][3];
+    double phi_err[PC_MAX_BINS];
     double r_full_circle_px;         /* largest circle about the centre inside the frame */
     double read_noise_dn;            /* used by the outlier test */
     pc_center center;

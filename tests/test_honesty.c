@@ -32,10 +32,22 @@ static void spread(const double *v, int n, double *mean, double *sd)
     *sd = sqrt(s / (n - 1));
 }
 
-static void test_g_pulls_single_exposure(void **state)
+/* The single-exposure runs, made once for the tests that read them: g, g_err, and per bin the
+ * residual over its error (NAN where not valid) and the stated correlation with the bins after. */
+#define LAGS 4
+static const uint32_t lag_bins[LAGS] = {1, 3, 10, 30};
+static struct {
+    int done;
+    double g[SEEDS], g_err[SEEDS];
+    double z[SEEDS][PC_MAX_BINS];
+    double stated[SEEDS][PC_MAX_BINS][LAGS];
+    uint32_t bins;
+    double theta_deg[PC_MAX_BINS];
+} single;
+
+static void run_single_exposure_seeds(void)
 {
-    (void)state;
-    double pull[SEEDS], g[SEEDS], err[SEEDS];
+    if (single.done) return;
     for (int i = 0; i < SEEDS; i++) {
         tu_run r;
         tu_run_default(&r, "tests/scenes/bench_milk_hg09.scene");
@@ -44,9 +56,29 @@ static void test_g_pulls_single_exposure(void **state)
         tu_outcome o;
         assert_int_equal(tu_run_scene(&r, &res, &o), 0);
         assert_true(res.fit.ok && isfinite(res.fit.g_err) && res.fit.g_err > 0);
-        g[i] = res.fit.g;
-        err[i] = res.fit.g_err;
-        pull[i] = (res.fit.g - 0.9) / res.fit.g_err;
+        single.g[i] = res.fit.g;
+        single.g_err[i] = res.fit.g_err;
+        single.bins = res.bins;
+        for (uint32_t k = 0; k < res.bins; k++) {
+            double th = res.theta_deg[k];
+            single.theta_deg[k] = th;
+            single.z[i][k] = res.valid[k] ? (res.p[k] - pc_hg(0.9, cos(th * M_PI / 180.0))) / res.p_err[k] : NAN;
+            for (int L = 0; L < LAGS; L++)
+                single.stated[i][k][L] = k + lag_bins[L] < res.bins ? pc_correlation(&res, k, k + lag_bins[L]) : NAN;
+        }
+    }
+    single.done = 1;
+}
+
+static void test_g_pulls_single_exposure(void **state)
+{
+    (void)state;
+    double pull[SEEDS], g[SEEDS], err[SEEDS];
+    run_single_exposure_seeds();
+    for (int i = 0; i < SEEDS; i++) {
+        g[i] = single.g[i];
+        err[i] = single.g_err[i];
+        pull[i] = (g[i] - 0.9) / err[i];
     }
     double pm, ps, gm, gs, em, es;
     spread(pull, SEEDS, &pm, &ps);
@@ -60,6 +92,49 @@ static void test_g_pulls_single_exposure(void **state)
     /* a bias of about -0.7 sigma (g 0.89987) remains, beyond the mean's standard error of 0.2:
      * a systematic g_err does not hold (issue 10, the forward end); anything worse fails here */
     assert_true(fabs(pm) < 1.0);
+}
+
+/* The correlation the JSON states (pc_correlation) against the one the residuals show: over the
+ * seeds, at lags of 1, 3, 10 and 30 bins, for bins between 5 and 32 degrees valid in every run.
+ * Each bin's mean residual over the seeds is removed first (the smoothing's bias is not noise). */
+static void test_correlation_single_exposure(void **state)
+{
+    (void)state;
+    run_single_exposure_seeds();
+    for (int L = 0; L < LAGS; L++) {
+        double s_ab = 0, s_aa = 0, s_bb = 0, stated = 0;
+        long n = 0;
+        for (uint32_t k = 0; k + lag_bins[L] < single.bins; k++) {
+            uint32_t l = k + lag_bins[L];
+            if (single.theta_deg[k] < 5.0 || single.theta_deg[l] > 32.0) continue;
+            double ma = 0, mb = 0;
+            int ok = 1;
+            for (int i = 0; i < SEEDS; i++) {
+                ok &= isfinite(single.z[i][k]) && isfinite(single.z[i][l]) && isfinite(single.stated[i][k][L]);
+                ma += single.z[i][k];
+                mb += single.z[i][l];
+            }
+            if (!ok) continue;
+            ma /= SEEDS;
+            mb /= SEEDS;
+            for (int i = 0; i < SEEDS; i++) {
+                double a = single.z[i][k] - ma, b = single.z[i][l] - mb;
+                s_ab += a * b;
+                s_aa += a * a;
+                s_bb += b * b;
+                stated += single.stated[i][k][L];
+                n++;
+            }
+        }
+        assert_true(n > 100);
+        double seen = s_ab / sqrt(s_aa * s_bb);
+        stated /= (double)n;
+        print_message("  correlation at a lag of %2u bins: stated %.3f, seen over %d seeds %.3f (%ld pairs)\n",
+                      lag_bins[L], stated, SEEDS, seen, n / SEEDS);
+        /* the seen value's standard error: about (1 - c^2) / sqrt(seeds x independent pairs),
+         * 0.05 here at most; 0.12 is 2.4 of them */
+        assert_true(fabs(seen - stated) < 0.12);
+    }
 }
 
 /* make run's protocol (bench_ms_milk_hg09 after bench_clear_water, the board's bracket 5, 100,
@@ -116,6 +191,7 @@ int main(void)
 {
     const struct CMUnitTest tests[] = {
         cmocka_unit_test(test_g_pulls_single_exposure),
+        cmocka_unit_test(test_correlation_single_exposure),
         cmocka_unit_test(test_pulls_make_run_protocol),
     };
     return cmocka_run_group_tests(tests, NULL, NULL);
