@@ -7,9 +7,11 @@
 #include "atomic_file.h"
 #include "fw_config.h"
 
+/* by bit; a bit no flag uses yet is NULL */
 static const char *const bin_flag_names[] = {"in_spot",      "beyond_frame", "low_snr",
                                              "few_pixels",   "not_positive", "saturated",
-                                             "edge_of_fit"};
+                                             "edge_of_fit",  NULL,           NULL,
+                                             "ms_dominated"};
 static const char *const global_flag_names[] = {"no_beam",   "center_outside", "all_saturated",
                                                 "no_halo",   "fit_failed",     "too_few_radii",
                                                 "too_clear", "too_turbid",     "ms_thick",
@@ -17,7 +19,7 @@ static const char *const global_flag_names[] = {"no_beam",   "center_outside", "
                                                 "fit_poor", "dark_above_frame", "slant_uncorrected"};
 #define N_BIN_FLAGS (sizeof bin_flag_names / sizeof bin_flag_names[0])
 #define N_GLOBAL_FLAGS (sizeof global_flag_names / sizeof global_flag_names[0])
-_Static_assert(PC_FLAG_EDGE_OF_FIT == 1u << (N_BIN_FLAGS - 1), "bin flag names out of step with pc.h");
+_Static_assert(PC_FLAG_MS_DOMINATED == 1u << (N_BIN_FLAGS - 1), "bin flag names out of step with pc.h");
 _Static_assert(PC_GFLAG_SLANT_UNCORRECTED == 1u << (N_GLOBAL_FLAGS - 1),
                "global flag names out of step with pc.h");
 
@@ -183,13 +185,16 @@ static void kv_array(FILE *fp, const pc_result *r, const char *k, enum arr which
 }
 
 /* The band of p's correlation matrix: a row per valid bin k, [k, c(k, k+1), ..., c(k, k+m)] up
- * to the last bin whose window shares data with k's (zero beyond); null where bin l has no p. */
+ * to the last bin whose window shares data with k's (zero beyond) or CORRELATION_MAX_LAG bins
+ * (wide windows at many bins would make megabytes); null where bin l has no p. */
+#define CORRELATION_MAX_LAG 64u
 static void put_correlation(FILE *fp, const pc_result *r)
 {
     key(fp, "  ", "p_correlation");
     fputs("{\n    \"what\": \"correlation of the statistical errors (p_err) of p between bin k and the "
           "bins after it; each row is [k, c(k,k+1), c(k,k+2), ...] up to the last bin whose "
-          "derivative window shares data with k's, zero beyond; the matrix is symmetric; "
+          "derivative window shares data with k's, zero beyond, or 64 bins at most; the matrix is "
+          "symmetric; "
           "p_sys_ms is fully correlated across bins on top of it\",\n    \"rows\": [", fp);
     int first = 1;
     for (uint32_t k = 0; k < nbins(r); k++) {
@@ -198,6 +203,8 @@ static void put_correlation(FILE *fp, const pc_result *r)
         fprintf(fp, "%s\n      [%u", first ? "" : ",", (unsigned)k);
         first = 0;
         uint32_t reach = pc_correlation_reach(r, k);
+        if (reach > k + CORRELATION_MAX_LAG)
+            reach = k + CORRELATION_MAX_LAG;
         for (uint32_t l = k + 1; l <= reach; l++) {
             double c = pc_correlation(r, k, l);
             if (isfinite(c))
@@ -252,8 +259,11 @@ int fw_report_write_json(FILE *fp, const pc_result *r, const pc_settings *s,
     kv_array(fp, r, "flags", A_FLAGS);
     key(fp, I, "flag_bits");
     fputs("{", fp);
-    for (size_t i = 0; i < N_BIN_FLAGS; i++)
-        fprintf(fp, "%s\"%s\": %u", i ? ", " : "", bin_flag_names[i], 1u << i);
+    for (size_t i = 0, first = 1; i < N_BIN_FLAGS; i++)
+        if (bin_flag_names[i]) {
+            fprintf(fp, "%s\"%s\": %u", first ? "" : ", ", bin_flag_names[i], 1u << i);
+            first = 0;
+        }
     fputs("},\n", fp);
 
     key(fp, I, "center");

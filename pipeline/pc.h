@@ -101,7 +101,7 @@ typedef struct {
     /* each bin's derivative window as a linear map of Phi (pc_profile.c), kept for the HG fit's
      * covariance: bins lo..hi, the power a, the weights' polynomial in r - r_k */
     uint16_t win_lo[PC_MAX_BINS], win_hi[PC_MAX_BINS];
-    double win_a[PC_MAX_BINS], win_poly[PC_MAX_BINS][3];
+    double win_a[PC_MAX_BINS], win_c[PC_MAX_BINS], win_poly[PC_MAX_BINS][3];
     double pull_g[PC_MAX_BINS], pull_scale[PC_MAX_BINS]; /* the fit's sensitivity to each Phi */
     double p_before_ms[PC_MAX_BINS];  /* p before the multiple-scattering correction */
 } pc_workspace;
@@ -187,6 +187,8 @@ void pc_absolute(const pc_settings *s, double d_dn_per_us, double d_err, pc_resu
 /* The small-angle correction's model error: this fraction of what it changes, in every bin at
  * once (a systematic, fully correlated between bins), in g and in ss. */
 #define PC_MS_MODEL_ERR 0.2
+/* a bin the correction moves by more than this share of p is not valid (ms_dominated) */
+#define PC_MS_BIN_MAX 0.25
 
 /* Second-order correction, small-angle: the doubly scattered irradiance is the 2D self-
  * convolution of the singly scattered one over 2 D (the two scattering heights are independent

@@ -250,6 +250,51 @@ static void ms_systematic(pc_result *o, double g_before, double ss_before, const
     }
 }
 
+/* The second-order correction, decided on the thickness it finds: multiple scattering inflates
+ * the measured ss (about 17 % at ss Z 0.3), so ss Z is taken after the correction; beyond
+ * PC_TAU_THICK the correction is outside its model and is undone (ms_thick). Bins it moves by
+ * more than PC_MS_BIN_MAX of p are not valid (ms_dominated): next to the spot the second
+ * order's self-convolution is steep and 20 % of it does not bound its error (make run's two
+ * innermost bins read +44 % and +17 % corrected, -21 % and -17 % uncorrected). */
+static pc_status correct_multiple_scattering(pc_measurement *m, const pc_settings *s, double d_us,
+                                             double d_err, pc_result *out)
+{
+    pc_workspace *ws = m->ws;
+    const double g0 = out->fit.g, ss0 = out->ss_per_mm;
+    memcpy(ws->p_before_ms, out->p, out->bins * sizeof out->p[0]);
+    ws->profile = ws->merged; /* free after the merge: the uncorrected profile, to undo */
+    if (pc_ms_correct(&ws->merged, s, &m->center, m->r_full_circle_px, d_us, ws, out) != PC_OK) {
+        ws->merged = ws->profile;
+        pc_status st = pc_invert(&ws->merged, s, &m->center, m->r_full_circle_px, ws, out);
+        pc_absolute(s, d_us, d_err, out);
+        if (out->tau_s > PC_TAU_THICK) out->global_flags |= PC_GFLAG_MS_THICK;
+        return st;
+    }
+    pc_absolute(s, d_us, d_err, out);
+    if (out->absolute_ok && out->ss_per_mm * s->depth_mm > PC_TAU_THICK) {
+        ws->merged = ws->profile;
+        pc_status st = pc_invert(&ws->merged, s, &m->center, m->r_full_circle_px, ws, out);
+        pc_absolute(s, d_us, d_err, out);
+        out->global_flags |= PC_GFLAG_MS_THICK;
+        return st;
+    }
+    int dominated = 0;
+    for (uint32_t k = 0; k < out->bins; k++)
+        if (out->valid[k] && fabs(out->p[k] - ws->p_before_ms[k]) > PC_MS_BIN_MAX * out->p[k]) {
+            ws->merged.flags[k] |= PC_FLAG_MS_DOMINATED;
+            dominated = 1;
+        }
+    pc_status st = PC_OK;
+    if (dominated) {
+        st = pc_invert(&ws->merged, s, &m->center, m->r_full_circle_px, ws, out);
+        pc_absolute(s, d_us, d_err, out);
+    }
+    out->global_flags |= PC_GFLAG_MS_CORRECTED;
+    out->tau_s = out->absolute_ok ? out->ss_per_mm * s->depth_mm : out->tau_s;
+    ms_systematic(out, g0, ss0, ws->p_before_ms);
+    return st;
+}
+
 static pc_status ready(const pc_measurement *m, pc_result *out)
 {
     memset(out, 0, sizeof *out);
@@ -351,16 +396,10 @@ pc_status pc_measurement_finish(pc_measurement *m, pc_result *out)
     /* multiple scattering: ss Z from the absolute scale, else st Z as its upper bound */
     double st_used = s.st_per_mm > 0 ? s.st_per_mm : 0;
     out->tau_s = out->absolute_ok ? out->ss_per_mm * s.depth_mm : st_used * s.depth_mm;
-    if (out->tau_s > PC_TAU_THICK) {
+    if (m->bracket.ms_correction && out->absolute_ok && out->tau_s > PC_TAU_MS_CORRECT) {
+        st = correct_multiple_scattering(m, &s, d_us, d_err, out);
+    } else if (out->tau_s > PC_TAU_THICK) {
         out->global_flags |= PC_GFLAG_MS_THICK;
-    } else if (m->bracket.ms_correction && out->absolute_ok && out->tau_s > PC_TAU_MS_CORRECT) {
-        const double g0 = out->fit.g, ss0 = out->ss_per_mm;
-        memcpy(ws->p_before_ms, out->p, out->bins * sizeof out->p[0]);
-        if (pc_ms_correct(&ws->merged, &s, c, r_full, d_us, ws, out) == PC_OK) {
-            out->global_flags |= PC_GFLAG_MS_CORRECTED;
-            pc_absolute(&s, d_us, d_err, out);
-            ms_systematic(out, g0, ss0, ws->p_before_ms);
-        }
     }
     if (!out->fit.ok) out->global_flags |= PC_GFLAG_FIT_FAILED;
     if (out->fit.ok && out->fit.at_bound) out->global_flags |= PC_GFLAG_FIT_AT_BOUND;

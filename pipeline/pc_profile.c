@@ -60,31 +60,68 @@ static int local_quadratic(const double *x, const double *y, const double *ey, u
 }
 
 /* -dPhi/dr at bin k over [lo, hi]. Phi is close to a power law r^a, which a quadratic fits
- * badly over a wide window; so the fit is made on u = Phi (r / r_k)^-a, with a fixed from the
- * window's ends. u is linear in Phi (no log of noisy values), nearly flat, and
- * dPhi/dr = u' + u a / r at r_k. */
+ * badly over a wide window; so the fit is made on u = Phi m, m = exp(-a x - c x^2 / 2),
+ * x = ln(r / r_k), with the log-slope a and log-curvature c of Phi through the window's two
+ * ends and its middle. u is linear in Phi (no log of noisy values), nearly flat, and since
+ * m(r_k) = 1, m'(r_k) = -a / r_k: dPhi/dr = u' + u a / r at r_k. Without c, the bending of
+ * Phi's log-slope near the spot (a from -0.17 to -0.49 over 30 px on make run's bench) left
+ * the derivative 1 to 4 % low in the first ten bins outside the spot. */
 /* The derivative as a linear map: d = -sum_j w_j m_j (P0 + P1 u + P2 u^2) Phi_j, u = r_j - r_k,
- * m_j = (r_j / r_k)^-a, w_j = 1 / (Phi_err_j m_j)^2. */
-typedef struct { double a, poly[3]; } window_map;
+ * w_j = 1 / (Phi_err_j m_j)^2. */
+typedef struct { double a, c, poly[3]; } window_map;
+
+static double window_m(double r_j, double r_k, double a, double c)
+{
+    double x = log(r_j / r_k);
+    return exp(-a * x - 0.5 * c * x * x);
+}
+
+/* mean of ln Phi and ln r over n bins from j0 on, and the variance of the first; 0 if a Phi is
+ * not positive */
+static int log_group(const double *r, const double *phi, const double *phi_err, uint32_t j0,
+                     uint32_t n, double *lx, double *ly, double *ly_var)
+{
+    double sx = 0, sy = 0, sv = 0;
+    for (uint32_t j = j0; j < j0 + n; j++) {
+        if (!(phi[j] > 0)) return 0;
+        sx += log(r[j]);
+        sy += log(phi[j]);
+        sv += (phi_err[j] / phi[j]) * (phi_err[j] / phi[j]);
+    }
+    *lx = sx / (double)n;
+    *ly = sy / (double)n;
+    *ly_var = sv / ((double)n * (double)n);
+    return 1;
+}
 
 static int window_derivative(const double *r, const double *phi, const double *phi_err,
                              double *uy, double *ue, uint32_t lo, uint32_t hi, uint32_t k,
                              double *d, double *d_err, window_map *map)
 {
-    uint32_t ends = (hi - lo + 1) / 4;
+    uint32_t width = hi - lo + 1, ends = width / 4;
     if (ends < 1) ends = 1;
-    double s_lo = 0, s_hi = 0, r_lo = 0, r_hi = 0;
-    for (uint32_t j = 0; j < ends; j++) {
-        s_lo += phi[lo + j];
-        r_lo += log(r[lo + j]);
-        s_hi += phi[hi - j];
-        r_hi += log(r[hi - j]);
+    double x0, y0, v0, x1, y1, v1, x2, y2, v2, a = 0, c = 0;
+    uint32_t mid0 = lo + (width - ends) / 2;
+    if (log_group(r, phi, phi_err, lo, ends, &x0, &y0, &v0) &&
+        log_group(r, phi, phi_err, hi + 1 - ends, ends, &x2, &y2, &v2) && x2 > x0) {
+        a = (y2 - y0) / (x2 - x0);
+        if (width >= 3 * ends && log_group(r, phi, phi_err, mid0, ends, &x1, &y1, &v1) && x1 > x0 &&
+            x2 > x1) {
+            double d10 = x1 - x0, d21 = x2 - x1, f = 2.0 / (x2 - x0);
+            double s01 = (y1 - y0) / d10, s12 = (y2 - y1) / d21;
+            c = f * (s12 - s01);
+            double c_var = f * f * (v2 / (d21 * d21) + v1 * (1 / d21 + 1 / d10) * (1 / d21 + 1 / d10) +
+                                    v0 / (d10 * d10));
+            /* where noise makes most of it, c is shrunk toward 0 (a plain power law) */
+            c *= c * c / (c * c + c_var + 1e-300);
+            /* the parabola's slope at r_k */
+            a = s01 + c * (log(r[k]) - 0.5 * (x0 + x1));
+        }
     }
-    double a = 0;
-    if (s_lo > 0 && s_hi > 0 && r_hi > r_lo) a = (log(s_hi) - log(s_lo)) / ((r_hi - r_lo) / (double)ends);
     if (!isfinite(a) || fabs(a) > 20) a = 0;
+    if (!isfinite(c) || fabs(c) > 20) c = 0;
     for (uint32_t j = lo; j <= hi; j++) {
-        double m = a != 0 ? pow(r[j] / r[k], -a) : 1.0;
+        double m = window_m(r[j], r[k], a, c);
         uy[j] = phi[j] * m;
         ue[j] = phi_err[j] * m;
     }
@@ -93,6 +130,7 @@ static int window_derivative(const double *r, const double *phi, const double *p
     double b = a / r[k];
     *d = -(q.c1 + q.c0 * b);
     map->a = a;
+    map->c = c;
     map->poly[0] = q.v01 + b * q.v00;
     map->poly[1] = q.v11 + b * q.v01;
     map->poly[2] = q.v12 + b * q.v02;
@@ -174,6 +212,49 @@ static void set_validity(pc_result *o, const pc_settings *s)
     }
 }
 
+/* bin_profile's straight line in r^2 through a bin, read at the centre, over a profile that
+ * curves: near the spot Psi falls about as r^-2.4 and the line overestimates it there, by 1.4 %
+ * in the first bin outside make run's spot, which the derivative turned into +11 % in p. For a
+ * local power law Psi ~ q^b, q = r^2, with the pixels uniform in q over the bin (uniform in area),
+ * the line's value at q_c over q_c^b is exact; b comes from this bin and the ones after it. */
+static double q_moment(double q_in, double q_out, double e)
+{
+    if (fabs(e) < 1e-9) return log(q_out / q_in);
+    return (pow(q_out, e) - pow(q_in, e)) / e;
+}
+
+static double curvature_ratio(double q_in, double q_out, double q_c, double b)
+{
+    double w = q_out - q_in;
+    double m1 = q_moment(q_in, q_out, b + 1.0) / w;                 /* E[q^b] */
+    double m2 = q_moment(q_in, q_out, b + 2.0) / w;                 /* E[q^(b+1)] */
+    double mq = 0.5 * (q_in + q_out), vq = w * w / 12.0;
+    double line = m1 + (m2 - m1 * mq) / vq * (q_c - mq);
+    double r = line / pow(q_c, b);
+    return isfinite(r) && r > 0.5 && r < 2.0 ? r : 1.0;
+}
+
+static void correct_curvature(pc_profile *out)
+{
+    const uint32_t n = out->bins;
+    const double dr = out->dr_px;
+    for (uint32_t k = 1; k < n; k++) {
+        uint32_t j = k + 2 < n ? k + 2 : (k + 1 < n ? k + 1 : k - 1);
+        if ((out->flags[k] | out->flags[j]) & PC_FLAG_FEW_PIXELS) continue;
+        double pk = out->psi[k], pj = out->psi[j];
+        if (!(pk > 0) || !(pj > 0)) continue;
+        double rk = dr * ((double)k + 0.5), rj = dr * ((double)j + 0.5);
+        double b = log(pj / pk) / (2.0 * log(rj / rk));
+        if (!isfinite(b)) continue;
+        if (b < -6.0) b = -6.0;
+        if (b > 4.0) b = 4.0;
+        double r_in = dr * (double)k, r_out = dr * (double)(k + 1);
+        double ratio = curvature_ratio(r_in * r_in, r_out * r_out, rk * rk, b);
+        out->psi[k] /= ratio;
+        out->psi_err[k] /= ratio;
+    }
+}
+
 void pc_profile_from_annuli(const pc_annuli *a, double exposure_us, pc_profile *out)
 {
     const uint32_t n = a->bins;
@@ -202,6 +283,7 @@ void pc_profile_from_annuli(const pc_annuli *a, double exposure_us, pc_profile *
         out->exposure_us[k] = f ? 0 : (uint32_t)(exposure_us < 4e9 ? exposure_us : 4e9);
         out->flags[k] = f;
     }
+    correct_curvature(out);
 }
 
 void pc_profile_merge(pc_profile *merged, const pc_profile *p)
@@ -265,9 +347,9 @@ static void fit_covariance(pc_result *o, const double *phi_err, const double *fa
         m_gg += w * jg * jg;
         m_ga += w * jg * ja;
         m_aa += w * ja * ja;
-        const double *pl = ws->win_poly[k], a = ws->win_a[k], rk = o->r_px[k];
+        const double *pl = ws->win_poly[k], a = ws->win_a[k], cc = ws->win_c[k], rk = o->r_px[k];
         for (uint32_t j = ws->win_lo[k]; j <= ws->win_hi[k]; j++) {
-            double u = o->r_px[j] - rk, mj = a != 0 ? pow(o->r_px[j] / rk, -a) : 1.0;
+            double u = o->r_px[j] - rk, mj = window_m(o->r_px[j], rk, a, cc);
             double e = phi_err[j] * mj;
             double dp = -fac[k] * mj * (pl[0] + pl[1] * u + pl[2] * u * u) / (e * e);
             ws->pull_g[j] += w * jg * dp;
@@ -305,17 +387,18 @@ static void keep_windows(pc_result *o, const double *phi_err, const pc_workspace
         o->window_lo[k] = ws->win_lo[k];
         o->window_hi[k] = ws->win_hi[k];
         o->window_a[k] = ws->win_a[k];
+        o->window_c[k] = ws->win_c[k];
         memcpy(o->window_poly[k], ws->win_poly[k], sizeof o->window_poly[k]);
     }
 }
 
 /* p_k = -fac_k sum_j P_k(r_j - r_k) Phi_j / (Phi_err_j^2 m_kj), m_kj = (r_j / r_k)^-a_k (the
- * map of window_derivative), so with Phi_j independent, cov(p_k, p_l) is proportional to
+ * map of window_derivative, m_kj = window_m), so with Phi_j independent, cov(p_k, p_l) is proportional to
  * sum_j P_k P_l / (Phi_err_j^2 m_kj m_lj); fac and the normalisation cancel in the correlation. */
 static double window_coefficient(const pc_result *o, uint32_t k, uint32_t j)
 {
-    const double *pl = o->window_poly[k], a = o->window_a[k], u = o->r_px[j] - o->r_px[k];
-    double m = a != 0 ? pow(o->r_px[j] / o->r_px[k], -a) : 1.0;
+    const double *pl = o->window_poly[k], u = o->r_px[j] - o->r_px[k];
+    double m = window_m(o->r_px[j], o->r_px[k], o->window_a[k], o->window_c[k]);
     return (pl[0] + pl[1] * u + pl[2] * u * u) / (o->phi_err[j] * m);
 }
 
@@ -407,6 +490,7 @@ pc_status pc_invert(const pc_profile *pr, const pc_settings *s, const pc_center 
             ws->win_lo[k] = (uint16_t)lo;
             ws->win_hi[k] = (uint16_t)hi;
             ws->win_a[k] = map.a;
+            ws->win_c[k] = map.c;
             memcpy(ws->win_poly[k], map.poly, sizeof map.poly);
             o->dphi[k] = d;
             o->dphi_err[k] = d_err;

@@ -14,7 +14,9 @@ enum {
     PC_FLAG_FEW_PIXELS = 1u << 3,   /* too few usable pixels for a mean and a spread */
     PC_FLAG_NOT_POSITIVE = 1u << 4, /* p <= 0 (noise or a bad dark) */
     PC_FLAG_SATURATED = 1u << 5,    /* more than a few of its pixels saturated */
-    PC_FLAG_EDGE_OF_FIT = 1u << 6   /* derivative window reaches an unusable bin */
+    PC_FLAG_EDGE_OF_FIT = 1u << 6,  /* derivative window reaches an unusable bin */
+    PC_FLAG_MS_DOMINATED = 1u << 9  /* the multiple-scattering correction moved p by more than
+                                       PC_MS_BIN_MAX of it: its model error is not bounded there */
 };
 
 /* ---- global flags ---- */
@@ -95,7 +97,7 @@ typedef struct {
      * window lo..hi (lo > hi: none), the power a and the polynomial of its weights, and Phi's own
      * error; pc_correlation reads the bins' correlation back from them. */
     uint16_t window_lo[PC_MAX_BINS], window_hi[PC_MAX_BINS];
-    double window_a[PC_MAX_BINS], window_poly[PC_MAX_BINS][3];
+    double window_a[PC_MAX_BINS], window_c[PC_MAX_BINS], window_poly[PC_MAX_BINS][3];
     double phi_err[PC_MAX_BINS];
     double r_full_circle_px;         /* largest circle about the centre inside the frame */
     double read_noise_dn;            /* used by the outlier test */

@@ -652,9 +652,9 @@ static void test_fit_poor_measure(void **state)
     (void)state;
     char text[2048];
     snprintf(text, sizeof text,
-             "# test_flags.c: the 400x300 milk bench behind an RGGB mosaic\n"
+             "# test_flags.c: the 800x600 milk bench behind an RGGB mosaic\n"
              "medium = hg 0.9\nss_per_mm = 0.004\nst_per_mm = 0.0047\ndepth_mm = 50\npixel_mm = 0.05\n"
-             "sensor_width_px = 400\nsensor_height_px = 300\nbeam_x_px = 200.3\nbeam_y_px = 150.6\n"
+             "sensor_width_px = 800\nsensor_height_px = 600\nbeam_x_px = 400.3\nbeam_y_px = 300.6\n"
              "beam_radius_mm = 0.2\nbeam_power_e_per_us = 1.7515e4\nexposure_us = 20000\n"
              "analogue_gain = 1\ngain_dn_per_e = 1\nblack_level_dn = 256\nread_noise_e = 2.5\n"
              "bit_depth = 12\nseed = 1\nbayer_order = RGGB\n"

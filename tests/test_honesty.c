@@ -89,9 +89,9 @@ static void test_g_pulls_single_exposure(void **state)
     /* 24 seeds: the sample std of unit-normal pulls lies within 0.73 to 1.27 in about 95 % of
      * draws (chi-square with 23 degrees of freedom); the issue's bound is 0.8 to 1.25 */
     assert_true(ps > 0.75 && ps < 1.27);
-    /* a bias of about -0.7 sigma (g 0.89987) remains, beyond the mean's standard error of 0.2:
-     * a systematic g_err does not hold (issue 10, the forward end); anything worse fails here */
-    assert_true(fabs(pm) < 1.0);
+    /* the mean pull's standard error is 0.2: 0.6 is 3 of them. (It was -0.70, g 0.89987, until
+     * the forward end's two biases were corrected: now 0.18, g 0.90003.) */
+    assert_true(fabs(pm) < 0.6);
 }
 
 /* The correlation the JSON states (pc_correlation) against the one the residuals show: over the
@@ -147,8 +147,8 @@ static void test_correlation_single_exposure(void **state)
 static void test_pulls_make_run_protocol(void **state)
 {
     (void)state;
-    int within = 0;
-    double zs[RUN_SEEDS], s1 = 0, s2 = 0;
+    int within = 0, dominated = 0;
+    double zs[RUN_SEEDS], s1 = 0, s2 = 0, z_inner = 0;
     long nb = 0;
     for (int i = 0; i < RUN_SEEDS; i++) {
         tu_run r;
@@ -167,7 +167,14 @@ static void test_pulls_make_run_protocol(void **state)
         assert_true(res.fit.g_sys_ms > 0 && res.fit.g_err >= res.fit.g_sys_ms);
         zs[i] = (res.fit.g - 0.9) / res.fit.g_err;
         within += fabs(zs[i]) < 2.0;
+        int inner = 0;
         for (uint32_t k = 0; k < res.bins; k++) {
+            dominated += (res.flags[k] & PC_FLAG_MS_DOMINATED) != 0;
+            if (res.valid[k] && inner < 2) {
+                double t = pc_hg(0.9, cos(res.theta_deg[k] * M_PI / 180.0));
+                z_inner += (res.p[k] - t) / hypot(res.p_err[k], res.p_sys_ms[k]);
+                inner++;
+            }
             double th = res.theta_deg[k];
             if (!res.valid[k] || th < 1.5 || th > 35.0) continue;
             /* p is normalised by its own HG fit; the truth is HG 0.9 in the same convention */
@@ -182,9 +189,59 @@ static void test_pulls_make_run_protocol(void **state)
     double bm = s1 / (double)nb, bsd = sqrt(s2 / (double)nb - bm * bm);
     print_message("  make run's protocol, %d seeds: g pulls mean %.2f (within 2 sigma: %d); bin pulls "
                   "mean %.2f, std %.2f over %ld bins\n", RUN_SEEDS, zm, within, bm, bsd, nb);
+    z_inner /= 2.0 * RUN_SEEDS;
+    print_message("  the two innermost valid bins: mean pull %.2f; bins flagged ms_dominated: %.1f a run\n",
+                  z_inner, (double)dominated / RUN_SEEDS);
     assert_int_equal(within, RUN_SEEDS);
     assert_true(bsd > 0.8 && bsd < 1.25);
     assert_true(fabs(bm) < 0.5);
+    /* the forward end: next to the spot the correction's self-convolution is steep; the bins it
+     * moves by more than 25 % are not valid (they read +44 % and +17 %, 2.9 and 2.3 sigma, when
+     * they were); those left are right within their errors: 16 pulls, mean within 1 */
+    assert_true(dominated >= RUN_SEEDS);
+    assert_true(fabs(z_inner) < 1.0);
+}
+
+/* The forward end without noise: the hg09 ideal scene at 100 us, where the spot does not
+ * saturate and the first valid bin is at 0.77 degrees. Two effects biased the bins next to the
+ * spot (docs/PHYSICS.md "Profile and derivative"): the straight line in r^2 within each bin
+ * read the steep profile high there (+11 % in the first valid bin, +3 % in the second), and the
+ * derivative's power-law weights missed the bending of Phi's log-slope (1 to 4 % low over the
+ * next ten bins). With both corrected every valid bin out to 5 degrees lies within 2.5 % of the
+ * truth (scale removed by the bins from 3 to 6 degrees, where both effects are below 0.3 %). */
+static void test_forward_end_noise_free(void **state)
+{
+    (void)state;
+    tu_run r;
+    tu_run_default(&r, "tests/scenes/hg09_ideal.scene");
+    r.n_exposures = 1;
+    r.exposures_us[0] = 100;
+    tu_outcome o;
+    assert_int_equal(tu_run_scene(&r, &res, &o), 0);
+    double ratio[PC_MAX_BINS], plateau = 0;
+    int n_plateau = 0;
+    uint32_t first = res.bins;
+    for (uint32_t k = 0; k < res.bins; k++) {
+        ratio[k] = res.p[k] / pc_hg(0.9, cos(res.theta_deg[k] * M_PI / 180.0));
+        if (res.valid[k] && first == res.bins) first = k;
+        if (res.valid[k] && res.theta_deg[k] > 3.0 && res.theta_deg[k] < 6.0) {
+            plateau += ratio[k];
+            n_plateau++;
+        }
+    }
+    assert_true(n_plateau > 10);
+    plateau /= n_plateau;
+    assert_true(first < res.bins && res.theta_deg[first] < 0.8);
+    double worst = 0;
+    for (uint32_t k = first; k < res.bins && res.theta_deg[k] < 5.0; k++) {
+        assert_true(res.valid[k]);
+        double e = ratio[k] / plateau - 1.0;
+        if (fabs(e) > fabs(worst)) worst = e;
+    }
+    print_message("  noise-free, first valid bin %.2f deg: p/p_true %.4f %.4f %.4f; worst to 5 deg %+.2f %%\n",
+                  res.theta_deg[first], ratio[first] / plateau, ratio[first + 1] / plateau,
+                  ratio[first + 2] / plateau, 100 * worst);
+    assert_true(fabs(worst) < 0.025);
 }
 
 int main(void)
@@ -192,6 +249,7 @@ int main(void)
     const struct CMUnitTest tests[] = {
         cmocka_unit_test(test_g_pulls_single_exposure),
         cmocka_unit_test(test_correlation_single_exposure),
+        cmocka_unit_test(test_forward_end_noise_free),
         cmocka_unit_test(test_pulls_make_run_protocol),
     };
     return cmocka_run_group_tests(tests, NULL, NULL);

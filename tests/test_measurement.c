@@ -106,8 +106,10 @@ static void test_order_after_the_first_pair_changes_nothing(void **state)
         assert_int_equal(b.n_valid, a.n_valid);
         assert_memory_equal(b.valid, a.valid, sizeof a.valid);
         assert_memory_equal(b.flags, a.flags, sizeof a.flags);
+        /* rounding only: a derivative that nearly cancels (p near 0 in a noisy bin) carries the
+         * sums' last digits up to about 1e-7 of its error through the window's fit */
         for (uint32_t i = 0; i < a.bins; i++)
-            if (fabs(b.p[i] - a.p[i]) > 1e-9 * fabs(a.p[i]))
+            if (fabs(b.p[i] - a.p[i]) > 1e-9 * fabs(a.p[i]) + 1e-6 * a.p_err[i])
                 fail_msg("order %d bin %u: p %.17g against %.17g", k, i, b.p[i], a.p[i]);
         assert_true(fabs(b.fit.g - a.fit.g) < 1e-9);
     }

@@ -2,8 +2,11 @@
  * the pipeline (pc_measurement) without changing a number: the files `make run` wrote at commit
  * e0a16a9, before the move, matched byte for byte. Issue 10 then changed the numbers on purpose
  * (the multiple-scattering correction's model error is a systematic, no longer per-bin noise;
- * columns and guard rails added), and the golden was recorded again from that code: it now
- * guards every later change that should not move a number.
+ * columns and guard rails added), and the golden was recorded again from that code; and once
+ * more when the forward end's biases were corrected (the profile's curvature within a bin, the
+ * derivative's log-curvature, ms_dominated bins: RMS log error of p against HG 0.9 over the
+ * valid bins 3.8 % before, 2.0 % after). It guards every later change that should not move a
+ * number.
  * Tolerance: the files print 9 significant digits; 1e-7 relative (plus 1e-12 absolute for the
  * zeros of invalid bins) leaves room for libm's last-bit differences on another architecture
  * (the qemu cross run) and nothing else: on x86-64 the files are byte for byte the same. */
