@@ -286,6 +286,41 @@ static void test_ms_correction(void **state)
     assert_true(res.tau_s > PC_TAU_THICK);
 }
 
+/* ms_thick is decided on the thickness the correction leaves: at ss Z = 0.30 multiple scattering
+ * makes the measured ss Z about 0.35 (the limit), so deciding on it would refuse a medium the
+ * correction handles. Here it is corrected, tau_s is the corrected ss Z, near 0.30. */
+static void thick_030(struct sim_scene *s)
+{
+    s->ss_per_mm = 0.006;
+    s->st_per_mm = 0.0067;
+}
+
+static void test_ms_thick_decided_after_the_correction(void **state)
+{
+    (void)state;
+    tu_run r;
+    tu_run_default(&r, "tests/scenes/bench_ms_milk_hg09.scene");
+    r.edit = thick_030;
+    r.n_exposures = 2;
+    r.exposures_us[0] = 5;
+    r.exposures_us[1] = 20000;
+    r.ms_correction = 0;
+    tu_outcome u = run(&r);
+    double tau_uncorrected = res.tau_s;
+    r.ms_correction = 1;
+    tu_outcome t = run(&r);
+    show("ss Z 0.30 with MS, uncorrected", &u);
+    show("ss Z 0.30 with MS, corrected", &t);
+    print_message("    tau_s uncorrected %.3f, corrected %.3f (truth 0.300); g %.4f\n", tau_uncorrected,
+                  res.tau_s, res.fit.g);
+    assert_int_equal(t.rc, 0);
+    assert_true(tau_uncorrected > 0.32);
+    assert_true(res.global_flags & PC_GFLAG_MS_CORRECTED);
+    assert_false(res.global_flags & PC_GFLAG_MS_THICK);
+    assert_true(fabs(res.tau_s - 0.30) < 0.02);
+    assert_true(t.rms < u.rms);
+}
+
 static void blinding(struct sim_scene *s) { s->beam_power_e_per_us *= 1e7; }
 
 /* Hard cases through the whole measurement (bracket, reference): finite or flagged. */
@@ -336,6 +371,7 @@ int main(void)
         cmocka_unit_test(test_outlier_rejection),
         cmocka_unit_test(test_reference_subtraction),
         cmocka_unit_test(test_ms_correction),
+        cmocka_unit_test(test_ms_thick_decided_after_the_correction),
         cmocka_unit_test(test_measurement_hard_cases),
     };
     return cmocka_run_group_tests_name("knobs", tests, NULL, NULL);
