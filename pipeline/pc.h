@@ -103,6 +103,7 @@ typedef struct {
     uint16_t win_lo[PC_MAX_BINS], win_hi[PC_MAX_BINS];
     double win_a[PC_MAX_BINS], win_c[PC_MAX_BINS], win_poly[PC_MAX_BINS][3];
     double pull_g[PC_MAX_BINS], pull_scale[PC_MAX_BINS]; /* the fit's sensitivity to each Phi */
+    double pull_tthg[4][PC_MAX_BINS]; /* the two-term fit's (scale, w, g1, g2) */
     double p_before_ms[PC_MAX_BINS];  /* p before the multiple-scattering correction */
 } pc_workspace;
 

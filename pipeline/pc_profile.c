@@ -436,6 +436,80 @@ uint32_t pc_correlation_reach(const pc_result *o, uint32_t k)
     return last;
 }
 
+/* Inverse of a symmetric positive 4 x 4 matrix by Gauss-Jordan; -1 if singular. */
+static int invert4(double a_in[4][4], double inv[4][4])
+{
+    double a[4][8];
+    for (int i = 0; i < 4; i++)
+        for (int k = 0; k < 8; k++) a[i][k] = k < 4 ? a_in[i][k] : (k - 4 == i);
+    for (int c = 0; c < 4; c++) {
+        int piv = c;
+        for (int i = c + 1; i < 4; i++)
+            if (fabs(a[i][c]) > fabs(a[piv][c])) piv = i;
+        if (!(fabs(a[piv][c]) > 1e-300)) return -1;
+        for (int k = 0; k < 8; k++) {
+            double t = a[c][k];
+            a[c][k] = a[piv][k];
+            a[piv][k] = t;
+        }
+        double d = a[c][c];
+        for (int k = 0; k < 8; k++) a[c][k] /= d;
+        for (int i = 0; i < 4; i++) {
+            if (i == c) continue;
+            double f = a[i][c];
+            for (int k = 0; k < 8; k++) a[i][k] -= f * a[c][k];
+        }
+    }
+    for (int i = 0; i < 4; i++)
+        for (int k = 0; k < 4; k++) inv[i][k] = a[i][k + 4];
+    return 0;
+}
+
+/* The two-term fit's errors by the same sandwich as fit_covariance, over (scale, w, g1, g2), on
+ * the normalised p (inv_scale: the HG normalisation, a constant here; the fit's own scale takes
+ * up its error). Needs keep_windows first. */
+static void tthg_covariance(pc_result *o, const double *fac, double inv_scale, pc_workspace *ws)
+{
+    pc_tthg_fit *f = &o->fit2;
+    if (!f->ok) return;
+    const uint32_t n = o->bins;
+    double m[4][4] = {{0}}, s[4][4] = {{0}}, mi[4][4];
+    for (int q = 0; q < 4; q++)
+        for (uint32_t j = 0; j < n; j++) ws->pull_tthg[q][j] = 0;
+    for (uint32_t k = 0; k < n; k++) {
+        if (!o->valid[k] || o->window_lo[k] > o->window_hi[k]) continue;
+        double mu = cos(o->theta_deg[k] * (M_PI / 180.0));
+        double h1 = pc_hg(f->g1, mu), h2 = pc_hg(f->g2, mu);
+        double jac[4] = {f->w * h1 + (1 - f->w) * h2, f->scale * (h1 - h2),
+                         f->scale * f->w * hg_dg(f->g1, mu), f->scale * (1 - f->w) * hg_dg(f->g2, mu)};
+        double w = pc_fit_weight(o->p[k], o->p_err[k]);
+        for (int a = 0; a < 4; a++)
+            for (int b = 0; b < 4; b++) m[a][b] += w * jac[a] * jac[b];
+        for (uint32_t j = o->window_lo[k]; j <= o->window_hi[k]; j++) {
+            double dp = -fac[k] * inv_scale * window_coefficient(o, k, j) / o->phi_err[j];
+            for (int a = 0; a < 4; a++) ws->pull_tthg[a][j] += w * jac[a] * dp;
+        }
+    }
+    for (uint32_t j = 0; j < n; j++) {
+        double v = o->phi_err[j] * o->phi_err[j];
+        for (int a = 0; a < 4; a++)
+            for (int b = 0; b < 4; b++) s[a][b] += ws->pull_tthg[a][j] * ws->pull_tthg[b][j] * v;
+    }
+    if (invert4(m, mi) != 0) return;
+    double inflate = f->chi2_red > 1.0 ? f->chi2_red : 1.0, var[4];
+    for (int a = 0; a < 4; a++) {
+        double c = 0;
+        for (int i = 0; i < 4; i++)
+            for (int l = 0; l < 4; l++) c += mi[a][i] * s[i][l] * mi[l][a];
+        var[a] = c * inflate;
+    }
+    if (!(var[1] > 0 && var[2] > 0 && var[3] > 0) || !isfinite(var[1] + var[2] + var[3])) return;
+    f->w_err = sqrt(var[1]);
+    f->g1_err = sqrt(var[2]);
+    f->g2_err = sqrt(var[3]);
+    f->determined = f->determined && f->w_err <= 1.0 && f->g1_err < 1.0 && f->g2_err < 1.0;
+}
+
 pc_status pc_invert(const pc_profile *pr, const pc_settings *s, const pc_center *c,
                     double r_full_circle_px, pc_workspace *ws, pc_result *o)
 {
@@ -527,7 +601,6 @@ pc_status pc_invert(const pc_profile *pr, const pc_settings *s, const pc_center 
     }
 
     fit_covariance(o, phi_err, fac, ws);
-    keep_windows(o, phi_err, ws);
     /* normalisation: the fitted HG integrates to 4 pi, so p is in the same convention */
     if (o->fit.ok) {
         double inv = 1.0 / o->fit.scale;
@@ -538,6 +611,8 @@ pc_status pc_invert(const pc_profile *pr, const pc_settings *s, const pc_center 
     }
     set_validity(o, s);
     pc_fit_tthg(o->theta_deg, o->p, o->p_err, o->valid, n, &o->fit2);
+    keep_windows(o, phi_err, ws);
+    tthg_covariance(o, fac, o->fit.ok ? 1.0 / o->fit.scale : 1.0, ws);
     /* each valid bin stands for 1 / (its window's width in bins) of an independent one */
     o->independent_bins = 0;
     for (uint32_t k = 0; k < n; k++)
