@@ -2,7 +2,10 @@
 #define _GNU_SOURCE /* fopencookie: a failed write's errno is kept until it is reported */
 #include "atomic_file.h"
 
+#include <dirent.h>
 #include <errno.h>
+#include <signal.h>
+#include <stdlib.h>
 #include <fcntl.h>
 #include <libgen.h>
 #include <stdio.h>
@@ -44,6 +47,43 @@ static int write_error(const struct fw_atomic_file *f, int fallback)
     return f->write_errno ? f->write_errno : fallback ? fallback : EIO;
 }
 
+int fw_atomic_tmp_is_stale(const char *name)
+{
+    const char *t = strrchr(name, '.');
+    if (!t || t - name < 4 || strncmp(t - 4, ".tmp", 4) || !t[1])
+        return 0;
+    char *end;
+    errno = 0;
+    long pid = strtol(t + 1, &end, 10);
+    if (*end || errno || pid <= 0 || t[1] < '0' || t[1] > '9')
+        return 0;
+    if (pid == (long)getpid())
+        return 1; /* ours is never open across calls: an earlier process with our pid left it */
+    return kill((pid_t)pid, 0) != 0 && errno == ESRCH;
+}
+
+/* path's temporaries (path.tmp.PID) whose writer is gone; errors ignored: the write decides */
+static void remove_stale(const char *path)
+{
+    char dir[PATH_MAX], base[PATH_MAX], p[PATH_MAX + 300];
+    snprintf(dir, sizeof dir, "%s", path);
+    snprintf(base, sizeof base, "%s", path);
+    const char *b = basename(base);
+    size_t bn = strlen(b);
+    const char *dn = dirname(dir);
+    DIR *d = opendir(dn);
+    if (!d)
+        return;
+    struct dirent *e;
+    while ((e = readdir(d)))
+        if (!strncmp(e->d_name, b, bn) && !strncmp(e->d_name + bn, ".tmp.", 5) &&
+            fw_atomic_tmp_is_stale(e->d_name)) {
+            snprintf(p, sizeof p, "%s/%s", dn, e->d_name);
+            unlink(p);
+        }
+    closedir(d);
+}
+
 int fw_atomic_open(struct fw_atomic_file *f, const char *path, char *err, size_t err_len)
 {
     f->fp = NULL;
@@ -58,6 +98,7 @@ int fw_atomic_open(struct fw_atomic_file *f, const char *path, char *err, size_t
                        n, sizeof f->path);
     memcpy(f->path, path, n + 1);
     snprintf(f->tmp_path, sizeof f->tmp_path, "%s.tmp.%ld", path, (long)getpid());
+    remove_stale(path);
 
     int fd = open(f->tmp_path, O_WRONLY | O_CREAT | O_EXCL | O_CLOEXEC, 0644);
     if (fd < 0 && errno == EEXIST) {

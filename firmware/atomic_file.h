@@ -18,7 +18,10 @@ struct fw_atomic_file {
     char tmp_path[PATH_MAX + 32];
 };
 
-/* Creates the temporary file. 0 or -errno, with "cannot write path: why" in err. */
+/* A temporary's name (NAME.tmp.PID) whose process is gone: left by a kill or a power loss. */
+int fw_atomic_tmp_is_stale(const char *name);
+/* Creates the temporary file, after removing the stale temporaries of path that earlier
+ * processes left (a kill or a power loss between open and commit). 0 or -errno, with "cannot write path: why" in err. */
 FW_MUST_CHECK int fw_atomic_open(struct fw_atomic_file *f, const char *path, char *err, size_t err_len);
 /* Flush, fsync, close, rename. On failure the temporary is gone and err says why, with the
  * errno of the write, flush or fsync that failed (a full disk: ENOSPC). */

@@ -123,6 +123,8 @@ static const struct opt serve_opts[] = {
      "client addresses or CIDR blocks, comma-separated"},
     {"reference", O_PATH, offsetof(struct fw_serve_args, reference_in), NO_FLAG, 0, 0, 0,
      "a reference file written by phasecam reference"},
+    {"out", O_PATH, offsetof(struct fw_serve_args, out_dir), NO_FLAG, 0, 0, 0,
+     "a directory for the result sets"},
     {"read-only", O_FLAG, offsetof(struct fw_serve_args, read_only), NO_FLAG, 0, 0, 0,
      "no value"},
     {"max-connections", O_U32, offsetof(struct fw_serve_args, max_connections),
@@ -426,9 +428,10 @@ static const char usage_run[] =
     "             [--reference-scene CLEAR.scene]\n"
     "  The whole measurement through the board's devices (board/README.md), with the board's\n"
     "  exposure bracket and frames averaged. --scene is needed by the sim backends;\n"
-    "  --reference-scene captures a clear-water reference first (sim). Writes DIR/result.csv,\n"
-    "  result.json, result.svg, result.tabphase.xml and, with absolute scattering,\n"
-    "  result_beta.csv (default DIR: the board's output_dir).\n";
+    "  --reference-scene captures a clear-water reference first (sim). Writes a result set,\n"
+    "  DIR/<UTC time>-<seq>/ with result.csv, result.json, result.svg, result.tabphase.xml,\n"
+    "  result_beta.csv (with absolute scattering) and result.state, whole or not at all;\n"
+    "  DIR/latest points at the newest (default DIR: the board's output_dir).\n";
 
 static const char usage_reference[] =
     "phasecam reference --board B.conf [--scene CLEAR.scene] --out REF.txt\n"
@@ -441,10 +444,13 @@ static const char usage_serve[] =
     "               [--rtu-baud N] [--rtu-parity none|even|odd] [--rtu-de MODE]\n"
     "               [--allow CIDR,...] [--read-only] [--max-connections N]\n"
     "               [--idle-timeout-ms MS] [--byte-timeout-ms MS] [--reference REF.txt]\n"
+    "               [--out DIR]\n"
     "  Runs the instrument as a Modbus server (proto/REGISTERS.md): TCP on the board's\n"
     "  modbus_tcp or --listen (port 0: any free port, printed), RTU on --rtu (default 19200\n"
     "  8E1; --rtu-de: auto, none, rs485, rts, rts-low, gpio:[CHIP:]LINE). Measurements run\n"
-    "  while it keeps answering. SIGINT or SIGTERM: light off, sockets closed, exit 0.\n";
+    "  while it keeps answering. --out: each result also written as a result set in DIR (as\n"
+    "  run writes them), and the newest set there reloaded at start. SIGINT or SIGTERM: light\n"
+    "  off, sockets closed, exit 0.\n";
 
 static const char usage_light[] =
     "phasecam light off --board B.conf\n"

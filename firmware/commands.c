@@ -5,6 +5,7 @@
 #include <errno.h>
 #include <math.h>
 #include <string.h>
+#include <time.h>
 #include "atomic_file.h"
 #include "backends.h"
 #include "board.h"
@@ -13,6 +14,7 @@
 #include "pgm.h"
 #include "reference_file.h"
 #include "report.h"
+#include "result_set.h"
 #include "serve.h"
 #include "sim/sim.h"
 
@@ -220,7 +222,7 @@ int fw_cmd_measure(const struct fw_measure_args *a, FILE *out, FILE *errs)
         return fail(errs, fw_exit_status(rc, FW_ORIGIN_INPUT), err);
     fw_report_table(out, r, FW_TABLE_MAX_ROWS);
     struct fw_report_meta meta = {"measure", a->frame_path, a->dark_path, NULL, NULL,
-                                  fs.shape.width, fs.shape.height, (double)fs.shape.maxval};
+                                  fs.shape.width, fs.shape.height, (double)fs.shape.maxval, NULL};
     int code = write_results(out, errs, r, &s, &meta, a->csv_path, a->json_path, a->svg_path);
     int code2 = write_extras(out, errs, r, a->tabphase_path, a->beta_path);
     return code ? code : code2;
@@ -334,12 +336,14 @@ int fw_cmd_run(const struct fw_run_args *a, FILE *out, FILE *errs)
         return fail(errs, FW_EXIT_USAGE, err);
     }
 
+    /* what interrupted runs left goes first (fw_set_write cleans again, under its lock) */
     const char *dir = a->out_dir ? a->out_dir : board.output_dir;
-    char csv[PATH_MAX], json[PATH_MAX], svg[PATH_MAX];
-    if (fw_path_join(csv, sizeof csv, dir, "result.csv") ||
-        fw_path_join(json, sizeof json, dir, "result.json") ||
-        fw_path_join(svg, sizeof svg, dir, "result.svg"))
-        return fail(errs, FW_EXIT_USAGE, "output directory name too long");
+    unsigned removed = 0;
+    if ((rc = fw_sets_clean(dir, &removed, err, sizeof err)))
+        fprintf(errs, "phasecam: warning: %s\n", err);
+    else if (removed)
+        fprintf(errs, "phasecam: removed %u leftover%s of interrupted writes in %s\n", removed,
+                removed == 1 ? "" : "s", dir);
 
     static pc_reference ref;
     memset(&ref, 0, sizeof ref);
@@ -367,30 +371,49 @@ int fw_cmd_run(const struct fw_run_args *a, FILE *out, FILE *errs)
         return fail(errs, fw_exit_status(rc, FW_ORIGIN_INPUT), err);
     warn_scene_mismatch(errs, &board, a->board_path, fw_session_scene(&ses));
     pc_result *r = fw_result();
+    enum fw_fault fault = FW_FAULT_NONE;
+    plan.fault = &fault;
+    struct timespec t0, t1;
+    clock_gettime(CLOCK_MONOTONIC, &t0);
     rc = fw_measure_devices(&ses.dev, &plan, &s, ref.valid ? &ref : NULL, r, err, sizeof err);
+    clock_gettime(CLOCK_MONOTONIC, &t1);
+    if (rc) {
+        /* a device fault: say which, and that the beam is off, before the devices close */
+        char light[FW_ERR_MAX];
+        int off = fault != FW_FAULT_NONE ? fw_light_confirm_off(&ses.dev, light, sizeof light) : 0;
+        fw_devices_close(&ses);
+        int code = fail(errs, fw_exit_status(rc, FW_ORIGIN_DEVICE),
+                        fw_session_explain(&ses, err, sizeof err));
+        if (fault != FW_FAULT_NONE && !off)
+            fprintf(errs, "phasecam: fault %s: light '%s' off (read back); no result set written\n",
+                    fw_fault_name(fault), ses.dev.light.name ? ses.dev.light.name : "?");
+        else if (fault != FW_FAULT_NONE)
+            fprintf(errs, "phasecam: fault %s: %s; no result set written\n", fw_fault_name(fault),
+                    light);
+        return code;
+    }
     fw_devices_close(&ses);
-    if (rc)
-        return fail(errs, fw_exit_status(rc, FW_ORIGIN_DEVICE),
-                    fw_session_explain(&ses, err, sizeof err));
-    rc = fw_mkdir_p(dir, err, sizeof err);
-    if (rc)
-        return fail(errs, fw_exit_status(rc, FW_ORIGIN_INPUT), err);
-
+    double ms = (double)(t1.tv_sec - t0.tv_sec) * 1e3 + (double)(t1.tv_nsec - t0.tv_nsec) / 1e6;
     fw_report_table(out, r, FW_TABLE_MAX_ROWS);
-    struct fw_report_meta meta = {"run", NULL, NULL, a->board_path, a->scene_path,
-                                  plan.width_px, plan.height_px,
-                                  (double)((1u << plan.bit_depth) - 1u)};
-    char tab[PATH_MAX], beta[PATH_MAX];
-    if (fw_path_join(tab, sizeof tab, dir, "result.tabphase.xml") ||
-        fw_path_join(beta, sizeof beta, dir, "result_beta.csv"))
-        return fail(errs, FW_EXIT_USAGE, "output directory name too long");
-    int code = write_results(out, errs, r, &s, &meta, csv, json, svg);
-    /* a flagged result is still a result: the exports that need a fit or D are left out, said so */
+    struct fw_set_content set = {
+        .r = r, .s = &s,
+        .report = {"run", NULL, NULL, a->board_path, a->scene_path, plan.width_px, plan.height_px,
+                   (double)((1u << plan.bit_depth) - 1u), NULL},
+        .reference_used = ref.valid, .duration_ms = ms > 0 && ms < 4e9 ? (uint32_t)ms : 0,
+        /* a flagged result is still a result: the exports that need a fit or D are left out */
+        .tabphase = r->fit.ok, .beta = r->absolute_ok,
+    };
     if (!r->fit.ok)
-        fprintf(errs, "phasecam: note: no %s: the HG fit failed (fit_failed), and the renderer "
-                "export needs it outside the valid bins\n", tab);
-    int code2 = write_extras(out, errs, r, r->fit.ok ? tab : NULL, r->absolute_ok ? beta : NULL);
-    return code ? code : code2;
+        fprintf(errs, "phasecam: note: no result.tabphase.xml: the HG fit failed (fit_failed), and "
+                "the renderer export needs it outside the valid bins\n");
+    char id[FW_SET_ID_MAX];
+    uint64_t seq;
+    if ((rc = fw_set_write(dir, 0, &set, id, sizeof id, &seq, err, sizeof err)))
+        return fail(errs, fw_exit_status(rc, FW_ORIGIN_INPUT), err);
+    fprintf(out, "wrote result set %s/%s: result.csv, result.json, result.svg%s%s, %s; %s/%s -> %s\n",
+            dir, id, set.tabphase ? ", result.tabphase.xml" : "", set.beta ? ", result_beta.csv" : "",
+            FW_SET_STATE_FILE, dir, FW_SET_LATEST, id);
+    return FW_EXIT_OK;
 }
 
 int fw_cmd_reference(const struct fw_reference_args *a, FILE *out, FILE *errs)

@@ -54,18 +54,57 @@ int fw_errno_from_pc(pc_status st)
 
 static const char *dev_name(const char *n) { return n ? n : "?"; }
 
+const char *fw_fault_name(enum fw_fault f)
+{
+    static const char *const names[] = {"none", "device", "camera_timeout", "short_frame",
+                                        "corrupt_frame", "camera_gone", "light_switch",
+                                        "light_readback"};
+    return (unsigned)f < sizeof names / sizeof names[0] ? names[f] : "unknown";
+}
+
+/* Records the first fault of a capture; returns rc. */
+static int fault(const struct fw_capture_plan *plan, enum fw_fault f, int rc)
+{
+    if (plan->fault && *plan->fault == FW_FAULT_NONE)
+        *plan->fault = f;
+    return rc;
+}
+
+/* a camera call's failure: vanished, timed out, or another */
+static int camera_fault(const struct fw_capture_plan *plan, int rc)
+{
+    return fault(plan, rc == -ENODEV ? FW_FAULT_CAMERA_GONE
+                       : rc == -ETIMEDOUT ? FW_FAULT_CAMERA_TIMEOUT : FW_FAULT_DEVICE, rc);
+}
+
+int fw_light_confirm_off(const struct fw_devices *dev, char *err, size_t err_len)
+{
+    int on = 1, rc = hal_light_get(&dev->light, &on);
+    if (rc == -ENOSYS)
+        return fw_errf(rc, err, err_len, "light '%s' cannot be read back", dev_name(dev->light.name));
+    if (rc)
+        return fw_errf(rc, err, err_len, "light '%s': cannot read it back: %s",
+                       dev_name(dev->light.name), strerror(-rc));
+    if (on)
+        return fw_errf(-EIO, err, err_len, "light '%s' reads back on; the beam may be on",
+                       dev_name(dev->light.name));
+    return 0;
+}
+
 static int set_light(const struct fw_devices *dev, int on, const struct fw_capture_plan *plan,
                      char *err, size_t err_len)
 {
     int rc = hal_light_set(&dev->light, on);
     if (rc)
-        return fw_errf(rc, err, err_len, "light '%s': cannot switch %s: %s (%d)",
-                       dev_name(dev->light.name), on ? "on" : "off", strerror(-rc), rc);
+        return fault(plan, FW_FAULT_LIGHT_SWITCH,
+                     fw_errf(rc, err, err_len, "light '%s': cannot switch %s: %s (%d)",
+                             dev_name(dev->light.name), on ? "on" : "off", strerror(-rc), rc));
     int state = on;
     rc = hal_light_get(&dev->light, &state);
     if (rc == 0 && state != on)
-        return fw_errf(-EIO, err, err_len, "light '%s': switched %s but reads back %s",
-                       dev_name(dev->light.name), on ? "on" : "off", state ? "on" : "off");
+        return fault(plan, FW_FAULT_LIGHT_READBACK,
+                     fw_errf(-EIO, err, err_len, "light '%s': switched %s but reads back %s",
+                             dev_name(dev->light.name), on ? "on" : "off", state ? "on" : "off"));
     if (plan->light_settle_us) {
         rc = hal_clock_sleep_us(&dev->clock, plan->light_settle_us);
         if (rc && rc != -ENOSYS)
@@ -83,8 +122,14 @@ static int capture_one(const struct fw_devices *dev, const struct fw_capture_pla
     memset(info, 0, sizeof *info);
     int rc = hal_camera_capture(&dev->camera, buf, sizeof frame_buf, plan->timeout_ms, info);
     if (rc)
-        return fw_errf(rc, err, err_len, "camera '%s': capture of the %s failed: %s (%d)", cam,
-                       what, strerror(-rc), rc);
+        return camera_fault(plan, fw_errf(rc, err, err_len, "camera '%s': capture of the %s failed: "
+                                          "%s (%d)", cam, what, strerror(-rc), rc));
+    if (info->format == HAL_PIXFMT_MONO16 && info->width == plan->width_px &&
+        info->height < plan->height_px && info->stride >= info->width)
+        return fault(plan, FW_FAULT_SHORT_FRAME,
+                     fw_errf(-EPROTO, err, err_len, "camera '%s': short frame: the %s has %u of "
+                             "%u rows, expected a whole %ux%u frame", cam, what, info->height,
+                             plan->height_px, plan->width_px, plan->height_px));
     if (info->format != HAL_PIXFMT_MONO16 || info->width != plan->width_px ||
         info->height != plan->height_px || info->stride < info->width ||
         (size_t)info->stride * info->height > FW_FRAME_MAX_SAMPLES)
@@ -92,6 +137,23 @@ static int capture_one(const struct fw_devices *dev, const struct fw_capture_pla
                        "camera '%s': %s is %ux%u stride %u format %d, expected %ux%u MONO16", cam,
                        what, info->width, info->height, info->stride, (int)info->format,
                        plan->width_px, plan->height_px);
+    /* a sample above the sensor's largest value is no measurement: a garbled transfer */
+    if (plan->bit_depth < 16) {
+        const uint16_t max = (uint16_t)((1u << plan->bit_depth) - 1u);
+        size_t above = 0, first = 0;
+        for (uint32_t y = 0; y < info->height; y++) {
+            const uint16_t *row = buf + (size_t)y * info->stride;
+            for (uint32_t x = 0; x < info->width; x++)
+                if (row[x] > max && !above++)
+                    first = (size_t)y * info->width + x;
+        }
+        if (above)
+            return fault(plan, FW_FAULT_CORRUPT_FRAME,
+                         fw_errf(-EBADMSG, err, err_len, "camera '%s': corrupt frame: the %s has %zu "
+                                 "samples above %u, the largest at %u bits (the first at x %zu, y "
+                                 "%zu), expected none", cam, what, above, max, plan->bit_depth,
+                                 first % info->width, first / info->width));
+    }
     double sat = info->saturation_dn > 0.0 ? info->saturation_dn
                                            : (double)((1u << plan->bit_depth) - 1u);
     *view = (pc_frame){buf, PC_PIXFMT_U16, info->width, info->height, info->stride, sat};
@@ -117,18 +179,18 @@ int fw_capture_pair(const struct fw_devices *dev, const struct fw_capture_plan *
         return fw_errf(-EINVAL, err, err_len, "camera '%s' is at most %ux%u, the board asks %ux%u",
                        cam, ci.max_width, ci.max_height, plan->width_px, plan->height_px);
     if (rc && rc != -ENOSYS)
-        return fw_errf(rc, err, err_len, "camera '%s': cannot read its info: %s (%d)", cam,
-                       strerror(-rc), rc);
+        return camera_fault(plan, fw_errf(rc, err, err_len, "camera '%s': cannot read its info: "
+                                          "%s (%d)", cam, strerror(-rc), rc));
     if ((rc = hal_camera_configure(&dev->camera, plan->width_px, plan->height_px,
                                    HAL_PIXFMT_MONO16)))
-        return fw_errf(rc, err, err_len, "camera '%s': cannot configure %ux%u MONO16: %s (%d)%s",
+        return camera_fault(plan, rc), fw_errf(rc, err, err_len, "camera '%s': cannot configure %ux%u MONO16: %s (%d)%s",
                        cam, plan->width_px, plan->height_px, strerror(-rc), rc,
                        rc == -EINVAL ? ", expected a size and format the camera supports" : "");
     if ((rc = hal_camera_set_exposure_us(&dev->camera, plan->exposure_us)))
-        return fw_errf(rc, err, err_len, "camera '%s': cannot set exposure %u us: %s (%d)", cam,
+        return camera_fault(plan, rc), fw_errf(rc, err, err_len, "camera '%s': cannot set exposure %u us: %s (%d)", cam,
                        plan->exposure_us, strerror(-rc), rc);
     if ((rc = hal_camera_set_gain(&dev->camera, plan->analogue_gain)))
-        return fw_errf(rc, err, err_len, "camera '%s': cannot set analogue gain %g: %s (%d)", cam,
+        return camera_fault(plan, rc), fw_errf(rc, err, err_len, "camera '%s': cannot set analogue gain %g: %s (%d)", cam,
                        plan->analogue_gain, strerror(-rc), rc);
 
     rc = set_light(dev, 0, plan, err, err_len);
@@ -145,8 +207,10 @@ int fw_capture_pair(const struct fw_devices *dev, const struct fw_capture_plan *
     if (rc)
         return rc;
     if (off)
-        return fw_errf(off, err, err_len, "light '%s': cannot switch off after the frame: %s (%d); "
-                       "the beam may be on", dev_name(dev->light.name), strerror(-off), off);
+        return fault(plan, FW_FAULT_LIGHT_SWITCH,
+                     fw_errf(off, err, err_len, "light '%s': cannot switch off after the frame: %s "
+                             "(%d); the beam may be on", dev_name(dev->light.name), strerror(-off),
+                             off));
     if (out->frame.stride != out->dark.stride)
         return fw_errf(-EPROTO, err, err_len, "camera '%s': frame stride %u but dark stride %u", cam,
                        out->frame.stride, out->dark.stride);
@@ -252,6 +316,8 @@ static int on_devices(const struct fw_devices *dev, const struct fw_capture_plan
                       const pc_settings *s, const pc_reference *ref, pc_reference *ref_out,
                       pc_result *out, char *err, size_t err_len)
 {
+    if (plan->fault)
+        *plan->fault = FW_FAULT_NONE;
     struct hal_source h = {dev, plan};
     struct fw_pair_source src = {hal_pair, &h};
     pc_bracket b;
@@ -259,6 +325,8 @@ static int on_devices(const struct fw_devices *dev, const struct fw_capture_plan
     int rc = fw_measure_pairs(&src, plan, &b, s, ref, ref_out, out, err, err_len);
     /* the light goes off whatever happened; the first error is the one reported */
     int off = hal_light_set(&dev->light, 0);
+    if (off)
+        (void)fault(plan, FW_FAULT_LIGHT_SWITCH, off);
     if (off && !rc)
         rc = fw_errf(off, err, err_len, "light '%s': cannot switch off after the measurement: %s "
                      "(%d); the beam may be on", dev_name(dev->light.name), strerror(-off), off);

@@ -27,6 +27,19 @@ typedef void (*fw_progress_fn)(void *ctx, int percent);
 enum fw_measure_stage { FW_STAGE_PROCESSING };
 typedef void (*fw_stage_fn)(void *ctx, enum fw_measure_stage stage);
 
+/* Which device fault ended a capture, for the error codes (proto/REGISTERS.md). */
+enum fw_fault {
+    FW_FAULT_NONE = 0,
+    FW_FAULT_DEVICE,          /* any other failure of the camera, the light or the clock */
+    FW_FAULT_CAMERA_TIMEOUT,  /* no frame within the timeout */
+    FW_FAULT_SHORT_FRAME,     /* a frame smaller than configured */
+    FW_FAULT_CORRUPT_FRAME,   /* samples above the bit depth's largest value */
+    FW_FAULT_CAMERA_GONE,     /* the camera vanished (ENODEV) */
+    FW_FAULT_LIGHT_SWITCH,    /* the light refused to switch */
+    FW_FAULT_LIGHT_READBACK   /* the light reads back the other state */
+};
+const char *fw_fault_name(enum fw_fault f);
+
 /* What to capture; fw_capture_plan_from_board fills it from a board. */
 struct fw_capture_plan {
     uint32_t width_px, height_px;
@@ -44,6 +57,8 @@ struct fw_capture_plan {
     /* non-zero: stop at the next capture, light off, -ECANCELED. Another thread sets it:
      * read relaxed (it carries no data; the caller orders the job around it). */
     const atomic_int *abort_flag;
+    /* non-NULL: the device fault that ended the capture (FW_FAULT_NONE if none did) */
+    enum fw_fault *fault;
 };
 
 /* A captured pair: views into the static buffers plus what the camera reported. */
@@ -98,6 +113,8 @@ FW_MUST_CHECK int fw_measure_devices(const struct fw_devices *dev,
 FW_MUST_CHECK int fw_reference_devices(const struct fw_devices *dev,
                                        const struct fw_capture_plan *plan, const pc_settings *s,
                                        pc_reference *ref, char *err, size_t err_len);
+/* After a failure: reads the light back; 0 if it is off, else -errno with err saying so. */
+FW_MUST_CHECK int fw_light_confirm_off(const struct fw_devices *dev, char *err, size_t err_len);
 /* A pipeline status as 0 / -errno: bad settings or frames -EINVAL, no beam or data -ENODATA. */
 int fw_errno_from_pc(pc_status st);
 

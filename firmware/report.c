@@ -195,6 +195,8 @@ int fw_report_write_json(FILE *fp, const pc_result *r, const pc_settings *s,
 
     fputs("{\n", fp);
     kv_str(fp, I, "phasecam_version", FW_VERSION, 0);
+    if (meta->measurement_id)
+        kv_str(fp, I, "measurement_id", meta->measurement_id, 0);
     kv_str(fp, I, "command", meta->command, 0);
     key(fp, I, "inputs");
     fputs("{\n", fp);
@@ -419,7 +421,10 @@ static void svg_axes(FILE *fp, const struct axes *a)
                 "p(θ), 4π over the sphere</text>\n", PLOT_T + PLOT_H / 2);
 }
 
-int fw_report_write_svg(FILE *fp, const pc_result *r)
+static int write_svg(FILE *fp, const pc_result *r, const char *measurement_id);
+int fw_report_write_svg(FILE *fp, const pc_result *r) { return write_svg(fp, r, NULL); }
+
+static int write_svg(FILE *fp, const pc_result *r, const char *measurement_id)
 {
     struct axes a = {0.0, 0.0, 0.0};
     double lo = INFINITY, hi = 0.0, t_all = 0.0;
@@ -456,6 +461,8 @@ int fw_report_write_svg(FILE *fp, const pc_result *r)
                 "<svg xmlns=\"http://www.w3.org/2000/svg\" width=\"%.0f\" height=\"%.0f\" "
                 "viewBox=\"0 0 %.0f %.0f\" font-family=\"sans-serif\" font-size=\"13\">\n",
             SVG_W, SVG_H, SVG_W, SVG_H);
+    if (measurement_id)
+        fprintf(fp, "<!-- measurement_id %s -->\n", measurement_id);
     fprintf(fp, "<rect width=\"100%%\" height=\"100%%\" fill=\"#fff\"/>\n");
     fprintf(fp, "<clipPath id=\"plot\"><rect x=\"%.1f\" y=\"%.1f\" width=\"%.1f\" height=\"%.1f\"/>"
                 "</clipPath>\n", PLOT_L, PLOT_T, PLOT_W, PLOT_H);
@@ -757,4 +764,29 @@ int fw_report_svg(const char *path, const pc_result *r, char *err, size_t err_le
 {
     struct report_ctx c = {r, NULL, NULL};
     return fw_atomic_write_file(path, svg_writer, &c, err, err_len);
+}
+
+/* ---- a result set's files: each carries the measurement id ---- */
+int fw_report_write_set_file(FILE *fp, enum fw_set_file which, const pc_result *r,
+                             const pc_settings *s, const struct fw_report_meta *meta, char *err,
+                             size_t err_len)
+{
+    const char *id = meta && meta->measurement_id ? meta->measurement_id : "none";
+    struct report_ctx c = {r, s, meta};
+    switch (which) {
+    case FW_SET_CSV:
+        fprintf(fp, "# measurement_id=%s\n", id);
+        return fw_report_write_csv(fp, r);
+    case FW_SET_JSON:
+        return fw_report_write_json(fp, r, s, meta);
+    case FW_SET_SVG:
+        return write_svg(fp, r, id);
+    case FW_SET_TABPHASE:
+        fprintf(fp, "<!-- measurement_id %s -->\n", id);
+        return tabphase_writer(fp, &c, err, err_len);
+    case FW_SET_BETA:
+        fprintf(fp, "# measurement_id=%s\n", id);
+        return beta_writer(fp, &c, err, err_len);
+    }
+    return fw_errf(-EINVAL, err, err_len, "no set file %d", (int)which);
 }

@@ -17,6 +17,7 @@ struct fw_report_meta {
     const char *board_path, *scene_path;
     uint32_t width_px, height_px;   /* frame size */
     double saturation_dn;
+    const char *measurement_id;     /* of a result set (result_set.h); NULL: none */
 };
 
 /* A bin is valid if the pipeline says so and both p and p_err are finite. */
@@ -49,6 +50,12 @@ FW_MUST_CHECK int fw_report_beta_csv(const char *path, const pc_result *r, char 
  * the valid range and the fitted model outside it (said so in a comment). */
 FW_MUST_CHECK int fw_report_tabphase(const char *path, const pc_result *r, char *err, size_t err_len);
 uint32_t fw_tabphase_nodes(const pc_result *r);
+/* The files of a result set (result_set.c), each with meta->measurement_id in it: a first
+ * line "# measurement_id=ID" (the CSVs), a comment (SVG, XML), a key (JSON). 0 or -errno. */
+enum fw_set_file { FW_SET_CSV, FW_SET_JSON, FW_SET_SVG, FW_SET_TABPHASE, FW_SET_BETA };
+int fw_report_write_set_file(FILE *fp, enum fw_set_file which, const pc_result *r,
+                             const pc_settings *s, const struct fw_report_meta *meta, char *err,
+                             size_t err_len);
 FW_MUST_CHECK int fw_report_svg(const char *path, const pc_result *r, char *err, size_t err_len);
 
 #endif

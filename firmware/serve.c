@@ -33,6 +33,7 @@
 #include "measurement.h"
 #include "reference_file.h"
 #include "regmap.h"
+#include "result_set.h"
 
 
 /* Longest wait of one loop turn: the loop checks its stop flag at least this often. */
@@ -59,7 +60,7 @@ struct serve {
     int pending;                     /* a job waits for the worker */
     int quit;
     struct job job;
-    uint16_t result_seq;             /* of results[front] */
+    uint64_t result_seq;             /* of results[front]: its set's number (register: mod 65536) */
     int front, have_result;
     int ref_front, ref_valid;
     uint32_t duration_ms;
@@ -67,12 +68,13 @@ struct serve {
     /* set by the loop (under lock too), polled by the worker between captures without it */
     atomic_int abort_flag;
     /* the loop's own */
-    uint16_t encoded_seq;
+    uint64_t encoded_seq;
     int encoded;
     uint16_t command_ack;
     int read_only;
     const struct fw_board *board;
     const char *board_path;
+    const char *out_dir;             /* result sets; NULL: none */
     struct fw_session *ses;
     FILE *log;
 };
@@ -108,8 +110,18 @@ static void log_refused(const struct serve *s, enum fw_event ev)
             "table to allow it\n", fw_event_name(ev), fw_state_name(s->state));
 }
 
-static uint16_t error_for(int rc, int command)
+static uint16_t error_for(int rc, int command, enum fw_fault fault)
 {
+    switch (fault) {
+    case FW_FAULT_CAMERA_TIMEOUT: return MB_ERR_TIMEOUT;
+    case FW_FAULT_SHORT_FRAME: return MB_ERR_SHORT_FRAME;
+    case FW_FAULT_CORRUPT_FRAME: return MB_ERR_CORRUPT_FRAME;
+    case FW_FAULT_CAMERA_GONE: return MB_ERR_CAMERA_GONE;
+    case FW_FAULT_LIGHT_SWITCH: return MB_ERR_LIGHT_SWITCH;
+    case FW_FAULT_LIGHT_READBACK: return MB_ERR_LIGHT_READBACK;
+    case FW_FAULT_DEVICE: return rc == -ECANCELED ? MB_ERR_ABORTED : MB_ERR_DEVICE;
+    case FW_FAULT_NONE: break;
+    }
     switch (-rc) {
     case 0: return MB_ERR_NONE;
     case EINVAL: return MB_ERR_SETTINGS;
@@ -158,6 +170,9 @@ static void *worker_main(void *arg)
         if (s->quit)
             break;
         struct job job = s->job;
+        enum fw_fault fault = FW_FAULT_NONE;
+        job.plan.fault = &fault;
+        uint64_t next_seq = s->result_seq + 1;
         int back = 1 - s->front, ref_back = 1 - s->ref_front;
         const pc_reference *ref = s->ref_valid ? &refs[s->ref_front] : NULL;
         s->pending = 0;
@@ -177,6 +192,33 @@ static void *worker_main(void *arg)
                 rc = fw_errf(-ENODATA, err, sizeof err, "the reference capture gave no reference");
         }
         uint64_t dt = mono_ms() - t0;
+        uint32_t dt_ms = dt > UINT32_MAX ? UINT32_MAX : (uint32_t)dt;
+        /* a device fault: the beam must be off; said in the failure's log line */
+        char light[FW_ERR_MAX] = "";
+        if (rc && fault != FW_FAULT_NONE) {
+            char why[FW_ERR_MAX / 2];
+            int off = fw_light_confirm_off(&s->ses->dev, why, sizeof why);
+            snprintf(light, sizeof light, "; fault %s, %s", fw_fault_name(fault),
+                     off ? why : "light off (read back)");
+        }
+        /* the result set on disk first (no lock held): the registers then show what is on disk */
+        char set_id[FW_SET_ID_MAX] = "", set_err[FW_ERR_MAX] = "";
+        int stored = 0, store_tried = 0;
+        if (!rc && job.command == MB_CMD_MEASURE && s->out_dir) {
+            struct fw_set_content c = {
+                .r = &results[back], .s = &job.settings,
+                .report = {"serve", NULL, NULL, s->board_path, NULL, job.plan.width_px,
+                           job.plan.height_px, (double)((1u << job.plan.bit_depth) - 1u), NULL},
+                .reference_used = ref != NULL, .duration_ms = dt_ms,
+                .tabphase = results[back].fit.ok, .beta = results[back].absolute_ok,
+            };
+            uint64_t written;
+            store_tried = 1;
+            stored = fw_set_write(s->out_dir, next_seq, &c, set_id, sizeof set_id, &written,
+                                  set_err, sizeof set_err);
+            if (set_id[0])
+                next_seq = written; /* in place (latest or the folder's sync may have failed) */
+        }
 
         pthread_mutex_lock(&s->lock);
         enum fw_event outcome = !rc ? FW_EV_JOB_SUCCEEDED
@@ -186,30 +228,37 @@ static void *worker_main(void *arg)
         if (!rc) {
             if (job.command == MB_CMD_MEASURE) {
                 s->front = back;
-                s->result_seq++;
+                s->result_seq = next_seq;
                 s->have_result = 1;
-                s->duration_ms = dt > UINT32_MAX ? UINT32_MAX : (uint32_t)dt;
+                s->duration_ms = dt_ms;
                 s->reference_used = ref != NULL;
             } else {
                 s->ref_front = ref_back;
                 s->ref_valid = 1;
             }
-            s->error_code = MB_ERR_NONE;
+            s->error_code = stored ? MB_ERR_STORAGE : MB_ERR_NONE;
             s->progress_pct = 100;
         } else if (rc == -ECANCELED) {
             s->error_code = MB_ERR_ABORTED;
         } else {
-            s->error_code = error_for(rc, job.command);
+            s->error_code = error_for(rc, job.command, fault);
         }
-        uint16_t seq = s->result_seq, code = s->error_code;
+        uint64_t seq = s->result_seq;
+        uint16_t code = s->error_code;
         pthread_mutex_unlock(&s->lock);
         if (rc)
-            fprintf(s->log, "phasecam serve: %s failed (error_code %u): %s\n",
+            fprintf(s->log, "phasecam serve: %s failed (error_code %u): %s%s\n",
                     job.command == MB_CMD_MEASURE ? "measure" : "capture_reference", code,
-                    rc == -ECANCELED ? err : fw_session_explain(s->ses, err, sizeof err));
+                    rc == -ECANCELED ? err : fw_session_explain(s->ses, err, sizeof err), light);
+        else if (job.command == MB_CMD_MEASURE && stored)
+            fprintf(s->log, "phasecam serve: result %u published (%llu ms), error_code %u: %s\n",
+                    (unsigned)(uint16_t)seq, (unsigned long long)dt, code, set_err);
+        else if (job.command == MB_CMD_MEASURE && store_tried)
+            fprintf(s->log, "phasecam serve: result %u published (%llu ms), result set %s/%s\n",
+                    (unsigned)(uint16_t)seq, (unsigned long long)dt, s->out_dir, set_id);
         else if (job.command == MB_CMD_MEASURE)
-            fprintf(s->log, "phasecam serve: result %u published (%llu ms)\n", seq,
-                    (unsigned long long)dt);
+            fprintf(s->log, "phasecam serve: result %u published (%llu ms)\n",
+                    (unsigned)(uint16_t)seq, (unsigned long long)dt);
         else
             fprintf(s->log, "phasecam serve: reference captured (%llu ms)\n",
                     (unsigned long long)dt);
@@ -298,7 +347,7 @@ static void hook_refresh(void *ctx, struct mb_image *img)
         flags |= MB_STATUS_RESULT_VALID;
     if (s->have_result && (!s->encoded || s->encoded_seq != s->result_seq)) {
         /* the worker never writes the front buffer: encoding it under the lock is brief */
-        struct mb_result_meta m = {s->result_seq, s->reference_used, s->duration_ms};
+        struct mb_result_meta m = {(uint16_t)s->result_seq, s->reference_used, s->duration_ms};
         mb_image_put_result(img, &results[s->front], &m);
         s->encoded_seq = s->result_seq;
         s->encoded = 1;
@@ -387,6 +436,37 @@ static void hook_written(void *ctx, struct mb_image *img, const struct mb_reques
     pthread_mutex_unlock(&s->lock);
     s->command_ack = seq;
     hook_refresh(s, img); /* the answer is out; the next request sees the command taken */
+}
+
+/* ---- the result sets: leftovers removed, the newest reloaded, at start ---- */
+static void reload_newest(struct serve *s, FILE *log)
+{
+    char err[FW_ERR_MAX], id[FW_SET_ID_MAX];
+    unsigned removed = 0;
+    if (fw_sets_clean(s->out_dir, &removed, err, sizeof err))
+        fprintf(log, "phasecam serve: warning: %s\n", err);
+    else if (removed)
+        fprintf(log, "phasecam serve: removed %u leftover%s of interrupted writes in %s\n",
+                removed, removed == 1 ? "" : "s", s->out_dir);
+    uint64_t seq;
+    if (fw_sets_newest(s->out_dir, id, sizeof id, &seq))
+        return; /* no set yet */
+    struct fw_set_meta m;
+    int rc = fw_set_load(s->out_dir, id, &results[0], &m, err, sizeof err);
+    if (rc) {
+        /* numbering goes on above it; the registers start without a result */
+        fprintf(log, "phasecam serve: cannot reload the newest result set: %s; starting without "
+                "a result\n", err);
+        s->result_seq = seq;
+        return;
+    }
+    s->front = 0;
+    s->have_result = 1;
+    s->result_seq = m.seq;
+    s->reference_used = m.reference_used;
+    s->duration_ms = m.duration_ms;
+    fprintf(log, "phasecam serve: reloaded result set %s/%s (result_seq %u)\n", s->out_dir, id,
+            (unsigned)(uint16_t)m.seq);
 }
 
 /* ---- the subcommand ---- */
@@ -489,6 +569,9 @@ int fw_cmd_serve(const struct fw_serve_args *a, FILE *out, FILE *errs)
 
     sv.board = &board;
     sv.board_path = a->board_path;
+    sv.out_dir = a->out_dir;
+    if (a->out_dir)
+        reload_newest(&sv, errs);
     sv.ses = &session;
     sv.log = errs;
     sv.read_only = a->read_only;

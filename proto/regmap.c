@@ -194,12 +194,21 @@ const struct mb_named mb_errors[] = {
     {"none", MB_ERR_NONE, "no error"},
     {"settings", MB_ERR_SETTINGS,
      "the settings cannot be measured with (e.g. two equal exposures in the bracket)"},
-    {"device", MB_ERR_DEVICE, "the camera, the light or the clock failed"},
+    {"device", MB_ERR_DEVICE, "the camera, the light or the clock failed in a way no code below names"},
     {"timeout", MB_ERR_TIMEOUT, "a capture took longer than its timeout"},
     {"no_data", MB_ERR_NO_DATA, "no beam found in the frame, or not one valid bin"},
     {"aborted", MB_ERR_ABORTED, "stopped by the abort command or by a shutdown"},
     {"no_reference", MB_ERR_NO_REFERENCE, "the reference could not be captured"},
     {"internal", MB_ERR_INTERNAL, "anything else; the server's log says what"},
+    {"storage", MB_ERR_STORAGE,
+     "the result is published here but its result set could not be written (a full disk, a "
+     "read-only folder: the log says which); the earlier sets on disk are kept"},
+    {"short_frame", MB_ERR_SHORT_FRAME, "the camera delivered a frame smaller than configured"},
+    {"corrupt_frame", MB_ERR_CORRUPT_FRAME,
+     "the camera delivered samples above its bit depth's largest value"},
+    {"camera_gone", MB_ERR_CAMERA_GONE, "the camera vanished (unplugged, its driver gone)"},
+    {"light_switch", MB_ERR_LIGHT_SWITCH, "the light refused to switch"},
+    {"light_readback", MB_ERR_LIGHT_READBACK, "the light switched but reads back the other state"},
 };
 const size_t mb_error_count = sizeof mb_errors / sizeof mb_errors[0];
 

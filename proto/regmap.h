@@ -144,7 +144,9 @@ enum mb_command_code { MB_CMD_MEASURE = 1, MB_CMD_CAPTURE_REFERENCE = 2, MB_CMD_
                        MB_CMD_RESET = 4 };
 enum mb_error_code { MB_ERR_NONE = 0, MB_ERR_SETTINGS = 1, MB_ERR_DEVICE = 2, MB_ERR_TIMEOUT = 3,
                      MB_ERR_NO_DATA = 4, MB_ERR_ABORTED = 5, MB_ERR_NO_REFERENCE = 6,
-                     MB_ERR_INTERNAL = 7 };
+                     MB_ERR_INTERNAL = 7, MB_ERR_STORAGE = 8, MB_ERR_SHORT_FRAME = 9,
+                     MB_ERR_CORRUPT_FRAME = 10, MB_ERR_CAMERA_GONE = 11, MB_ERR_LIGHT_SWITCH = 12,
+                     MB_ERR_LIGHT_READBACK = 13 };
 
 extern const struct mb_named mb_commands[];
 extern const size_t mb_command_count;

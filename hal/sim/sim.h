@@ -44,6 +44,18 @@ const char *sim_effect_name(sim_effect fx);
 #define SIM_CHANNELS 3 /* R, G, B */
 #define SIM_MS_ORDERS 32 /* orders tallied one by one; the last holds this order and beyond */
 
+/* Device faults a scene can inject (tests/scenes/README.md "Faults"), each once, after a
+ * given number of captures. */
+typedef enum {
+    SIM_FAULT_CAMERA_TIMEOUT = 0, /* the capture times out (-ETIMEDOUT) */
+    SIM_FAULT_SHORT_FRAME,        /* the capture delivers half the rows */
+    SIM_FAULT_CORRUPT_FRAME,      /* the capture delivers samples above the bit depth's largest */
+    SIM_FAULT_CAMERA_VANISH,      /* the camera is gone (-ENODEV) until configured again */
+    SIM_FAULT_LIGHT_SWITCH,       /* the next switch of the light fails (-EIO), state unchanged */
+    SIM_FAULT_LIGHT_READBACK,     /* the next read of the light answers the other state */
+    SIM_FAULT_COUNT
+} sim_fault;
+
 typedef enum { SIM_BAYER_RGGB = 0, SIM_BAYER_BGGR, SIM_BAYER_GRBG, SIM_BAYER_GBRG } sim_bayer;
 
 /* One colour channel's medium and light (bayer scenes). */
@@ -100,6 +112,10 @@ struct sim_scene {
     double beam_tilt_deg, beam_tilt_azimuth_deg;
     double glass_thickness_mm, glass_index, medium_index;
     double camera_rotation_deg;
+    /* faults: bit (1u << sim_fault) per fault key given; fault f strikes once, at the first
+     * capture (light switch, light read) after fault_after[f] captures */
+    uint32_t faults;
+    uint32_t fault_after[SIM_FAULT_COUNT];
 };
 
 /* Reads a scene file (tests/scenes/README.md). On error returns -EINVAL (or -errno for I/O),

@@ -417,11 +417,22 @@ static int cam_get_info(const struct hal_camera *cam, struct hal_camera_info *in
     return 0;
 }
 
+/* Fault f of the scene strikes now (once): it is given and its capture count has passed. */
+static int fault_strikes(struct sim_bench *b, sim_fault f)
+{
+    uint32_t bit = 1u << f;
+    if (!(b->scene.faults & bit) || (b->faults_struck & bit) || b->sequence < b->scene.fault_after[f])
+        return 0;
+    b->faults_struck |= bit;
+    return 1;
+}
+
 static int cam_configure(const struct hal_camera *cam, uint32_t width, uint32_t height, hal_pixfmt fmt)
 {
     struct sim_bench *b = bench_of(cam->data);
     if (!b)
         return -EINVAL;
+    b->camera_gone = 0; /* a vanished camera is back once configured again (re-plugged) */
     const struct sim_scene *s = &b->scene;
     if (width != s->width_px || height != s->height_px)
         return -EINVAL;
@@ -455,6 +466,22 @@ static int cam_set_gain(const struct hal_camera *cam, double analogue_gain)
     return 0;
 }
 
+/* SIM_FAULT_CORRUPT_FRAME: every 16th row of the first plane garbled, bits above the depth */
+static void corrupt(struct sim_bench *b, void *buf)
+{
+    const struct sim_scene *s = &b->scene;
+    for (uint32_t y = 0; y < s->height_px; y += 16)
+        for (uint32_t x = 0; x < s->width_px; x++) {
+            size_t i = (size_t)y * s->width_px + x;
+            if (b->format == HAL_PIXFMT_F32)
+                ((float *)buf)[i] = NAN;
+            else if (s->bit_depth < 16)
+                ((uint16_t *)buf)[i] |= (uint16_t)(0xFFFFu << s->bit_depth);
+            else
+                ((uint16_t *)buf)[i] = (uint16_t)(x * 2654435761u >> 16); /* noise */
+        }
+}
+
 static int cam_capture(const struct hal_camera *cam, void *buf, size_t buf_bytes, uint32_t timeout_ms,
                        struct hal_frame_info *info)
 {
@@ -466,9 +493,19 @@ static int cam_capture(const struct hal_camera *cam, void *buf, size_t buf_bytes
         b->fail_next = 0;
         return e;
     }
+    if (b->camera_gone)
+        return -ENODEV;
+    if (fault_strikes(b, SIM_FAULT_CAMERA_VANISH)) {
+        b->camera_gone = 1;
+        return -ENODEV;
+    }
     if (!b->configured)
         return -EINVAL;
     const struct sim_scene *s = &b->scene;
+    if (fault_strikes(b, SIM_FAULT_CAMERA_TIMEOUT)) {
+        b->clock_ns += (uint64_t)timeout_ms * 1000000u; /* the frame never came */
+        return -ETIMEDOUT;
+    }
     size_t need = (size_t)s->width_px * s->height_px * hal_pixfmt_bytes(b->format);
     if (buf_bytes < need)
         return -ENOSPC;
@@ -479,6 +516,9 @@ static int cam_capture(const struct hal_camera *cam, void *buf, size_t buf_bytes
     uint64_t start_ns = b->clock_ns;
     render(b, buf, b->format);
     b->clock_ns += (uint64_t)b->exposure_us * 1000u;
+    int short_frame = fault_strikes(b, SIM_FAULT_SHORT_FRAME);
+    if (fault_strikes(b, SIM_FAULT_CORRUPT_FRAME))
+        corrupt(b, buf);
     if (info) {
         memset(info, 0, sizeof *info);
         info->timestamp_ns = start_ns;
@@ -491,6 +531,8 @@ static int cam_capture(const struct hal_camera *cam, void *buf, size_t buf_bytes
         info->analogue_gain = b->analogue_gain;
         info->saturation_dn = sim_scene_has(s, SIM_FX_CLIPPING) ? ldexp(1.0, (int)s->bit_depth) - 1.0 : 1e30;
         info->black_level_dn = sim_scene_has(s, SIM_FX_BLACK_LEVEL) ? s->black_level_dn : 0.0;
+        if (short_frame)
+            info->height = s->height_px / 2; /* the transfer ended halfway */
     }
     b->sequence++;
     return 0;
@@ -528,6 +570,8 @@ static int light_set(const struct hal_light *light, int on)
     struct sim_bench *b = bench_of(light->data);
     if (!b)
         return -EINVAL;
+    if (fault_strikes(b, SIM_FAULT_LIGHT_SWITCH))
+        return -EIO;
     b->light_on = on != 0;
     return 0;
 }
@@ -537,7 +581,7 @@ static int light_get(const struct hal_light *light, int *on)
     struct sim_bench *b = bench_of(light->data);
     if (!b || !on)
         return -EINVAL;
-    *on = b->light_on;
+    *on = fault_strikes(b, SIM_FAULT_LIGHT_READBACK) ? !b->light_on : b->light_on;
     return 0;
 }
 

@@ -203,6 +203,8 @@ struct sim_bench {
     uint32_t sequence;
     uint64_t clock_ns;
     int fail_next; /* 0 or the -errno the next capture returns */
+    uint32_t faults_struck; /* bit per sim_fault that has struck */
+    int camera_gone;        /* SIM_FAULT_CAMERA_VANISH struck and not configured since */
     struct sim_rng rng;
     uint64_t stage_runs[SIM_FX_COUNT];
 };

@@ -895,6 +895,59 @@ static int check_across(struct sim_scene *s, const unsigned *seen, const char *p
     return 0;
 }
 
+/* ---- fault keys (tests/scenes/README.md "Faults"): `fault_NAME_after = N`, the fault strikes
+ * once at the first capture (light switch, light read) after N captures ---- */
+static const char *const fault_keys[SIM_FAULT_COUNT] = {
+    [SIM_FAULT_CAMERA_TIMEOUT] = "fault_camera_timeout_after",
+    [SIM_FAULT_SHORT_FRAME] = "fault_short_frame_after",
+    [SIM_FAULT_CORRUPT_FRAME] = "fault_corrupt_frame_after",
+    [SIM_FAULT_CAMERA_VANISH] = "fault_camera_vanish_after",
+    [SIM_FAULT_LIGHT_SWITCH] = "fault_light_switch_after",
+    [SIM_FAULT_LIGHT_READBACK] = "fault_light_readback_after",
+};
+#define FAULT_AFTER_MAX 1000000u
+
+/* 1 if key is a fault key (then 0 in *rc or -EINVAL with err set), 0 if it is not one. */
+static int parse_fault_key(const char *key, const char *val, struct sim_scene *s,
+                           unsigned *seen_line, const struct where *at, int *rc)
+{
+    char q[64];
+    for (int f = 0; f < SIM_FAULT_COUNT; f++) {
+        if (strcmp(key, fault_keys[f]))
+            continue;
+        uint64_t n;
+        *rc = 0;
+        if (seen_line[f]) {
+            (void)hal_errf(0, at->err, at->err_len, "%s:%u: %s repeated (first on line %u), expected "
+                           "each key once", at->path, at->line, key, seen_line[f]);
+            *rc = -EINVAL;
+        } else if (parse_u64(val, &n) || n > FAULT_AFTER_MAX) {
+            (void)hal_errf(0, at->err, at->err_len, "%s:%u: %s = %s, expected a whole number of "
+                           "captures, 0 to %u", at->path, at->line, key, quote(q, sizeof q, val),
+                           FAULT_AFTER_MAX);
+            *rc = -EINVAL;
+        } else {
+            seen_line[f] = at->line;
+            s->faults |= 1u << f;
+            s->fault_after[f] = (uint32_t)n;
+        }
+        return 1;
+    }
+    return 0;
+}
+
+static void fault_key_list(char *dst, size_t n)
+{
+    size_t at = strlen(dst);
+    for (int f = 0; f < SIM_FAULT_COUNT && at + 1 < n; f++) {
+        int w = snprintf(dst + at, n - at, " %s", fault_keys[f]);
+        if (w < 0)
+            break;
+        at += (size_t)w;
+    }
+}
+/* ---- end of the fault keys ---- */
+
 /* "expected one of ..." for an unknown key, made from the table. */
 static void key_list(char *dst, size_t n)
 {
@@ -906,6 +959,7 @@ static void key_list(char *dst, size_t n)
             break;
         at += (size_t)w;
     }
+    fault_key_list(dst, n);
 }
 
 int sim_scene_load(const char *path, struct sim_scene *out, char *err, size_t err_len)
@@ -931,6 +985,7 @@ int sim_scene_load(const char *path, struct sim_scene *out, char *err, size_t er
     }
     sim_scene_default(s);
     unsigned seen[K_COUNT] = {0}; /* line of each key, 0: not given */
+    unsigned seen_fault[SIM_FAULT_COUNT] = {0};
     struct where at = {path, 0, err, err_len};
     char *buf = NULL;
     size_t cap = 0;
@@ -963,6 +1018,8 @@ int sim_scene_load(const char *path, struct sim_scene *out, char *err, size_t er
             rc = -EINVAL;
             break;
         }
+        if (parse_fault_key(key, val, s, seen_fault, &at, &rc))
+            continue;
         int k = -1;
         for (int i = 0; i < K_COUNT; i++)
             if (strcmp(key, keys[i].name) == 0)
