@@ -380,6 +380,8 @@ int fw_cmd_run(const struct fw_run_args *a, FILE *out, FILE *errs)
     if (rc) {
         /* a device fault: say which, and that the beam is off, before the devices close */
         char light[FW_ERR_MAX];
+        if (fault == FW_FAULT_DEVICE) /* unnamed: the message says it all */
+            fault = FW_FAULT_NONE;
         int off = fault != FW_FAULT_NONE ? fw_light_confirm_off(&ses.dev, light, sizeof light) : 0;
         fw_devices_close(&ses);
         int code = fail(errs, fw_exit_status(rc, FW_ORIGIN_DEVICE),

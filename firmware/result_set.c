@@ -151,6 +151,27 @@ static int clean_locked(const char *dir, unsigned *removed, char *err, size_t er
     return rc;
 }
 
+static int point_latest(const char *dir, const char *id);
+
+/* Under the lock: latest names the newest set (a kill between the set's rename and the link's
+ * left it one behind); 1 if it was re-pointed. */
+static int repair_latest(const char *dir)
+{
+    char id[FW_SET_ID_MAX], latest[PATH_MAX], target[FW_SET_ID_MAX + 1];
+    if (fw_sets_newest(dir, id, sizeof id, NULL) || fw_path_join(latest, sizeof latest, dir,
+                                                                 FW_SET_LATEST))
+        return 0;
+    ssize_t n = readlink(latest, target, sizeof target - 1);
+    if (n >= 0) {
+        target[n] = '\0';
+        if (!strcmp(target, id))
+            return 0;
+    } else if (errno != ENOENT) {
+        return 0; /* something else is named latest: not ours to replace */
+    }
+    return point_latest(dir, id) == 0;
+}
+
 int fw_sets_clean(const char *dir, unsigned *removed, char *err, size_t err_len)
 {
     if (removed)
@@ -162,6 +183,8 @@ int fw_sets_clean(const char *dir, unsigned *removed, char *err, size_t err_len)
     if (fd < 0)
         return fd;
     int rc = clean_locked(dir, removed, err, err_len);
+    if (!rc && repair_latest(dir) && removed)
+        (*removed)++;
     unlock_dir(fd);
     return rc;
 }
@@ -318,17 +341,8 @@ int fw_set_write(const char *dir, uint64_t min_seq, const struct fw_set_content 
                        myid, e2);
     }
     int synced = sync_dir(dir);
-    /* latest: a new link beside it, renamed over it */
-    char link_tmp[PATH_MAX], latest[PATH_MAX];
-    snprintf(tmp_name, sizeof tmp_name, LATEST_TMP_PREFIX "%ld", (long)getpid());
-    if (fw_path_join(link_tmp, sizeof link_tmp, dir, tmp_name) ||
-        fw_path_join(latest, sizeof latest, dir, FW_SET_LATEST))
-        rc = -ENAMETOOLONG;
-    else if ((unlink(link_tmp), symlink(myid, link_tmp)) != 0 || rename(link_tmp, latest) != 0)
-        rc = -errno;
-    if (rc)
-        unlink(link_tmp);
-    else
+    rc = point_latest(dir, myid);
+    if (!rc)
         synced = synced ? synced : sync_dir(dir);
     unlock_dir(lock);
     snprintf(id, id_len, "%s", myid);
@@ -340,6 +354,23 @@ int fw_set_write(const char *dir, uint64_t min_seq, const struct fw_set_content 
     if (synced)
         return fw_errf(synced, err, err_len, "wrote result set %s but cannot sync %s: %s", final,
                        dir, strerror(-synced));
+    return 0;
+}
+
+/* latest -> id: a new link beside it, renamed over it. 0 or -errno. */
+static int point_latest(const char *dir, const char *id)
+{
+    char link_tmp[PATH_MAX], latest[PATH_MAX], tmp_name[64];
+    snprintf(tmp_name, sizeof tmp_name, LATEST_TMP_PREFIX "%ld", (long)getpid());
+    if (fw_path_join(link_tmp, sizeof link_tmp, dir, tmp_name) ||
+        fw_path_join(latest, sizeof latest, dir, FW_SET_LATEST))
+        return -ENAMETOOLONG;
+    unlink(link_tmp);
+    if (symlink(id, link_tmp) != 0 || rename(link_tmp, latest) != 0) {
+        int e = -errno;
+        unlink(link_tmp);
+        return e;
+    }
     return 0;
 }
 

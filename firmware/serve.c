@@ -195,7 +195,7 @@ static void *worker_main(void *arg)
         uint32_t dt_ms = dt > UINT32_MAX ? UINT32_MAX : (uint32_t)dt;
         /* a device fault: the beam must be off; said in the failure's log line */
         char light[FW_ERR_MAX] = "";
-        if (rc && fault != FW_FAULT_NONE) {
+        if (rc && fault != FW_FAULT_NONE && fault != FW_FAULT_DEVICE) {
             char why[FW_ERR_MAX / 2];
             int off = fw_light_confirm_off(&s->ses->dev, why, sizeof why);
             snprintf(light, sizeof light, "; fault %s, %s", fw_fault_name(fault),

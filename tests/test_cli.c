@@ -377,7 +377,7 @@ static void test_json(void **state)
 {
     (void)state;
     make_result();
-    struct fw_report_meta meta = {"measure", "dir/frame \"1\".pgm", "d\xff.pgm", NULL, NULL, 400, 300, 4095};
+    struct fw_report_meta meta = {"measure", "dir/frame \"1\".pgm", "d\xff.pgm", NULL, NULL, 400, 300, 4095, NULL};
     pc_settings s;
     pc_settings_default(&s);
     const char *p = tmp_path("r.json");
@@ -916,8 +916,8 @@ static void test_simulate_measure_run(void **state)
         fail_msg("run exit %d: %s", rc, err_text);
     assert_non_null(strstr(out_text, "wrote "));
     assert_non_null(strstr(out_text, "result.csv"));
-    assert_int_equal(access(tmp_path("run/result.json"), R_OK), 0);
-    assert_int_equal(access(tmp_path("run/result.svg"), R_OK), 0);
+    assert_int_equal(access(tmp_path("run/latest/result.json"), R_OK), 0);
+    assert_int_equal(access(tmp_path("run/latest/result.svg"), R_OK), 0);
     assert_false(has_nan_or_inf(out_text));
 }
 

@@ -122,7 +122,7 @@ static int run(const char *board, const char *scene_name, const char *ref_scene,
     assert_int_equal(tu_sh("rm -rf %s/run", dir), 0);
     int rc = phasecam("run --board %s/%s.conf --scene %s/%s.scene %s --out %s/run %s", dir, board,
                       dir, scene_name, ref, dir, extra);
-    load_json("run/result.json");
+    load_json("run/latest/result.json");
     return rc;
 }
 
@@ -430,7 +430,7 @@ static void test_fit_failed_run(void **state)
     assert_int_equal(rc, 0);
     assert_non_null(strstr(err_txt, "HG fit failed"));
     char tab[300];
-    snprintf(tab, sizeof tab, "%s/run/result.tabphase.xml", dir);
+    snprintf(tab, sizeof tab, "%s/run/latest/result.tabphase.xml", dir);
     assert_int_not_equal(access(tab, F_OK), 0);
 }
 

@@ -262,7 +262,7 @@ static void test_recorded_session_replays_exactly(void **state)
     fclose(errs);
     if (code != 0)
         fail_msg("exit %d: %s", code, text);
-    assert_int_equal(access(in_dir(0, "out/result.csv"), R_OK), 0);
+    assert_int_equal(access(in_dir(0, "out/latest/result.csv"), R_OK), 0);
     FILE *log = fopen(in_dir(0, "light.log"), "r");
     assert_non_null(log);
     got = fread(text, 1, sizeof text - 1, log);

@@ -42,7 +42,7 @@ static void same_as_golden(const char *golden_rel, const char *name)
     static double g[4][ROWS + 1], n[4][ROWS + 1];
     double *gc[4] = {g[0], g[1], g[2], g[3]}, *nc[4] = {n[0], n[1], n[2], n[3]};
     char path[300];
-    snprintf(path, sizeof path, "%s/%s", dir, name);
+    snprintf(path, sizeof path, "%s/latest/%s", dir, name);
     int rows_golden = tu_read_csv(tu_path(golden_rel), 4, gc, ROWS + 1);
     int rows_now = tu_read_csv(path, 4, nc, ROWS + 1);
     assert_int_equal(rows_golden, ROWS);
@@ -86,9 +86,9 @@ static void test_export_mean_cosine(void **state)
     (void)state;
     static char xml[1 << 20], json[1 << 20];
     char path[300];
-    snprintf(path, sizeof path, "%s/result.tabphase.xml", dir);
+    snprintf(path, sizeof path, "%s/latest/result.tabphase.xml", dir);
     assert_true(tu_slurp(path, xml, sizeof xml) > 0);
-    snprintf(path, sizeof path, "%s/result.json", dir);
+    snprintf(path, sizeof path, "%s/latest/result.json", dir);
     assert_true(tu_slurp(path, json, sizeof json) > 0);
     const char *g_at = strstr(json, "\"hg_fit\"");
     assert_non_null(g_at);

@@ -14,10 +14,12 @@ int tu_read_csv(const char *path, int ncols, double **cols, int cap)
         return -1;
     char line[4096];
     int rows = 0;
-    if (!fgets(line, sizeof line, f)) {
-        fclose(f);
-        return -1;
-    }
+    do { /* comment lines (a result set's "# measurement_id=...") before the header */
+        if (!fgets(line, sizeof line, f)) {
+            fclose(f);
+            return -1;
+        }
+    } while (line[0] == '#');
     while (rows < cap && fgets(line, sizeof line, f)) {
         char *s = line;
         if (*s == '\n' || *s == '#')
