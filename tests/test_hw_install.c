@@ -86,7 +86,7 @@ static void test_install_layout(void **state)
     assert_null(strchr(text, '@')); /* every placeholder filled in */
     char v[512];
     assert_string_equal(unit_value(text, "ExecStart", v, sizeof v),
-                        "/usr/bin/phasecam serve --board /etc/phasecam/rpi5.conf");
+                        "/usr/bin/phasecam serve --board /etc/phasecam/rpi5.conf --out /var/lib/phasecam");
     assert_string_equal(unit_value(text, "ExecStopPost", v, sizeof v),
                         "-/usr/bin/phasecam light off --board /etc/phasecam/rpi5.conf");
     assert_string_equal(unit_value(text, "Restart", v, sizeof v), "on-failure");
@@ -103,7 +103,8 @@ static void test_install_layout(void **state)
     snprintf(path, sizeof path, "%s/local/usr/local/lib/systemd/system/phasecam.service", dest);
     slurp(path, text, sizeof text);
     assert_string_equal(unit_value(text, "ExecStart", v, sizeof v),
-                        "/usr/local/bin/phasecam serve --board /usr/local/etc/phasecam/sim.conf");
+                        "/usr/local/bin/phasecam serve --board /usr/local/etc/phasecam/sim.conf "
+                        "--out /var/lib/phasecam");
 
     /* a board that does not exist: refused, saying what was expected */
     rc = tu_sh("make -s --no-print-directory install BUILD='%s' DESTDIR='%s/bad' BOARD=nosuch "
