@@ -112,10 +112,12 @@ main() {
         cat "$out.log"; echo "cross_test.sh: aarch64 phasecam run on the simulated board failed"; bin_rc=1
     elif [ -x "$NATIVE_BUILD/phasecam" ]; then
         "$NATIVE_BUILD/phasecam" run --board board/sim.conf --scene $scene --out "$out-native" >/dev/null 2>&1
-        if cmp -s "$out/result.csv" "$out-native/result.csv"; then
-            echo "cross_test.sh: aarch64 and native result.csv identical ($(($(wc -l <"$out/result.csv") - 1)) bins)"
+        # each is the folder's newest result set; their first lines are their own measurement ids
+        a="$out/latest/result.csv" n="$out-native/latest/result.csv"
+        if cmp -s <(tail -n +2 "$a") <(tail -n +2 "$n"); then
+            echo "cross_test.sh: aarch64 and native result.csv identical ($(($(wc -l <"$a") - 2)) bins)"
         else
-            diff "$out/result.csv" "$out-native/result.csv" | head -6
+            diff <(tail -n +2 "$a") <(tail -n +2 "$n") | head -6
             echo "cross_test.sh: aarch64 and native result.csv differ"; bin_rc=1
         fi
     fi
