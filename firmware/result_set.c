@@ -292,7 +292,7 @@ int fw_set_write(const char *dir, uint64_t min_seq, const struct fw_set_content 
     uint64_t seq = newest_seq(dir) + 1;
     if (seq < min_seq)
         seq = min_seq;
-    char myid[FW_SET_ID_MAX], building[PATH_MAX], final[PATH_MAX], path[PATH_MAX], tmp_name[64];
+    char myid[FW_SET_ID_MAX], building[PATH_MAX], final[PATH_MAX], path[PATH_MAX], tmp_name[FW_SET_ID_MAX + 40];
     if ((rc = make_id(myid, sizeof myid, seq)) || strlen(myid) >= id_len) {
         unlock_dir(lock);
         return fw_errf(rc ? rc : -ENAMETOOLONG, err, err_len, "no id for result set %" PRIu64, seq);
