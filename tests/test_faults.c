@@ -4,7 +4,8 @@
  * the fault named, the light read back off, no result set) and through `serve` (fault state, the
  * fault's own error_code, a log line with the light read back off, no result published and no
  * set written, then reset and a good measurement in the same process). And a storage failure
- * through serve: the result published with error_code storage, the next one too. */
+ * through serve: the result published with error_code storage, the next one too. And serve's
+ * reload of the newest set at start, checked line by line. */
 #include <setjmp.h>
 #include <stdarg.h>
 #include <stddef.h>
@@ -112,6 +113,18 @@ static void measure_until(int fd, uint16_t seq, uint16_t mask)
     }
 }
 
+/* the worker logs just after it publishes the state: wait for the line (server CPU time) */
+static int log_has(const char *a, const char *b)
+{
+    struct mh_deadline end = mh_deadline_ms(5000);
+    while (!(mh_log_contains(&srv, a) && (!b || mh_log_contains(&srv, b))))
+        if (mh_expired(&end))
+            return 0;
+        else
+            mh_sleep_ms(10);
+    return 1;
+}
+
 static void serve_case(const struct fault_case *c)
 {
     char out[512], name[80];
@@ -135,7 +148,7 @@ static void serve_case(const struct fault_case *c)
     snprintf(want, sizeof want, "(error_code %u)", c->code);
     char want2[160];
     snprintf(want2, sizeof want2, "; fault %s, light off (read back)", c->name);
-    if (!mh_log_contains(&srv, want) || !mh_log_contains(&srv, want2)) {
+    if (!log_has(want, want2)) {
         mh_dump_log(&srv);
         fail_msg("%s: no log line with '%s' and '%s'", c->key, want, want2);
     }
@@ -201,12 +214,63 @@ static void test_serve_storage_failure(void **state)
         assert_int_equal(error, MB_ERR_STORAGE);
         assert_int_equal(seq, k);
     }
-    if (!mh_log_contains(&srv, "result.tabphase.xml: File too large") ||
-        !mh_log_contains(&srv, "error_code 8"))
+    if (!log_has("result.tabphase.xml: File too large", "error_code 8"))
         fail_msg("no storage failure in the log");
     struct sc_count sc;
     sc_check(out, &sc);
     assert_int_equal(sc.sets + sc.temps, 0);
+    close(fd);
+    assert_int_equal(mh_stop(&srv, SIGTERM), 0);
+    mh_cleanup(&srv);
+}
+
+/* serve --out reads the newest set back at start, checking it: a damaged result.state is
+ * logged and refused (no result), a good one is what the registers show, and the next result
+ * is numbered above it. */
+static void test_serve_reload_checks_the_set(void **state)
+{
+    (void)state;
+    char out[512], board[512], scene[512];
+    path_in(out, sizeof out, "reload");
+    path_in(board, sizeof board, "small.conf");
+    path_in(scene, sizeof scene, "small.scene");
+    char *const argv[] = {"phasecam", "run", "--board", board, "--scene", scene, "--out", out, NULL};
+    assert_int_equal(tu_fw_main(argv, errs, sizeof errs), 0);
+    struct sc_count sc;
+    sc_check(out, &sc);
+    char state_path[1024];
+    snprintf(state_path, sizeof state_path, "%s/%s/result.state", out, sc.newest);
+    static char good[1 << 16];
+    assert_true(tu_slurp(state_path, good, sizeof good) > 0);
+    FILE *f = fopen(state_path, "w");
+    fputs("phasecam_result_state 1\nmeasurement_id nonsense\n", f);
+    fclose(f);
+    start_server("small.scene", out);
+    int fd = mh_connect(srv.port);
+    uint16_t status, error, seq;
+    read_state(fd, &status, &error, &seq);
+    assert_int_equal(status & MB_STATUS_RESULT_VALID, 0);
+    if (!mh_log_contains(&srv, "cannot reload the newest result set: ") ||
+        !mh_log_contains(&srv, "result.state:2: measurement_id differs"))
+        fail_msg("no refusal in the log");
+    close(fd);
+    assert_int_equal(mh_stop(&srv, SIGTERM), 0);
+    mh_cleanup(&srv);
+    f = fopen(state_path, "w");
+    fputs(good, f);
+    fclose(f);
+    start_server("small.scene", out);
+    fd = mh_connect(srv.port);
+    read_state(fd, &status, &error, &seq);
+    assert_true(status & MB_STATUS_RESULT_VALID);
+    assert_int_equal(seq, 1);
+    measure_until(fd, 1, MB_STATUS_DONE | MB_STATUS_FAULT);
+    read_state(fd, &status, &error, &seq);
+    assert_int_equal(error, MB_ERR_NONE);
+    assert_int_equal(seq, 2);
+    sc_check(out, &sc);
+    assert_int_equal(sc.whole, 2);
+    assert_int_equal(sc_id_seq(sc.newest), 2);
     close(fd);
     assert_int_equal(mh_stop(&srv, SIGTERM), 0);
     mh_cleanup(&srv);
@@ -228,7 +292,7 @@ static void test_fault_key_checked(void **state)
 
 int main(void)
 {
-    struct CMUnitTest tests[2 * N_CASES + 2];
+    struct CMUnitTest tests[2 * N_CASES + 3];
     static char names[2 * N_CASES][64];
     size_t n = 0;
     for (size_t i = 0; i < N_CASES; i++) {
@@ -239,6 +303,8 @@ int main(void)
                                          (void *)&cases[i]};
     }
     tests[n++] = (struct CMUnitTest)cmocka_unit_test_teardown(test_serve_storage_failure,
+                                                               teardown_server);
+    tests[n++] = (struct CMUnitTest)cmocka_unit_test_teardown(test_serve_reload_checks_the_set,
                                                                teardown_server);
     tests[n++] = (struct CMUnitTest)cmocka_unit_test(test_fault_key_checked);
     return _cmocka_run_group_tests("faults", tests, n, setup, teardown);
