@@ -57,6 +57,9 @@ typedef struct {
     int slant_iterations;       /* iterations removing c(r) when st is known (docs/PHYSICS.md "Exact geometry") */
     int refine_center;          /* 1: refine the spot centroid on the halo's symmetry */
     double spot_margin_px;      /* bins closer than spot radius + this are PC_FLAG_IN_SPOT */
+    int robust_annuli;          /* 1: a first pass finds each annulus's median and spread, the
+                                   binning pass rejects what lies outside (pc_bin.c); 0: the
+                                   neighbour test alone. Off with outlier_sigma 0 */
 } pc_settings;
 
 void pc_settings_default(pc_settings *s);
@@ -77,6 +80,18 @@ typedef struct {
     uint32_t saturated[PC_MAX_BINS];  /* rejected: saturated */
     uint32_t outliers[PC_MAX_BINS];   /* rejected: hot or dead */
 } pc_annuli;
+
+/* The robust annular statistics' working memory (pc_bin_annuli_robust_add): per bin, a histogram
+ * of each radial half's samples in noise units (PC_HIST_CELLS cells, the first below the range,
+ * the last above it or saturated), and the window the binning pass keeps. Bins-sized. */
+#define PC_HIST_CELLS 64
+typedef struct {
+    uint32_t cells[PC_MAX_BINS][2][PC_HIST_CELLS];
+    double level[PC_MAX_BINS];      /* expected sample at the bin's inner edge, DN */
+    double slope[PC_MAX_BINS];      /* its change per px^2 of r^2 across the bin */
+    double half_width2[PC_MAX_BINS]; /* squared half-width of the window; INFINITY: no window */
+    uint32_t windows;               /* bins that got a window in the last frame */
+} pc_annulus_hist;
 
 /* A binned profile normalised per microsecond of exposure: one exposure, a merged bracket, or
  * the clear-water reference. Linear in the light, so it can be merged and subtracted. */
@@ -104,6 +119,7 @@ typedef struct {
     double win_a[PC_MAX_BINS], win_poly[PC_MAX_BINS][3];
     double pull_g[PC_MAX_BINS], pull_scale[PC_MAX_BINS]; /* the fit's sensitivity to each Phi */
     double p_before_ms[PC_MAX_BINS];  /* p before the multiple-scattering correction */
+    pc_annulus_hist hist;             /* the robust binning's per-bin histograms */
 } pc_workspace;
 
 /* ---- stages ---- */
@@ -127,6 +143,17 @@ void pc_annuli_reset(pc_annuli *out, double r_max_px, uint32_t bins);
 void pc_bin_annuli_add(const pc_frame *frame, const pc_frame *dark, double cx_px, double cy_px,
                        double outlier_sigma, double gain_dn_per_e, double read_noise_dn,
                        pc_annuli *out);
+
+/* As pc_bin_annuli_add, with robust annular statistics (docs/PHYSICS.md "Dynamic range"): a first
+ * pass histograms each annulus (both radial halves) in noise units; from the halves' medians and
+ * quartiles each bin gets a level, linear in r^2, and a window of outlier_sigma times its spread
+ * (at least the noise) plus one histogram cell; the binning pass rejects, as outliers, samples
+ * outside it and saturated samples whose window lies below saturation (stuck pixels), and keeps
+ * the neighbour test. Bins with too few samples, or a quartile outside the histogram (a bin
+ * mostly saturated or below the dark), keep the neighbour test alone. */
+void pc_bin_annuli_robust_add(const pc_frame *frame, const pc_frame *dark, double cx_px,
+                              double cy_px, double outlier_sigma, double gain_dn_per_e,
+                              double read_noise_dn, pc_annulus_hist *hist, pc_annuli *out);
 
 /* Profile of the annuli, per microsecond of exposure_us (> 0). */
 void pc_profile_from_annuli(const pc_annuli *a, double exposure_us, pc_profile *out);

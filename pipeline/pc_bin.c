@@ -2,7 +2,9 @@
  * (one sqrt per row bounds the circle). Bins are tracked incrementally against squared edges.
  * Rejected: saturated pixels (counted as saturation when a 4-neighbour is saturated too, as an
  * outlier when alone, which is how a hot pixel shows), and hot or dead pixels that stand out
- * of all four neighbours by more than outlier_sigma times the noise (docs/PHYSICS.md "Dynamic range"). */
+ * of all four neighbours by more than outlier_sigma times the noise (docs/PHYSICS.md "Dynamic range").
+ * The robust variant adds a first pass, a histogram per bin, and rejects what lies outside each
+ * annulus's window: defects whose neighbours are defects too (clusters, dense defects). */
 #include <math.h>
 #include <string.h>
 #include "pc_internal.h"
@@ -12,6 +14,7 @@ typedef struct {
     double var_read, gain, sat;
     uint32_t bins;
     const double *edge2;             /* bins + 1 squared edges */
+    const pc_annulus_hist *win;      /* the robust windows; NULL: neighbour test alone */
 } bin_ctx;
 
 /* Sum one usable sample into bin k; q = r^2 - edge2[k] keeps the r^2 sums well conditioned. */
@@ -56,7 +59,15 @@ static inline int stands_out(double v, double lo, double hi, const bin_ctx *c)
             while (k > 0 && r2 < c->edge2[k]) k--;                                                 \
             while (k + 1 < c->bins && r2 >= c->edge2[k + 1]) k++;                                  \
             const double raw = (double)row[x];                                                     \
+            const double q = r2 - c->edge2[k];                                                     \
             if (!(raw < c->sat)) {                                                                 \
+                /* stuck: its window lies wholly below saturation */                               \
+                if (c->win && c->win->level[k] + c->win->slope[k] * q +                            \
+                                      sqrt(c->win->half_width2[k]) +                               \
+                                      (drow ? (double)drow[x] : 0.0) < c->sat) {                   \
+                    a->outliers[k]++;                                                              \
+                    continue;                                                                      \
+                }                                                                                  \
                 int neighbour_sat = (x > 0 && !((double)row[x - 1] < c->sat)) ||                   \
                                     (x + 1 < width && !((double)row[x + 1] < c->sat)) ||           \
                                     (y > 0 && !((double)row[x - stride] < c->sat)) ||              \
@@ -65,6 +76,10 @@ static inline int stands_out(double v, double lo, double hi, const bin_ctx *c)
                 continue;                                                                          \
             }                                                                                      \
             const double v = drow ? raw - (double)drow[x] : raw;                                   \
+            if (c->win) {                                                                          \
+                const double dv = v - (c->win->level[k] + c->win->slope[k] * q);                   \
+                if (dv * dv > c->win->half_width2[k]) { a->outliers[k]++; continue; }              \
+            }                                                                                      \
             const double dl = v - v_left, var_l = c->var_read + c->gain * (v_left > 0 ? v_left : 0); \
             const int near_left = dl * dl <= c->k2 * var_l;                                        \
             if (inner_row && x > 0 && x + 1 < width && !near_left) {                               \
@@ -81,12 +96,111 @@ static inline int stands_out(double v, double lo, double hi, const bin_ctx *c)
             }                                                                                      \
             if (!isfinite(v)) { a->outliers[k]++; continue; }                                      \
             v_left = v;                                                                            \
-            accumulate(a, k, v, r2 - c->edge2[k]);                                                 \
+            accumulate(a, k, v, q);                                                 \
         }                                                                                          \
     }
 
 DEFINE_BIN_ROW(bin_row_u16, uint16_t)
 DEFINE_BIN_ROW(bin_row_f32, float)
+
+/* The histogram's noise units: u(v) has unit noise for shot plus read noise, u = v / s0 below 0
+ * and (2 / g) (sqrt(s0^2 + g v) - s0) above (s0^2 the read variance, g the gain, DN per e-). */
+typedef struct {
+    double s0, s0sq, g, u_lo, cell_u, inv_cell_u;
+    const double *half2;             /* per bin: the r^2 offset splitting it into two halves */
+} hist_ctx;
+
+static inline double u_of_v(double v, const hist_ctx *h)
+{
+    return v < 0 ? v / h->s0 : (sqrt(h->s0sq + h->g * v) - h->s0) * (2.0 / h->g);
+}
+
+static inline double v_of_u(double u, const hist_ctx *h) { return u < 0 ? u * h->s0 : h->s0 * u + 0.25 * h->g * u * u; }
+
+#define DEFINE_HIST_ROW(NAME, T)                                                                   \
+    static void NAME(const T *f, const T *d, size_t stride, uint32_t y, uint32_t x0, uint32_t x1,  \
+                     const bin_ctx *c, const hist_ctx *h, pc_annulus_hist *o)                      \
+    {                                                                                              \
+        const T *row = f + (size_t)y * stride, *drow = d ? d + (size_t)y * stride : NULL;          \
+        const double dy = (double)y + 0.5 - c->cy, dy2 = dy * dy;                                  \
+        uint32_t k = 0;                                                                            \
+        for (uint32_t x = x0; x < x1; x++) {                                                       \
+            const double dx = (double)x + 0.5 - c->cx, r2 = dx * dx + dy2;                         \
+            if (r2 >= c->r2_max) continue;                                                         \
+            while (k > 0 && r2 < c->edge2[k]) k--;                                                 \
+            while (k + 1 < c->bins && r2 >= c->edge2[k + 1]) k++;                                  \
+            const double raw = (double)row[x];                                                     \
+            uint32_t cell = PC_HIST_CELLS - 1;                                                     \
+            if (raw < c->sat) {                                                                    \
+                const double v = drow ? raw - (double)drow[x] : raw;                               \
+                if (!isfinite(v)) continue;                                                        \
+                const double t = (u_of_v(v, h) - h->u_lo) * h->inv_cell_u + 1.0;                   \
+                cell = t < 1.0 ? 0 : t < (double)(PC_HIST_CELLS - 1) ? (uint32_t)t : cell;         \
+            } else if (isnan(raw)) {                                                               \
+                continue;                                                                          \
+            }                                                                                      \
+            o->cells[k][r2 - c->edge2[k] >= h->half2[k]][cell]++;                                  \
+        }                                                                                          \
+    }
+
+DEFINE_HIST_ROW(hist_row_u16, uint16_t)
+DEFINE_HIST_ROW(hist_row_f32, float)
+
+/* The p-quantile of one half's histogram in u; 0 in *inside when it falls outside the range. */
+static double quantile_u(const uint32_t *cells, double n, double p, const hist_ctx *h, int *inside)
+{
+    const double target = p * n;
+    double cum = 0;
+    for (uint32_t i = 0; i < PC_HIST_CELLS; i++) {
+        const double next = cum + (double)cells[i];
+        if (next > target) {
+            if (i == 0 || i == PC_HIST_CELLS - 1) break;
+            return h->u_lo + ((double)(i - 1) + (target - cum) / (double)cells[i]) * h->cell_u;
+        }
+        cum = next;
+    }
+    *inside = 0;
+    return 0;
+}
+
+/* Fewest samples in a half-annulus for its quartiles to mean something. */
+#define HIST_MIN_SAMPLES 16
+
+/* Each bin's window from its two halves' medians and quartiles. */
+static void windows_from_hist(pc_annulus_hist *o, const bin_ctx *c, const hist_ctx *h,
+                              double outlier_sigma)
+{
+    o->windows = 0;
+    for (uint32_t k = 0; k < c->bins; k++) {
+        o->level[k] = 0;
+        o->slope[k] = 0;
+        o->half_width2[k] = INFINITY;
+        double med[2], iqr[2];
+        int inside = 1;
+        for (int half = 0; half < 2 && inside; half++) {
+            const uint32_t *cells = o->cells[k][half];
+            double n = 0;
+            for (uint32_t i = 0; i < PC_HIST_CELLS; i++) n += (double)cells[i];
+            if (n < HIST_MIN_SAMPLES) { inside = 0; break; }
+            const double q1 = v_of_u(quantile_u(cells, n, 0.25, h, &inside), h);
+            med[half] = v_of_u(quantile_u(cells, n, 0.5, h, &inside), h);
+            iqr[half] = v_of_u(quantile_u(cells, n, 0.75, h, &inside), h) - q1;
+        }
+        if (!inside) continue;
+        /* each half's median sits at its middle in r^2: a quarter and three quarters across */
+        const double span = c->edge2[k + 1] - c->edge2[k];
+        const double slope = (med[1] - med[0]) / (0.5 * span);
+        const double top = med[0] > med[1] ? med[0] : med[1];
+        const double noise = sqrt(h->s0sq + h->g * (top > 0 ? top : 0));
+        double spread = (iqr[0] > iqr[1] ? iqr[0] : iqr[1]) / 1.349; /* a Gaussian's IQR in sigma */
+        if (spread < noise) spread = noise;
+        const double w = outlier_sigma * spread + h->cell_u * noise; /* plus a cell of the histogram */
+        o->level[k] = med[0] - slope * 0.25 * span;
+        o->slope[k] = slope;
+        o->half_width2[k] = w * w;
+        o->windows++;
+    }
+}
 
 void pc_annuli_reset(pc_annuli *out, double r_max_px, uint32_t bins)
 {
@@ -98,42 +212,92 @@ void pc_annuli_reset(pc_annuli *out, double r_max_px, uint32_t bins)
     out->dr_px = r_max_px / (double)bins;
 }
 
-void pc_bin_annuli_add(const pc_frame *frame, const pc_frame *dark, double cx_px, double cy_px,
-                       double outlier_sigma, double gain_dn_per_e, double read_noise_dn,
-                       pc_annuli *out)
+/* The rows' spans inside r_max; hist NULL: the binning pass (with c->win's windows), else the
+ * histogram pass into hist. */
+static void for_rows(const pc_frame *frame, const pc_frame *dark, const bin_ctx *c,
+                     const hist_ctx *h, pc_annulus_hist *hist, pc_annuli *out)
 {
-    double edge2[PC_MAX_BINS + 1];
+    const uint32_t w = frame->width, hgt = frame->height;
+    for (uint32_t y = 0; y < hgt; y++) {
+        double dy = (double)y + 0.5 - c->cy;
+        double span2 = c->r2_max - dy * dy;
+        if (span2 <= 0.0) continue;
+        double span = sqrt(span2);
+        double lo = floor(c->cx - span - 0.5), hi = ceil(c->cx + span + 0.5);
+        if (lo < 0.0) lo = 0.0;
+        if (hi > (double)w) hi = (double)w;
+        if (hi <= lo) continue;
+        uint32_t x0 = (uint32_t)lo, x1 = (uint32_t)hi;
+        const int u16 = frame->format == PC_PIXFMT_U16;
+        const void *fd = frame->data, *dd = dark ? dark->data : NULL;
+        if (hist && u16)
+            hist_row_u16(fd, dd, frame->stride, y, x0, x1, c, h, hist);
+        else if (hist)
+            hist_row_f32(fd, dd, frame->stride, y, x0, x1, c, h, hist);
+        else if (u16)
+            bin_row_u16(fd, dd, frame->stride, w, hgt, y, x0, x1, c, out);
+        else
+            bin_row_f32(fd, dd, frame->stride, w, hgt, y, x0, x1, c, out);
+    }
+}
+
+static void make_ctx(const pc_frame *frame, double cx_px, double cy_px, double outlier_sigma,
+                     double gain_dn_per_e, double read_noise_dn, const pc_annuli *out,
+                     double *edge2, bin_ctx *c)
+{
     const uint32_t bins = out->bins;
     const double r_max_px = out->dr_px * (double)bins;
     for (uint32_t k = 0; k <= bins; k++) {
         double e = out->dr_px * (double)k;
         edge2[k] = e * e;
     }
-    bin_ctx c = {
+    *c = (bin_ctx){
         .cx = cx_px, .cy = cy_px, .r2_max = r_max_px * r_max_px,
         .k2 = 2.0 * outlier_sigma * outlier_sigma,
         .var_read = 2.0 * read_noise_dn * read_noise_dn + 1.0 / 6.0, /* two reads + quantisation */
         .gain = gain_dn_per_e, .sat = frame->saturation_dn, .bins = bins, .edge2 = edge2,
     };
-    const uint32_t w = frame->width, h = frame->height;
+}
+
+void pc_bin_annuli_add(const pc_frame *frame, const pc_frame *dark, double cx_px, double cy_px,
+                       double outlier_sigma, double gain_dn_per_e, double read_noise_dn,
+                       pc_annuli *out)
+{
+    double edge2[PC_MAX_BINS + 1];
+    bin_ctx c;
+    make_ctx(frame, cx_px, cy_px, outlier_sigma, gain_dn_per_e, read_noise_dn, out, edge2, &c);
     out->frames++;
-    for (uint32_t y = 0; y < h; y++) {
-        double dy = (double)y + 0.5 - cy_px;
-        double span2 = c.r2_max - dy * dy;
-        if (span2 <= 0.0) continue;
-        double span = sqrt(span2);
-        double lo = floor(cx_px - span - 0.5), hi = ceil(cx_px + span + 0.5);
-        if (lo < 0.0) lo = 0.0;
-        if (hi > (double)w) hi = (double)w;
-        if (hi <= lo) continue;
-        uint32_t x0 = (uint32_t)lo, x1 = (uint32_t)hi;
-        if (frame->format == PC_PIXFMT_U16)
-            bin_row_u16((const uint16_t *)frame->data, dark ? (const uint16_t *)dark->data : NULL,
-                        frame->stride, w, h, y, x0, x1, &c, out);
-        else
-            bin_row_f32((const float *)frame->data, dark ? (const float *)dark->data : NULL,
-                        frame->stride, w, h, y, x0, x1, &c, out);
+    for_rows(frame, dark, &c, NULL, NULL, out);
+}
+
+/* Widest histogram cell, in noise units, for which the windows are worth having (a frame with
+ * no saturation level, such as a float render, gets none). */
+#define HIST_MAX_CELL_U 32.0
+
+void pc_bin_annuli_robust_add(const pc_frame *frame, const pc_frame *dark, double cx_px,
+                              double cy_px, double outlier_sigma, double gain_dn_per_e,
+                              double read_noise_dn, pc_annulus_hist *hist, pc_annuli *out)
+{
+    double edge2[PC_MAX_BINS + 1];
+    bin_ctx c;
+    make_ctx(frame, cx_px, cy_px, outlier_sigma, gain_dn_per_e, read_noise_dn, out, edge2, &c);
+    hist_ctx h = {.s0sq = c.var_read, .s0 = sqrt(c.var_read),
+                  .g = gain_dn_per_e > 0 ? gain_dn_per_e : 1.0, .half2 = hist->level};
+    h.u_lo = -8.0;
+    const double u_hi = isfinite(c.sat) && c.sat > 0 ? u_of_v(c.sat, &h) : INFINITY;
+    h.cell_u = (u_hi - h.u_lo) / (double)(PC_HIST_CELLS - 2);
+    h.inv_cell_u = 1.0 / h.cell_u;
+    hist->windows = 0;
+    if (outlier_sigma > 0 && h.cell_u <= HIST_MAX_CELL_U) {
+        /* level[] holds the split points during the first pass */
+        for (uint32_t k = 0; k < c.bins; k++) hist->level[k] = 0.5 * (edge2[k + 1] - edge2[k]);
+        memset(hist->cells, 0, (size_t)c.bins * sizeof hist->cells[0]);
+        for_rows(frame, dark, &c, &h, hist, out);
+        windows_from_hist(hist, &c, &h, outlier_sigma);
+        c.win = hist;
     }
+    out->frames++;
+    for_rows(frame, dark, &c, NULL, NULL, out);
 }
 
 void pc_bin_annuli(const pc_frame *frame, const pc_frame *dark, double cx_px, double cy_px,

@@ -17,6 +17,17 @@ static double eroded(const pc_frame *f, const pc_frame *d, uint32_t x, uint32_t 
     return m;
 }
 
+/* As eroded, over the cross of radius 2: a 3x3 cluster of stuck pixels does not survive it. */
+static double eroded2(const pc_frame *f, const pc_frame *d, uint32_t x, uint32_t y)
+{
+    double m = eroded(f, d, x, y), n;
+    n = pc_sample_sub(f, d, x - 2, y); if (n < m) m = n;
+    n = pc_sample_sub(f, d, x + 2, y); if (n < m) m = n;
+    n = pc_sample_sub(f, d, x, y - 2); if (n < m) m = n;
+    n = pc_sample_sub(f, d, x, y + 2); if (n < m) m = n;
+    return m;
+}
+
 static int is_sat(const pc_frame *f, uint32_t x, uint32_t y)
 {
     return !(pc_sample(f, x, y) < f->saturation_dn);
@@ -97,6 +108,83 @@ static int refine_step(const pc_frame *f, const pc_frame *d, double r_in, double
     return 0;
 }
 
+/* The bright region's centroid, size and spread over a disc (radius INFINITY: the frame). */
+typedef struct { double cx, cy, n, nsat, spread2; } region;
+
+static void bright_region(const pc_frame *f, const pc_frame *d, double level, int radius2,
+                          double cx, double cy, double radius, region *out)
+{
+    const uint32_t edge = radius2 ? 2 : 1, w = f->width, h = f->height;
+    double sx = 0, sy = 0, sxx = 0, syy = 0, n = 0, nsat = 0;
+    double y_lo = isfinite(radius) ? floor(cy - radius) : 0, y_hi = isfinite(radius) ? ceil(cy + radius) : (double)h;
+    double x_lo = isfinite(radius) ? floor(cx - radius) : 0, x_hi = isfinite(radius) ? ceil(cx + radius) : (double)w;
+    if (y_lo < (double)edge) y_lo = (double)edge;
+    if (x_lo < (double)edge) x_lo = (double)edge;
+    if (y_hi > (double)(h - edge)) y_hi = (double)(h - edge);
+    if (x_hi > (double)(w - edge)) x_hi = (double)(w - edge);
+    for (double yy = y_lo; yy < y_hi; yy += 1.0)
+        for (double xx = x_lo; xx < x_hi; xx += 1.0) {
+            const uint32_t x = (uint32_t)xx, y = (uint32_t)yy;
+            double px = xx + 0.5, py = yy + 0.5;
+            if (isfinite(radius) && (px - cx) * (px - cx) + (py - cy) * (py - cy) > radius * radius)
+                continue;
+            if (!((radius2 ? eroded2(f, d, x, y) : eroded(f, d, x, y)) >= level)) continue;
+            sx += px; sy += py; sxx += px * px; syy += py * py; n += 1;
+            if (is_sat(f, x, y)) nsat += 1;
+        }
+    out->n = n;
+    out->nsat = nsat;
+    out->cx = n > 0 ? sx / n : cx;
+    out->cy = n > 0 ? sy / n : cy;
+    out->spread2 = n > 0 ? (sxx / n - out->cx * out->cx) + (syy / n - out->cy * out->cy) : INFINITY;
+}
+
+/* a disc of n pixels has spread^2 = n / (2 pi); a scattered set is much wider */
+static int compact(const region *r, uint32_t w, uint32_t h)
+{
+    return r->n >= 1 && !(r->spread2 > 4.0 * r->n / (2.0 * M_PI) + 4.0) &&
+           !(r->n > 0.5 * (double)w * (double)h);
+}
+
+/* Block of the projections below, px. */
+#define DENSE_BLOCK_PX 16
+
+/* Bright samples scattered over the frame (stuck pixels in clusters, dense defects) spoil the
+ * centroid: find the spot as the densest block of the radius-2 eroded image's projections on x
+ * and y, its centroid there, then the bright region around it. 0: nothing found. */
+static int locate_dense(const pc_frame *f, const pc_frame *d, double level, pc_workspace *ws,
+                        region *out)
+{
+    const uint32_t w = f->width, h = f->height;
+    const uint32_t nbx = (w + DENSE_BLOCK_PX - 1) / DENSE_BLOCK_PX, nby = (h + DENSE_BLOCK_PX - 1) / DENSE_BLOCK_PX;
+    if (w < 5 || h < 5 || nbx > PC_MAX_BINS || nby > PC_MAX_BINS) return 0;
+    double *col = ws->scratch_a, *row = ws->scratch_b;
+    memset(col, 0, nbx * sizeof col[0]);
+    memset(row, 0, nby * sizeof row[0]);
+    for (uint32_t y = 2; y + 2 < h; y++)
+        for (uint32_t x = 2; x + 2 < w; x++)
+            if (eroded2(f, d, x, y) >= level) {
+                col[x / DENSE_BLOCK_PX] += 1;
+                row[y / DENSE_BLOCK_PX] += 1;
+            }
+    uint32_t bx = 0, by = 0;
+    for (uint32_t i = 1; i < nbx; i++) if (col[i] > col[bx]) bx = i;
+    for (uint32_t i = 1; i < nby; i++) if (row[i] > row[by]) by = i;
+    if (!(col[bx] > 0) || !(row[by] > 0)) return 0;
+    region core;
+    double cx = ((double)bx + 0.5) * DENSE_BLOCK_PX, cy = ((double)by + 0.5) * DENSE_BLOCK_PX;
+    double radius = 3.0 * DENSE_BLOCK_PX;
+    for (int it = 0; it < 3; it++) {
+        bright_region(f, d, level, 1, cx, cy, radius, &core);
+        if (!(core.n > 0)) return 0;
+        cx = core.cx;
+        cy = core.cy;
+        radius = 2.0 * (sqrt(core.n / M_PI) + 2.0) + 8.0; /* the erosion took 2 px off its radius */
+    }
+    bright_region(f, d, level, 0, cx, cy, radius, out);
+    return out->n > 0;
+}
+
 pc_status pc_find_center(const pc_frame *frame, const pc_frame *dark, const pc_settings *s,
                          pc_workspace *ws, pc_center *out)
 {
@@ -122,20 +210,11 @@ pc_status pc_find_center(const pc_frame *frame, const pc_frame *dark, const pc_s
     if (!(emax - emean > 8.0 * espread + 2.0) && !(emax - emean > 50.0)) return PC_ERR_NO_BEAM;
 
     /* pass 2: centroid and size of the bright region */
-    double sx = 0, sy = 0, sxx = 0, syy = 0, n = 0, nsat = 0;
-    for (uint32_t y = 1; y + 1 < h; y++)
-        for (uint32_t x = 1; x + 1 < w; x++) {
-            if (!(eroded(frame, dark, x, y) >= level)) continue;
-            double px = (double)x + 0.5, py = (double)y + 0.5;
-            sx += px; sy += py; sxx += px * px; syy += py * py; n += 1;
-            if (is_sat(frame, x, y)) nsat += 1;
-        }
-    if (n < 1) return PC_ERR_NO_BEAM;
-    double cx = sx / n, cy = sy / n;
-    double spread2 = (sxx / n - cx * cx) + (syy / n - cy * cy);
-    /* a disc of n pixels has spread^2 = n / (2 pi); a scattered set is much wider */
-    if (spread2 > 4.0 * n / (2.0 * M_PI) + 4.0) return PC_ERR_NO_BEAM;
-    if (n > 0.5 * (double)w * (double)h) return PC_ERR_NO_BEAM;
+    region rg;
+    bright_region(frame, dark, level, 1, 0.5 * (double)w, 0.5 * (double)h, INFINITY, &rg);
+    if (!compact(&rg, w, h) && !(locate_dense(frame, dark, level, ws, &rg) && compact(&rg, w, h)))
+        return PC_ERR_NO_BEAM;
+    const double n = rg.n, nsat = rg.nsat, cx = rg.cx, cy = rg.cy;
     out->found = 1;
     /* a saturated spot is the saturated region (halo below saturation stays usable) */
     out->spot_radius_px = sqrt((nsat > 0 ? nsat : n) / M_PI);

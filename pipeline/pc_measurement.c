@@ -157,8 +157,12 @@ pc_status pc_measurement_add_pair(pc_measurement *m, const pc_frame *f, const pc
     }
     pc_annuli *a = &m->annuli[e];
     if (first_of_exposure) pc_annuli_reset(a, m->r_max_px, s->bins);
-    pc_bin_annuli_add(f, d, m->center.x_px, m->center.y_px, s->outlier_sigma, s->gain_dn_per_e,
-                      m->read_noise_dn, a);
+    if (s->robust_annuli && s->outlier_sigma > 0)
+        pc_bin_annuli_robust_add(f, d, m->center.x_px, m->center.y_px, s->outlier_sigma,
+                                 s->gain_dn_per_e, m->read_noise_dn, &m->ws->hist, a);
+    else
+        pc_bin_annuli_add(f, d, m->center.x_px, m->center.y_px, s->outlier_sigma,
+                          s->gain_dn_per_e, m->read_noise_dn, a);
     if (e + 1 == m->bracket.n_exposures) { /* the shortest exposure: the direct spot */
         if (m->aperture_px <= 0) m->aperture_px = aperture_from(f, d, s, m->ws);
         if (m->aperture_px > 0) {

@@ -40,6 +40,7 @@ void pc_settings_default(pc_settings *s)
     s->slant_iterations = 3;
     s->refine_center = 1;
     s->spot_margin_px = 3.0;
+    s->robust_annuli = 1;
 }
 
 #define CHECK(cond, ...)                                                                           \
@@ -93,5 +94,7 @@ pc_status pc_settings_check(const pc_settings *s, char *msg, size_t msg_len)
           "slant_iterations is %d, expected 0 to 20", s->slant_iterations);
     CHECK(isfinite(s->spot_margin_px) && s->spot_margin_px >= 0.0 && s->spot_margin_px <= 1000.0,
           "spot_margin_px is %g, expected 0 to 1000", s->spot_margin_px);
+    CHECK(s->robust_annuli == 0 || s->robust_annuli == 1, "robust_annuli is %d, expected 0 or 1",
+          s->robust_annuli);
     return PC_OK;
 }

@@ -366,3 +366,52 @@ int tu_run_scene(const tu_run *run, pc_result *res, tu_outcome *o)
     sim_bench_destroy(b);
     return rc;
 }
+
+/* ---- tu_add_defects ---- */
+static uint64_t tu_rand(uint64_t *x)
+{
+    *x = *x * 6364136223846793005ull + 1442695040888963407ull;
+    return *x >> 11;
+}
+
+int tu_add_defects(uint16_t *frame, uint32_t w, uint32_t h, const tu_defects *d, tu_defect_counts *n)
+{
+    memset(n, 0, sizeof *n);
+    if (!frame || w == 0 || h == 0 || !(d->fraction >= 0 && d->fraction <= 0.5) ||
+        !(d->cluster_share >= 0 && d->cluster_share <= 1) || d->cluster_px < 1 ||
+        d->cluster_px > w || d->cluster_px > h)
+        return -1;
+    const size_t px = (size_t)w * h;
+    uint8_t *mark = calloc(px, 1);
+    if (!mark) return -1;
+    const uint64_t target = (uint64_t)(d->fraction * (double)px + 0.5);
+    const uint64_t clustered = (uint64_t)(d->cluster_share * (double)target + 0.5);
+    uint64_t x = d->seed * 0x9E3779B97F4A7C15ull + 1, done = 0;
+    while (done < target) {
+        const uint32_t side = done < clustered ? d->cluster_px : 1;
+        const uint32_t x0 = (uint32_t)(tu_rand(&x) % (w - side + 1));
+        const uint32_t y0 = (uint32_t)(tu_rand(&x) % (h - side + 1));
+        const unsigned kind = (unsigned)(tu_rand(&x) % 4);
+        for (uint32_t j = y0; j < y0 + side; j++)
+            for (uint32_t i = x0; i < x0 + side && done < target; i++) {
+                size_t p = (size_t)j * w + i;
+                if (mark[p]) continue;
+                mark[p] = 1;
+                done++;
+                switch (kind) {
+                case 0: frame[p] = d->maxval; n->stuck++; break;
+                case 1: {
+                    uint32_t v = frame[p] + 300u + (uint32_t)(tu_rand(&x) % 2701);
+                    frame[p] = (uint16_t)(v < d->maxval ? v : d->maxval);
+                    n->hot++;
+                    break;
+                }
+                case 2: frame[p] = d->black_dn; n->dead_black++; break;
+                default: frame[p] = 0; n->dead_zero++; break;
+                }
+            }
+    }
+    n->total = (uint32_t)done;
+    free(mark);
+    return 0;
+}

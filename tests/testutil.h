@@ -73,4 +73,20 @@ typedef struct {
 pc_measurement *tu_measurement(void);
 int tu_run_scene(const tu_run *run, pc_result *res, tu_outcome *o);
 void tu_run_default(tu_run *run, const char *scene);
+
+/* ---- sensor defects written into a rendered frame (tests/test_defects.c, make bench) ---- */
+typedef struct {
+    double fraction;       /* share of the frame's pixels made defective, 0 to 0.5 */
+    double cluster_share;  /* share of those in square clusters (the rest isolated) */
+    uint32_t cluster_px;   /* side of a cluster, px (3: 3x3 blocks) */
+    uint64_t seed;
+    uint16_t maxval;       /* the frame's full scale: stuck pixels read it */
+    uint16_t black_dn;     /* the black level: dead pixels read it (no response to light) */
+} tu_defects;
+typedef struct {
+    uint32_t stuck, hot, dead_black, dead_zero, total; /* defective pixels of each kind */
+} tu_defect_counts;
+/* Each isolated pixel or cluster gets one kind, in equal shares: stuck at maxval, hot (300 to
+ * 3000 DN added, clipped at maxval), dead at black, dead at 0. 0, or -1 on bad arguments. */
+int tu_add_defects(uint16_t *frame, uint32_t w, uint32_t h, const tu_defects *d, tu_defect_counts *n);
 #endif
