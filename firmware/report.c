@@ -14,11 +14,12 @@ static const char *const global_flag_names[] = {"no_beam",   "center_outside", "
                                                 "no_halo",   "fit_failed",     "too_few_radii",
                                                 "too_clear", "too_turbid",     "ms_thick",
                                                 "ms_corrected", "spot_saturated", "fit_at_bound",
-                                                "fit_poor", "dark_above_frame", "slant_uncorrected"};
+                                                "fit_poor", "dark_above_frame", "slant_uncorrected",
+                                                "dense_defects"};
 #define N_BIN_FLAGS (sizeof bin_flag_names / sizeof bin_flag_names[0])
 #define N_GLOBAL_FLAGS (sizeof global_flag_names / sizeof global_flag_names[0])
 _Static_assert(PC_FLAG_EDGE_OF_FIT == 1u << (N_BIN_FLAGS - 1), "bin flag names out of step with pc.h");
-_Static_assert(PC_GFLAG_SLANT_UNCORRECTED == 1u << (N_GLOBAL_FLAGS - 1),
+_Static_assert(PC_GFLAG_DENSE_DEFECTS == 1u << (N_GLOBAL_FLAGS - 1),
                "global flag names out of step with pc.h");
 
 static const char *flag_name(uint32_t bit, const char *const *names, size_t n)
@@ -157,7 +158,8 @@ static void kv_str(FILE *fp, const char *indent, const char *k, const char *v, i
     fputs(last ? "\n" : ",\n", fp);
 }
 
-enum arr { A_THETA, A_P, A_P_ERR, A_R, A_VALID, A_FLAGS, A_BETA, A_BETA_ERR, A_RESOLUTION, A_P_SYS };
+enum arr { A_THETA, A_P, A_P_ERR, A_R, A_VALID, A_FLAGS, A_BETA, A_BETA_ERR, A_RESOLUTION, A_P_SYS,
+           A_OUTLIERS };
 
 static void kv_array(FILE *fp, const pc_result *r, const char *k, enum arr which)
 {
@@ -177,6 +179,7 @@ static void kv_array(FILE *fp, const pc_result *r, const char *k, enum arr which
         case A_BETA_ERR: put_num(fp, r->beta_err_per_mm_sr[i], "0"); break;
         case A_RESOLUTION: put_num(fp, r->resolution_deg[i], "0"); break;
         case A_P_SYS: put_num(fp, r->p_sys_ms[i], "0"); break;
+        case A_OUTLIERS: fprintf(fp, "%u", (unsigned)r->outliers[i]); break;
         }
     }
     fputs("],\n", fp);
@@ -316,6 +319,7 @@ int fw_report_write_json(FILE *fp, const pc_result *r, const pc_settings *s,
     kv_uint(fp, II, "saturated", r->pixels_saturated, 0);
     kv_uint(fp, II, "outliers", r->pixels_outlier, 1);
     fputs("  },\n", fp);
+    kv_array(fp, r, "outliers_per_bin", A_OUTLIERS);
     kv_num(fp, I, "read_noise_dn", r->read_noise_dn, 0);
 
     key(fp, I, "settings");
@@ -338,7 +342,8 @@ int fw_report_write_json(FILE *fp, const pc_result *r, const pc_settings *s,
     kv_uint(fp, II, "slant_iterations", s->slant_iterations > 0 ? (unsigned)s->slant_iterations : 0,
             0);
     kv_uint(fp, II, "refine_center", s->refine_center ? 1 : 0, 0);
-    kv_num(fp, II, "spot_margin_px", s->spot_margin_px, 1);
+    kv_num(fp, II, "spot_margin_px", s->spot_margin_px, 0);
+    kv_uint(fp, II, "robust_annuli", s->robust_annuli ? 1 : 0, 1);
     fputs("  }\n}\n", fp);
     return stream_status(fp);
 }

@@ -211,7 +211,7 @@ pc_status pc_find_center(const pc_frame *frame, const pc_frame *dark, const pc_s
 
     /* pass 2: centroid and size of the bright region */
     region rg;
-    bright_region(frame, dark, level, 1, 0.5 * (double)w, 0.5 * (double)h, INFINITY, &rg);
+    bright_region(frame, dark, level, 0, 0.5 * (double)w, 0.5 * (double)h, INFINITY, &rg);
     if (!compact(&rg, w, h) && !(locate_dense(frame, dark, level, ws, &rg) && compact(&rg, w, h)))
         return PC_ERR_NO_BEAM;
     const double n = rg.n, nsat = rg.nsat, cx = rg.cx, cy = rg.cy;

@@ -210,6 +210,15 @@ static void merge_exposures(pc_measurement *m, pc_result *out)
     out->pixels_saturated = clamp_u32(sat);
     out->pixels_outlier = clamp_u32(outl);
     if (all_saturated) out->global_flags |= PC_GFLAG_ALL_SATURATED;
+    if ((double)outl > PC_DENSE_DEFECTS_SHARE * (double)(used + sat + outl))
+        out->global_flags |= PC_GFLAG_DENSE_DEFECTS;
+    /* each bin's rejections in the exposure that supplied it (the longest where none did) */
+    for (uint32_t k = 0; k < ws->merged.bins && k < PC_MAX_BINS; k++) {
+        uint32_t e = 0;
+        while (e + 1 < m->bracket.n_exposures && m->bracket.exposures_us[e] != ws->merged.exposure_us[k]) e++;
+        if (m->bracket.exposures_us[e] != ws->merged.exposure_us[k]) e = 0;
+        out->outliers[k] = m->annuli[e].outliers[k];
+    }
 }
 
 /* The halo darker than the dark: more than a few usable bins outside the spot significantly

@@ -18,6 +18,9 @@ enum {
 };
 
 /* ---- global flags ---- */
+/* The share of rejected pixels above which PC_GFLAG_DENSE_DEFECTS is set: tests/test_defects.c
+ * checks the profile up to 5 % of the frame defective (up to 5 % of the pixels rejected). */
+#define PC_DENSE_DEFECTS_SHARE 0.06
 enum {
     PC_GFLAG_NO_BEAM = 1u << 0,        /* no direct spot found */
     PC_GFLAG_CENTER_OUTSIDE = 1u << 1, /* centre given or found outside the frame */
@@ -33,7 +36,10 @@ enum {
     PC_GFLAG_FIT_AT_BOUND = 1u << 11,   /* HG g at its search bound: a limit, not a measurement */
     PC_GFLAG_FIT_POOR = 1u << 12,       /* neither HG nor two-term HG fits within the noise */
     PC_GFLAG_DARK_ABOVE_FRAME = 1u << 13, /* the dark brighter than the frame in the halo */
-    PC_GFLAG_SLANT_UNCORRECTED = 1u << 14 /* st unknown: the slant attenuation left in p */
+    PC_GFLAG_SLANT_UNCORRECTED = 1u << 14, /* st unknown: the slant attenuation left in p */
+    PC_GFLAG_DENSE_DEFECTS = 1u << 15   /* more than PC_DENSE_DEFECTS_SHARE of the binned pixels
+                                           rejected as hot, dead or stuck: beyond what the robust
+                                           annular statistics were shown to hold for */
 };
 
 typedef struct {
@@ -87,7 +93,9 @@ typedef struct {
     double p_err[PC_MAX_BINS];
     uint16_t flags[PC_MAX_BINS];
     uint8_t valid[PC_MAX_BINS];
-    uint32_t pixels_used, pixels_saturated, pixels_outlier;
+    uint32_t pixels_used, pixels_saturated, pixels_outlier; /* over every exposure and frame */
+    uint32_t outliers[PC_MAX_BINS];  /* per bin, pixels rejected as hot, dead or stuck (neighbour
+                                        test and annulus window) in the exposure that supplied it */
     uint32_t n_valid;
     double independent_bins;         /* valid bins over their windows' widths: neighbours share
                                         data, so about this many are independent */

@@ -769,7 +769,7 @@ static void test_docs_list_every_flag(void **state)
             if (!strstr(readme, q)) fail_msg("README.md does not name the bin flag %s", q);
         }
     }
-    assert_int_equal(n, 15);
+    assert_int_equal(n, 16);
 }
 
 #define T(f) cmocka_unit_test_setup_teardown(f, setup, teardown)

@@ -381,6 +381,10 @@ int tu_add_defects(uint16_t *frame, uint32_t w, uint32_t h, const tu_defects *d,
         !(d->cluster_share >= 0 && d->cluster_share <= 1) || d->cluster_px < 1 ||
         d->cluster_px > w || d->cluster_px > h)
         return -1;
+    const unsigned kinds = d->kinds ? d->kinds & 15u : 15u;
+    unsigned n_kinds = 0;
+    for (unsigned b = 0; b < 4; b++) n_kinds += kinds >> b & 1u;
+    if (n_kinds == 0) return -1;
     const size_t px = (size_t)w * h;
     uint8_t *mark = calloc(px, 1);
     if (!mark) return -1;
@@ -391,7 +395,9 @@ int tu_add_defects(uint16_t *frame, uint32_t w, uint32_t h, const tu_defects *d,
         const uint32_t side = done < clustered ? d->cluster_px : 1;
         const uint32_t x0 = (uint32_t)(tu_rand(&x) % (w - side + 1));
         const uint32_t y0 = (uint32_t)(tu_rand(&x) % (h - side + 1));
-        const unsigned kind = (unsigned)(tu_rand(&x) % 4);
+        unsigned kind = 0, pick = (unsigned)(tu_rand(&x) % (uint64_t)n_kinds);
+        for (unsigned b = 0; b < 4; b++)
+            if ((kinds >> b & 1u) && pick-- == 0) { kind = b; break; }
         for (uint32_t j = y0; j < y0 + side; j++)
             for (uint32_t i = x0; i < x0 + side && done < target; i++) {
                 size_t p = (size_t)j * w + i;

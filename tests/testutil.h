@@ -82,11 +82,14 @@ typedef struct {
     uint64_t seed;
     uint16_t maxval;       /* the frame's full scale: stuck pixels read it */
     uint16_t black_dn;     /* the black level: dead pixels read it (no response to light) */
+    unsigned kinds;        /* TU_DEFECT_* bits; 0: all four */
 } tu_defects;
+enum { TU_DEFECT_STUCK = 1, TU_DEFECT_HOT = 2, TU_DEFECT_DEAD_BLACK = 4, TU_DEFECT_DEAD_ZERO = 8 };
 typedef struct {
     uint32_t stuck, hot, dead_black, dead_zero, total; /* defective pixels of each kind */
 } tu_defect_counts;
-/* Each isolated pixel or cluster gets one kind, in equal shares: stuck at maxval, hot (300 to
- * 3000 DN added, clipped at maxval), dead at black, dead at 0. 0, or -1 on bad arguments. */
+/* Each isolated pixel or cluster gets one of the kinds asked for, in equal shares: stuck at
+ * maxval, hot (300 to 3000 DN added, clipped at maxval), dead at black, dead at 0. 0, or -1 on
+ * bad arguments. */
 int tu_add_defects(uint16_t *frame, uint32_t w, uint32_t h, const tu_defects *d, tu_defect_counts *n);
 #endif
