@@ -41,6 +41,81 @@ static void bin_naive(const pc_frame *f, const pc_frame *d, double cx, double cy
         }
 }
 
+/* RMS of log p over the valid bins in 1.5-35 degrees, the scale removed. */
+static double rms_error(struct sim_bench *b)
+{
+    static double truth[PC_MAX_BINS];
+    static uint8_t use[PC_MAX_BINS];
+    for (uint32_t k = 0; k < res.bins; k++) {
+        use[k] = (uint8_t)(res.valid[k] && res.theta_deg[k] >= 1.5 && res.theta_deg[k] <= 35.0);
+        truth[k] = sim_bench_truth_p(b, res.theta_deg[k]);
+    }
+    size_t used;
+    return tu_rms_log_error(res.p, truth, use, res.bins, &used);
+}
+
+/* Robust annular statistics against the old binning (neighbour test alone), on the clean frame
+ * and with 5 % defects (all four kinds, half in 3x3 clusters, frame only): RMS error through
+ * pc_measure, binning time and pc_measure time as ratios against the old in the same process. */
+static int robust_rows(struct sim_bench *b, const struct sim_scene *sc, const pc_frame *f,
+                       const pc_frame *d, const pc_settings *s0)
+{
+    static uint16_t defective[2028 * 1520];
+    memcpy(defective, frame, sizeof defective);
+    tu_defects def = {0.05, 0.5, 3, 1, (uint16_t)f->saturation_dn, (uint16_t)sc->black_level_dn, 0};
+    tu_defect_counts n;
+    if (tu_add_defects(defective, sc->width_px, sc->height_px, &def, &n) != 0) return 1;
+    pc_frame fd = *f;
+    fd.data = defective;
+    printf("\nrobust annular statistics against the old binning (neighbour test alone), "
+           "medians of %d interleaved runs; RMS of log p over 1.5-35 deg, scale removed\n", RUNS);
+    printf("| frame | binning | RMS error | bins valid in range | binning ms | ratio | pc_measure ms | ratio |\n"
+           "|---|---|---|---|---|---|---|---|\n");
+    const double cx = sc->beam_x_px, cy = sc->beam_y_px, r_max = 747.0;
+    for (int which = 0; which < 2; which++) {
+        const pc_frame *fr = which ? &fd : f;
+        double tb[2][RUNS], tm[2][RUNS], rms[2] = {0, 0};
+        uint32_t valid[2] = {0, 0}, in_range = 0;
+        for (int r = 0; r < RUNS; r++)
+            for (int robust = 0; robust < 2; robust++) {
+                pc_settings s = *s0;
+                s.robust_annuli = robust;
+                double t0 = bu_now_s();
+                pc_annuli_reset(&tu_annuli, r_max, 256);
+                if (robust) pc_bin_annuli_robust_add(fr, d, cx, cy, 6.0, 1.0, 2.5, &ws.hist, &tu_annuli);
+                else pc_bin_annuli_add(fr, d, cx, cy, 6.0, 1.0, 2.5, &tu_annuli);
+                double t1 = bu_now_s();
+                pc_status st = pc_measure(tu_measurement(), fr, d, &s, &ws, &res);
+                double t2 = bu_now_s();
+                tb[robust][r] = t1 - t0;
+                tm[robust][r] = t2 - t1;
+                if (r == 0) {
+                    rms[robust] = st == PC_OK ? rms_error(b) : INFINITY;
+                    valid[robust] = 0;
+                    in_range = 0;
+                    for (uint32_t k = 0; k < res.bins; k++) {
+                        int in = res.theta_deg[k] >= 1.5 && res.theta_deg[k] <= 35.0;
+                        in_range += (uint32_t)in;
+                        valid[robust] += (uint32_t)(in && res.valid[k] && st == PC_OK);
+                    }
+                }
+            }
+        const double b0 = bu_median(tb[0], RUNS), m0 = bu_median(tm[0], RUNS);
+        for (int robust = 0; robust < 2; robust++) {
+            const double bb = bu_median(tb[robust], RUNS), mm = bu_median(tm[robust], RUNS);
+            char err[32];
+            if (isfinite(rms[robust])) snprintf(err, sizeof err, "%.3f %%", 100 * rms[robust]);
+            else snprintf(err, sizeof err, "none (no valid bin)");
+            printf("| %s | %s | %s | %u of %u | %.1f | %.2f | %.1f | %.2f |\n",
+                   which ? "5 % defects (stuck, hot, dead at black and 0; half in 3x3 clusters)" : "clean",
+                   robust ? "robust (default)" : "old: neighbour test alone", err,
+                   valid[robust], in_range, 1e3 * bb, bb / b0, 1e3 * mm, mm / m0);
+        }
+    }
+    printf("(%u defective pixels; the robust run rejected %u)\n", n.total, res.pixels_outlier);
+    return 0;
+}
+
 int main(void)
 {
     char err[512];
@@ -97,6 +172,7 @@ int main(void)
     printf("| pc_find_center (search + halo refinement) | %.1f | %.2f |\n", 1e3 * mc, mc / mn);
     printf("| pc_measure (pc_measurement, one pair), whole | %.1f | %.2f |\n", 1e3 * mm, mm / mn);
     printf("(result: g = %.4f +- %.4f, %u valid bins)\n", res.fit.g, res.fit.g_err, res.n_valid);
+    if (robust_rows(b, &scene, &f, &d, &s) != 0) return 1;
     sim_bench_destroy(b);
     return 0;
 }
