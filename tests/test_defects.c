@@ -9,6 +9,7 @@
 #include <cmocka.h>
 #include <math.h>
 #include <stdio.h>
+#include <stdlib.h>
 #include <string.h>
 #include "hal.h"
 #include "pc.h"
@@ -212,6 +213,71 @@ static void test_dense_defects_flag(void **state)
                 PC_DENSE_DEFECTS_SHARE * (double)(res.pixels_used + res.pixels_outlier + res.pixels_saturated));
 }
 
+/* A 16-bit binary PGM of buf (maxval the frame's full scale). */
+static void write_pgm(const char *path, const uint16_t *buf)
+{
+    FILE *f = fopen(path, "wb");
+    assert_non_null(f);
+    fprintf(f, "P5\n%u %u\n%u\n", width, height, (unsigned)sat_dn);
+    for (size_t i = 0; i < (size_t)width * height; i++) {
+        unsigned char be[2] = {(unsigned char)(buf[i] >> 8), (unsigned char)(buf[i] & 0xff)};
+        assert_int_equal(fwrite(be, 1, 2, f), 2);
+    }
+    assert_int_equal(fclose(f), 0);
+}
+
+/* The same through `phasecam measure`: the JSON names dense_defects and counts per bin. */
+static void test_dense_defects_measure(void **state)
+{
+    (void)state;
+    render("tests/scenes/hg09_12bit.scene", 1);
+    tu_defect_counts n;
+    const unsigned kinds = TU_DEFECT_STUCK | TU_DEFECT_HOT | TU_DEFECT_DEAD_ZERO;
+    memcpy(frame_u, clean_u, (size_t)width * height * sizeof frame_u[0]);
+    tu_defects d = {0.10, 0.5, 3, 1, (uint16_t)sat_dn, (uint16_t)scene.black_level_dn, kinds};
+    assert_int_equal(tu_add_defects(frame_u, width, height, &d, &n), 0);
+    char dir[64], path[128];
+    assert_int_equal(tu_mkdtemp(dir, sizeof dir, "/tmp/test_defects-XXXXXX"), 0);
+    snprintf(path, sizeof path, "%s/frame.pgm", dir);
+    write_pgm(path, frame_u);
+    snprintf(path, sizeof path, "%s/dark.pgm", dir);
+    write_pgm(path, dark_u);
+    assert_int_equal(tu_sh("%s measure --frame %s/frame.pgm --dark %s/dark.pgm --depth-mm 50 "
+                           "--pixel-mm 0.05 --st-per-mm 0.0045 --json %s/r.json >/dev/null",
+                           tu_phasecam(), dir, dir, dir), 0);
+    static char json[1 << 20];
+    snprintf(path, sizeof path, "%s/r.json", dir);
+    assert_true(tu_slurp(path, json, sizeof json) > 0);
+    const char *flags = strstr(json, "\"global_flags\": [");
+    assert_non_null(flags);
+    const char *end = strchr(flags, ']');
+    assert_non_null(end);
+    const char *dense = strstr(flags, "\"dense_defects\"");
+    assert_true(dense && dense < end);
+    const char *per_bin = strstr(json, "\"outliers_per_bin\": [");
+    assert_non_null(per_bin);
+    /* the per-bin counts add up to the total of this single exposure */
+    unsigned long long sum = 0, total = 0;
+    const char *p = per_bin + strlen("\"outliers_per_bin\": [");
+    int values = 0;
+    while (*p != ']') {
+        char *e;
+        sum += strtoull(p, &e, 10);
+        assert_true(e != p);
+        values++;
+        p = e;
+        while (*p == ',' || *p == ' ' || *p == '\n') p++;
+    }
+    assert_int_equal(values, 256);
+    const char *o = strstr(json, "\"outliers\": ");
+    assert_non_null(o);
+    total = strtoull(o + strlen("\"outliers\": "), NULL, 10);
+    print_message("  phasecam measure, 10 %% defects: %llu outliers, per bin %llu\n", total, sum);
+    assert_true(total > 0.5 * n.total);
+    assert_int_equal(sum, total);
+    assert_int_equal(tu_rm_rf(dir), 0);
+}
+
 static int teardown(void **state)
 {
     (void)state;
@@ -227,6 +293,7 @@ int main(void)
         cmocka_unit_test(test_all_kinds),
         cmocka_unit_test(test_neighbour_test_alone_breaks),
         cmocka_unit_test(test_dense_defects_flag),
+        cmocka_unit_test(test_dense_defects_measure),
     };
     return cmocka_run_group_tests(tests, NULL, teardown);
 }
