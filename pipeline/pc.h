@@ -145,7 +145,7 @@ void pc_bin_annuli_add(const pc_frame *frame, const pc_frame *dark, double cx_px
                        pc_annuli *out);
 
 /* As pc_bin_annuli_add, with robust annular statistics (docs/PHYSICS.md "Dynamic range"): a first
- * pass histograms each annulus (both radial halves) in noise units; from the halves' medians and
+ * pass (every other row) histograms each annulus (both radial halves) in noise units; from the halves' medians and
  * quartiles each bin gets a level, linear in r^2, and a window of outlier_sigma times its spread
  * (at least the noise) plus one histogram cell; the binning pass rejects, as outliers, samples
  * outside it and saturated samples whose window lies below saturation (stuck pixels), and keeps

@@ -106,13 +106,13 @@ DEFINE_BIN_ROW(bin_row_f32, float)
 /* The histogram's noise units: u(v) has unit noise for shot plus read noise, u = v / s0 below 0
  * and (2 / g) (sqrt(s0^2 + g v) - s0) above (s0^2 the read variance, g the gain, DN per e-). */
 typedef struct {
-    double s0, s0sq, g, u_lo, cell_u, inv_cell_u;
+    double s0, s0sq, g, u_lo, cell_u, inv_cell_u, inv_s0, two_over_g;
     const double *half2;             /* per bin: the r^2 offset splitting it into two halves */
 } hist_ctx;
 
 static inline double u_of_v(double v, const hist_ctx *h)
 {
-    return v < 0 ? v / h->s0 : (sqrt(h->s0sq + h->g * v) - h->s0) * (2.0 / h->g);
+    return v < 0 ? v * h->inv_s0 : (sqrt(h->s0sq + h->g * v) - h->s0) * h->two_over_g;
 }
 
 static inline double v_of_u(double u, const hist_ctx *h) { return u < 0 ? u * h->s0 : h->s0 * u + 0.25 * h->g * u * u; }
@@ -212,13 +212,19 @@ void pc_annuli_reset(pc_annuli *out, double r_max_px, uint32_t bins)
     out->dr_px = r_max_px / (double)bins;
 }
 
+/* Rows the histogram pass reads: every one (1) or every other (2). */
+#ifndef HIST_ROW_STEP
+#define HIST_ROW_STEP 2
+#endif
+
 /* The rows' spans inside r_max; hist NULL: the binning pass (with c->win's windows), else the
  * histogram pass into hist. */
 static void for_rows(const pc_frame *frame, const pc_frame *dark, const bin_ctx *c,
                      const hist_ctx *h, pc_annulus_hist *hist, pc_annuli *out)
 {
     const uint32_t w = frame->width, hgt = frame->height;
-    for (uint32_t y = 0; y < hgt; y++) {
+    const uint32_t step = hist ? HIST_ROW_STEP : 1;
+    for (uint32_t y = 0; y < hgt; y += step) {
         double dy = (double)y + 0.5 - c->cy;
         double span2 = c->r2_max - dy * dy;
         if (span2 <= 0.0) continue;
@@ -284,6 +290,8 @@ void pc_bin_annuli_robust_add(const pc_frame *frame, const pc_frame *dark, doubl
     hist_ctx h = {.s0sq = c.var_read, .s0 = sqrt(c.var_read),
                   .g = gain_dn_per_e > 0 ? gain_dn_per_e : 1.0, .half2 = hist->level};
     h.u_lo = -8.0;
+    h.inv_s0 = 1.0 / h.s0;
+    h.two_over_g = 2.0 / h.g;
     const double u_hi = isfinite(c.sat) && c.sat > 0 ? u_of_v(c.sat, &h) : INFINITY;
     h.cell_u = (u_hi - h.u_lo) / (double)(PC_HIST_CELLS - 2);
     h.inv_cell_u = 1.0 / h.cell_u;

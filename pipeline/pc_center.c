@@ -17,15 +17,15 @@ static double eroded(const pc_frame *f, const pc_frame *d, uint32_t x, uint32_t 
     return m;
 }
 
-/* As eroded, over the cross of radius 2: a 3x3 cluster of stuck pixels does not survive it. */
-static double eroded2(const pc_frame *f, const pc_frame *d, uint32_t x, uint32_t y)
+/* Whether the cross of radius 2 about (x, y) is at or above level (interior pixels 2 from the
+ * edge): a 3x3 cluster of stuck pixels does not pass it. Stops at the first sample below. */
+static int eroded2_above(const pc_frame *f, const pc_frame *d, uint32_t x, uint32_t y, double level)
 {
-    double m = eroded(f, d, x, y), n;
-    n = pc_sample_sub(f, d, x - 2, y); if (n < m) m = n;
-    n = pc_sample_sub(f, d, x + 2, y); if (n < m) m = n;
-    n = pc_sample_sub(f, d, x, y - 2); if (n < m) m = n;
-    n = pc_sample_sub(f, d, x, y + 2); if (n < m) m = n;
-    return m;
+    static const int dx[9] = {0, -1, 1, 0, 0, -2, 2, 0, 0}, dy[9] = {0, 0, 0, -1, 1, 0, 0, -2, 2};
+    for (int i = 0; i < 9; i++)
+        if (!(pc_sample_sub(f, d, (uint32_t)((int)x + dx[i]), (uint32_t)((int)y + dy[i])) >= level))
+            return 0;
+    return 1;
 }
 
 static int is_sat(const pc_frame *f, uint32_t x, uint32_t y)
@@ -128,7 +128,7 @@ static void bright_region(const pc_frame *f, const pc_frame *d, double level, in
             double px = xx + 0.5, py = yy + 0.5;
             if (isfinite(radius) && (px - cx) * (px - cx) + (py - cy) * (py - cy) > radius * radius)
                 continue;
-            if (!((radius2 ? eroded2(f, d, x, y) : eroded(f, d, x, y)) >= level)) continue;
+            if (radius2 ? !eroded2_above(f, d, x, y, level) : !(eroded(f, d, x, y) >= level)) continue;
             sx += px; sy += py; sxx += px * px; syy += py * py; n += 1;
             if (is_sat(f, x, y)) nsat += 1;
         }
@@ -163,7 +163,7 @@ static int locate_dense(const pc_frame *f, const pc_frame *d, double level, pc_w
     memset(row, 0, nby * sizeof row[0]);
     for (uint32_t y = 2; y + 2 < h; y++)
         for (uint32_t x = 2; x + 2 < w; x++)
-            if (eroded2(f, d, x, y) >= level) {
+            if (eroded2_above(f, d, x, y, level)) {
                 col[x / DENSE_BLOCK_PX] += 1;
                 row[y / DENSE_BLOCK_PX] += 1;
             }

@@ -41,6 +41,14 @@ static void bin_naive(const pc_frame *f, const pc_frame *d, double cx, double cy
         }
 }
 
+/* This process's CPU time, s: on a shared machine steadier than the wall clock. */
+static double cpu_s(void)
+{
+    struct timespec t;
+    clock_gettime(CLOCK_PROCESS_CPUTIME_ID, &t);
+    return (double)t.tv_sec + 1e-9 * (double)t.tv_nsec;
+}
+
 /* RMS of log p over the valid bins in 1.5-35 degrees, the scale removed. */
 static double rms_error(struct sim_bench *b)
 {
@@ -67,7 +75,7 @@ static int robust_rows(struct sim_bench *b, const struct sim_scene *sc, const pc
     if (tu_add_defects(defective, sc->width_px, sc->height_px, &def, &n) != 0) return 1;
     pc_frame fd = *f;
     fd.data = defective;
-    printf("\nrobust annular statistics against the old binning (neighbour test alone), "
+    printf("\nrobust annular statistics against the old binning (neighbour test alone), CPU time, "
            "medians of %d interleaved runs; RMS of log p over 1.5-35 deg, scale removed\n", RUNS);
     printf("| frame | binning | RMS error | bins valid in range | binning ms | ratio | pc_measure ms | ratio |\n"
            "|---|---|---|---|---|---|---|---|\n");
@@ -80,13 +88,13 @@ static int robust_rows(struct sim_bench *b, const struct sim_scene *sc, const pc
             for (int robust = 0; robust < 2; robust++) {
                 pc_settings s = *s0;
                 s.robust_annuli = robust;
-                double t0 = bu_now_s();
+                double t0 = cpu_s();
                 pc_annuli_reset(&tu_annuli, r_max, 256);
                 if (robust) pc_bin_annuli_robust_add(fr, d, cx, cy, 6.0, 1.0, 2.5, &ws.hist, &tu_annuli);
                 else pc_bin_annuli_add(fr, d, cx, cy, 6.0, 1.0, 2.5, &tu_annuli);
-                double t1 = bu_now_s();
+                double t1 = cpu_s();
                 pc_status st = pc_measure(tu_measurement(), fr, d, &s, &ws, &res);
-                double t2 = bu_now_s();
+                double t2 = cpu_s();
                 tb[robust][r] = t1 - t0;
                 tm[robust][r] = t2 - t1;
                 if (r == 0) {

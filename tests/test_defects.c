@@ -164,7 +164,7 @@ static void test_stuck_hot_dead_zero(void **state)
 /* With dead pixels at the black level too (a quarter of the defects): where the halo is within
  * about 6 sigma of black (beyond about 10 degrees here) no test on one frame can tell such a
  * pixel from noise, so those bins read low by the dead share, 1.25 % at 5 % defects. Within 1.5
- * times the clean error at 1 and 2 % (measured 1.00 to 1.27); at 5 % it was 1.41, 1.70 and 1.48
+ * times the clean error at 1 and 2 % (measured 1.00 to 1.27); at 5 % it was 1.41, 1.72 and 1.49
  * over seeds 1-3, so the bound checked there is 1.8: not the issue's 1.5 (README.md "Accuracy"). */
 static void test_all_kinds(void **state)
 {
