@@ -106,7 +106,7 @@ typedef struct {
     uint16_t flags[PC_MAX_BINS];       /* PC_FLAG_FEW_PIXELS, PC_FLAG_SATURATED */
 } pc_profile;
 
-/* Working memory: a few bin-length arrays, whatever the frame size. */
+/* Working memory: a few bin-length arrays and per-bin histograms, whatever the frame size. */
 typedef struct {
     pc_profile profile;
     pc_profile merged;

@@ -96,7 +96,7 @@ static inline int stands_out(double v, double lo, double hi, const bin_ctx *c)
             }                                                                                      \
             if (!isfinite(v)) { a->outliers[k]++; continue; }                                      \
             v_left = v;                                                                            \
-            accumulate(a, k, v, q);                                                 \
+            accumulate(a, k, v, q);                                                                \
         }                                                                                          \
     }
 
@@ -107,7 +107,6 @@ DEFINE_BIN_ROW(bin_row_f32, float)
  * and (2 / g) (sqrt(s0^2 + g v) - s0) above (s0^2 the read variance, g the gain, DN per e-). */
 typedef struct {
     double s0, s0sq, g, u_lo, cell_u, inv_cell_u, inv_s0, two_over_g;
-    const double *half2;             /* per bin: the r^2 offset splitting it into two halves */
 } hist_ctx;
 
 static inline double u_of_v(double v, const hist_ctx *h)
@@ -115,7 +114,10 @@ static inline double u_of_v(double v, const hist_ctx *h)
     return v < 0 ? v * h->inv_s0 : (sqrt(h->s0sq + h->g * v) - h->s0) * h->two_over_g;
 }
 
-static inline double v_of_u(double u, const hist_ctx *h) { return u < 0 ? u * h->s0 : h->s0 * u + 0.25 * h->g * u * u; }
+static inline double v_of_u(double u, const hist_ctx *h)
+{
+    return u < 0 ? u * h->s0 : h->s0 * u + 0.25 * h->g * u * u;
+}
 
 #define DEFINE_HIST_ROW(NAME, T)                                                                   \
     static void NAME(const T *f, const T *d, size_t stride, uint32_t y, uint32_t x0, uint32_t x1,  \
@@ -139,7 +141,8 @@ static inline double v_of_u(double u, const hist_ctx *h) { return u < 0 ? u * h-
             } else if (isnan(raw)) {                                                               \
                 continue;                                                                          \
             }                                                                                      \
-            o->cells[k][r2 - c->edge2[k] >= h->half2[k]][cell]++;                                  \
+            /* the outer half: r^2 past the middle of the bin's r^2 */                             \
+            o->cells[k][r2 + r2 >= c->edge2[k] + c->edge2[k + 1]][cell]++;                         \
         }                                                                                          \
     }
 
@@ -288,7 +291,7 @@ void pc_bin_annuli_robust_add(const pc_frame *frame, const pc_frame *dark, doubl
     bin_ctx c;
     make_ctx(frame, cx_px, cy_px, outlier_sigma, gain_dn_per_e, read_noise_dn, out, edge2, &c);
     hist_ctx h = {.s0sq = c.var_read, .s0 = sqrt(c.var_read),
-                  .g = gain_dn_per_e > 0 ? gain_dn_per_e : 1.0, .half2 = hist->level};
+                  .g = gain_dn_per_e > 0 ? gain_dn_per_e : 1.0};
     h.u_lo = -8.0;
     h.inv_s0 = 1.0 / h.s0;
     h.two_over_g = 2.0 / h.g;
@@ -297,8 +300,6 @@ void pc_bin_annuli_robust_add(const pc_frame *frame, const pc_frame *dark, doubl
     h.inv_cell_u = 1.0 / h.cell_u;
     hist->windows = 0;
     if (outlier_sigma > 0 && h.cell_u <= HIST_MAX_CELL_U) {
-        /* level[] holds the split points during the first pass */
-        for (uint32_t k = 0; k < c.bins; k++) hist->level[k] = 0.5 * (edge2[k + 1] - edge2[k]);
         memset(hist->cells, 0, (size_t)c.bins * sizeof hist->cells[0]);
         for_rows(frame, dark, &c, &h, hist, out);
         windows_from_hist(hist, &c, &h, outlier_sigma);

@@ -213,6 +213,44 @@ static void test_dense_defects_flag(void **state)
                 PC_DENSE_DEFECTS_SHARE * (double)(res.pixels_used + res.pixels_outlier + res.pixels_saturated));
 }
 
+/* On a clean frame the robust binning keeps every sample: its sums are the single pass's, bit for
+ * bit, so Psi and its spread are unchanged; and most bins got a window. */
+static pc_annuli single, robust;
+static void test_clean_frame_unchanged(void **state)
+{
+    (void)state;
+    render("tests/scenes/hg09_12bit.scene", 1);
+    memcpy(frame_u, clean_u, (size_t)width * height * sizeof frame_u[0]);
+    pc_frame fr = {frame_u, PC_PIXFMT_U16, width, height, width, sat_dn};
+    pc_frame dk = fr;
+    dk.data = dark_u;
+    const double cx = scene.beam_x_px, cy = scene.beam_y_px;
+    pc_annuli_reset(&single, 747, 256);
+    pc_bin_annuli_add(&fr, &dk, cx, cy, 6.0, 1.0, 2.5, &single);
+    pc_annuli_reset(&robust, 747, 256);
+    pc_bin_annuli_robust_add(&fr, &dk, cx, cy, 6.0, 1.0, 2.5, &ws.hist, &robust);
+    print_message("  clean frame: %u of 256 bins with a window\n", ws.hist.windows);
+    assert_true(ws.hist.windows > 240);
+    for (uint32_t k = 0; k < 256; k++) {
+        assert_int_equal(robust.count[k], single.count[k]);
+        assert_int_equal(robust.saturated[k], single.saturated[k]);
+        assert_int_equal(robust.outliers[k], single.outliers[k]);
+        assert_memory_equal(&robust.sum[k], &single.sum[k], sizeof(double));
+        assert_memory_equal(&robust.sum_sq[k], &single.sum_sq[k], sizeof(double));
+        assert_memory_equal(&robust.sum_r2[k], &single.sum_r2[k], sizeof(double));
+        assert_memory_equal(&robust.sum_r4[k], &single.sum_r4[k], sizeof(double));
+        assert_memory_equal(&robust.sum_v_r2[k], &single.sum_v_r2[k], sizeof(double));
+    }
+    /* and the setting is checked */
+    pc_settings s;
+    pc_settings_default(&s);
+    assert_int_equal(s.robust_annuli, 1);
+    s.robust_annuli = 2;
+    char msg[200] = "";
+    assert_int_equal(pc_settings_check(&s, msg, sizeof msg), PC_ERR_ARGUMENT);
+    assert_non_null(strstr(msg, "robust_annuli is 2"));
+}
+
 /* A 16-bit binary PGM of buf (maxval the frame's full scale). */
 static void write_pgm(const char *path, const uint16_t *buf)
 {
@@ -289,6 +327,7 @@ static int teardown(void **state)
 int main(void)
 {
     const struct CMUnitTest tests[] = {
+        cmocka_unit_test(test_clean_frame_unchanged),
         cmocka_unit_test(test_stuck_hot_dead_zero),
         cmocka_unit_test(test_all_kinds),
         cmocka_unit_test(test_neighbour_test_alone_breaks),
