@@ -176,7 +176,7 @@ int main(void)
     printf("| stage | median ms | ratio to the naive binning |\n|---|---|---|\n");
     printf("| naive binning (sqrt + division per pixel, no outlier test): baseline | %.1f | 1.00 |\n", 1e3 * mn);
     printf("| pc_bin_annuli, outlier test off | %.1f | %.2f |\n", 1e3 * mo, mo / mn);
-    printf("| pc_bin_annuli, hot/dead test on (default) | %.1f | %.2f |\n", 1e3 * mb, mb / mn);
+    printf("| pc_bin_annuli, hot/dead neighbour test on (the single pass; robust rows below) | %.1f | %.2f |\n", 1e3 * mb, mb / mn);
     printf("| pc_find_center (search + halo refinement) | %.1f | %.2f |\n", 1e3 * mc, mc / mn);
     printf("| pc_measure (pc_measurement, one pair), whole | %.1f | %.2f |\n", 1e3 * mm, mm / mn);
     printf("(result: g = %.4f +- %.4f, %u valid bins)\n", res.fit.g, res.fit.g_err, res.n_valid);
