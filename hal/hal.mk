@@ -6,8 +6,15 @@ HAL_SRCS += $(wildcard hal/*.c) $(wildcard hal/sim/*.c)
 HAL_SRCS += $(wildcard hal/libcamera/*.c) $(wildcard hal/libcamera/*.cpp)
 HAL_SRCS += $(wildcard hal/gpiod/*.c) $(wildcard hal/replay/*.c)
 
-# libcamera 0.0.3 (C++ shim), libgpiod 1.6 (v1 API), libpng 1.6 and LibRaw for recorded frames.
+# libcamera (C++ shim: Debian 12's 0.0.3, Debian 13's 0.4, the Raspberry Pi fork's 0.3 and later;
+# lc_camera.cpp checks LIBCAMERA_VERSION_* where the API differs), libgpiod 1.6 or 2.x, libpng
+# 1.6 and LibRaw for recorded frames.
 DEB_PACKAGES += g++ libcamera-dev libgpiod-dev libpng-dev libraw-dev
+# libgpiod's API by the installed version: 2.x has the v2 API (hal/gpiod/gpiod_lines.c). Tests see
+# it too (tests/test_hw_gpiod_lines.c emulates the API the build uses).
+HAL_GPIOD_API := $(if $(shell $(PKG_CONFIG) --atleast-version=2 libgpiod 2>/dev/null && echo 2),2,1)
+EXTRA_CFLAGS_hal_gpiod_ += -DHAL_GPIOD_API=$(HAL_GPIOD_API)
+EXTRA_CFLAGS_tests_ += -DHAL_GPIOD_API=$(HAL_GPIOD_API)
 HAL_PC_CFLAGS = $(shell $(PKG_CONFIG) --cflags $(1) 2>/dev/null)
 CXXFLAGS += $(call HAL_PC_CFLAGS,libcamera)
 EXTRA_CFLAGS_hal_replay_ := $(call HAL_PC_CFLAGS,libpng libraw)

@@ -1,6 +1,7 @@
 /* The gpiod light and output line against a GPIO chip emulated at libgpiod's API: this executable
- * defines the libgpiod 1.6 functions hal/gpiod/ calls, so the dynamic linker binds the backends
- * to them instead of libgpiod.so (there is no chip and no gpio-sim module on a build machine).
+ * defines the libgpiod functions hal/gpiod/ calls, of the API the build uses (1.6 or 2.x, by
+ * HAL_GPIOD_API from hal/hal.mk), so the dynamic linker binds the backends to them instead of
+ * libgpiod.so (there is no chip and no gpio-sim module on a build machine).
  * The emulated chip keeps each line's physical level across release, as the kernel does, and
  * fails requests on demand. Checked: levels for active-high and active-low wiring, nothing held
  * after every failing init, the beam off after close, exit and a fatal signal, and
@@ -22,17 +23,28 @@
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
+#include <sys/resource.h>
+#include <sys/stat.h>
 #include <sys/wait.h>
 #include <termios.h>
 #include <unistd.h>
 #include "commands.h"
 #include "gpiod/gpiod_light.h"
+#include "gpiod/gpiod_lines.h"
 #include "gpiod/gpiod_output.h"
 #include "testutil.h"
 
-/* ---- the emulated chip: gpiochip0, label pinctrl-rp1, 54 lines (the Pi 5's header chip) ---- */
+/* ---- the emulated chip: gpiochip0, label pinctrl-rp1, 54 lines (the Pi 5's header chip) ----
+ * libgpiod 1.6's API (a struct gpiod_line per line) or 2.x's (a struct gpiod_line_request per
+ * request, from settings, line and request config objects), the one the build uses; one line
+ * struct serves both (v2: each request is of one line, the backends' way). */
 #define NLINES 54
-struct gpiod_line {
+#if HAL_GPIOD_API == 2
+#define FAKE_LINE gpiod_line_request
+#else
+#define FAKE_LINE gpiod_line
+#endif
+struct FAKE_LINE {
     unsigned offset;
     int requested, active_low;
     int level;            /* physical: 1 high */
@@ -41,23 +53,21 @@ struct gpiod_line {
 };
 struct gpiod_chip {
     int open;             /* handles open on it (the light's and each output line's) */
-    struct gpiod_line line[NLINES];
+    struct FAKE_LINE line[NLINES];
 };
 static struct gpiod_chip chip;
 static int chips_opened, fail_request_at = -1, requests_made;
+static int config_objects; /* v2: settings, configs and infos not yet freed */
 static int beam_sets, fail_beam_set_at = -1; /* the n-th set of line 17 fails with EIO */
 static int level_pipe = -1; /* each level set on line level_line written as one byte, '0' or '1' */
 static unsigned level_line = 17;
 
-struct gpiod_chip *gpiod_chip_open_lookup(const char *descr)
+static struct gpiod_chip *open_chip(void)
 {
-    if (strcmp(descr, "gpiochip0") && strcmp(descr, "/dev/gpiochip0") && strcmp(descr, "0") &&
-        strcmp(descr, "pinctrl-rp1")) {
-        errno = ENOENT;
-        return NULL;
-    }
     chip.open++;
     chips_opened++;
+    for (unsigned i = 0; i < NLINES; i++)
+        chip.line[i].offset = i;
     return &chip;
 }
 
@@ -71,21 +81,7 @@ void gpiod_chip_close(struct gpiod_chip *c)
     chips_opened--;
 }
 
-const char *gpiod_chip_label(struct gpiod_chip *c) { (void)c; return "pinctrl-rp1"; }
-unsigned int gpiod_chip_num_lines(struct gpiod_chip *c) { (void)c; return NLINES; }
-
-struct gpiod_line *gpiod_chip_get_line(struct gpiod_chip *c, unsigned int offset)
-{
-    assert_true(c->open);
-    if (offset >= NLINES) {
-        errno = EINVAL;
-        return NULL;
-    }
-    c->line[offset].offset = offset;
-    return &c->line[offset];
-}
-
-static void set_level(struct gpiod_line *l, int level)
+static void set_level(struct FAKE_LINE *l, int level)
 {
     l->level = level;
     if (l->offset == level_line && level_pipe >= 0) {
@@ -95,8 +91,7 @@ static void set_level(struct gpiod_line *l, int level)
     }
 }
 
-int gpiod_line_request_output_flags(struct gpiod_line *l, const char *consumer, int flags,
-                                    int default_val)
+static int request_line(struct FAKE_LINE *l, const char *consumer, int active_low, int value)
 {
     requests_made++;
     if (l->busy || l->requested || requests_made == fail_request_at) {
@@ -104,21 +99,13 @@ int gpiod_line_request_output_flags(struct gpiod_line *l, const char *consumer, 
         return -1;
     }
     l->requested = 1;
-    l->active_low = (flags & GPIOD_LINE_REQUEST_FLAG_ACTIVE_LOW) != 0;
+    l->active_low = active_low;
     snprintf(l->consumer, sizeof l->consumer, "%s", consumer);
-    set_level(l, (default_val != 0) != l->active_low);
+    set_level(l, (value != 0) != l->active_low);
     return 0;
 }
 
-int gpiod_line_request_output(struct gpiod_line *l, const char *consumer, int default_val)
-{
-    return gpiod_line_request_output_flags(l, consumer, 0, default_val);
-}
-
-bool gpiod_line_is_used(struct gpiod_line *l) { return l->busy || l->requested; }
-const char *gpiod_line_consumer(struct gpiod_line *l) { return l->busy || l->requested ? l->consumer : NULL; }
-
-int gpiod_line_set_value(struct gpiod_line *l, int value)
+static int set_line(struct FAKE_LINE *l, int value)
 {
     if (!l->requested) {
         errno = EPERM;
@@ -132,7 +119,7 @@ int gpiod_line_set_value(struct gpiod_line *l, int value)
     return 0;
 }
 
-int gpiod_line_get_value(struct gpiod_line *l)
+static int get_line(struct FAKE_LINE *l)
 {
     if (!l->requested) {
         errno = EPERM;
@@ -141,12 +128,184 @@ int gpiod_line_get_value(struct gpiod_line *l)
     return l->level != l->active_low;
 }
 
-void gpiod_line_release(struct gpiod_line *l)
+static void release_line(struct FAKE_LINE *l)
 {
     assert_true(l->requested);
     l->requested = 0; /* the level stays, as a released output's does */
     l->consumer[0] = '\0';
 }
+
+#if HAL_GPIOD_API == 1
+struct gpiod_chip *gpiod_chip_open_lookup(const char *descr)
+{
+    if (strcmp(descr, "gpiochip0") && strcmp(descr, "/dev/gpiochip0") && strcmp(descr, "0") &&
+        strcmp(descr, "pinctrl-rp1")) {
+        errno = ENOENT;
+        return NULL;
+    }
+    return open_chip();
+}
+
+const char *gpiod_chip_label(struct gpiod_chip *c) { (void)c; return "pinctrl-rp1"; }
+unsigned int gpiod_chip_num_lines(struct gpiod_chip *c) { (void)c; return NLINES; }
+
+struct gpiod_line *gpiod_chip_get_line(struct gpiod_chip *c, unsigned int offset)
+{
+    assert_true(c->open);
+    if (offset >= NLINES) {
+        errno = EINVAL;
+        return NULL;
+    }
+    return &c->line[offset];
+}
+
+int gpiod_line_request_output_flags(struct gpiod_line *l, const char *consumer, int flags,
+                                    int default_val)
+{
+    return request_line(l, consumer, (flags & GPIOD_LINE_REQUEST_FLAG_ACTIVE_LOW) != 0,
+                        default_val);
+}
+
+int gpiod_line_request_output(struct gpiod_line *l, const char *consumer, int default_val)
+{
+    return gpiod_line_request_output_flags(l, consumer, 0, default_val);
+}
+
+bool gpiod_line_is_used(struct gpiod_line *l) { return l->busy || l->requested; }
+const char *gpiod_line_consumer(struct gpiod_line *l) { return l->busy || l->requested ? l->consumer : NULL; }
+int gpiod_line_set_value(struct gpiod_line *l, int value) { return set_line(l, value); }
+int gpiod_line_get_value(struct gpiod_line *l) { return get_line(l); }
+void gpiod_line_release(struct gpiod_line *l) { release_line(l); }
+
+#else /* libgpiod 2.x: chips by path only (gpiod_lines.c looks names, numbers, labels up) */
+struct gpiod_chip *gpiod_chip_open(const char *path)
+{
+    const char *base = strrchr(path, '/');
+    if (!base || strcmp(base + 1, "gpiochip0")) {
+        errno = ENOENT;
+        return NULL;
+    }
+    return open_chip();
+}
+
+struct gpiod_chip_info { int unused; };
+struct gpiod_line_info { struct gpiod_line_request *line; };
+struct gpiod_line_settings { int output, value; bool active_low; };
+struct gpiod_line_config { int n; unsigned offset; struct gpiod_line_settings s; };
+struct gpiod_request_config { char consumer[32]; };
+static struct gpiod_chip_info the_chip_info;
+static struct gpiod_line_info the_line_info;
+static struct gpiod_line_settings the_settings;
+static struct gpiod_line_config the_line_config;
+static struct gpiod_request_config the_request_config;
+
+struct gpiod_chip_info *gpiod_chip_get_info(struct gpiod_chip *c)
+{
+    assert_true(c->open);
+    config_objects++;
+    return &the_chip_info;
+}
+void gpiod_chip_info_free(struct gpiod_chip_info *i) { assert_ptr_equal(i, &the_chip_info); config_objects--; }
+const char *gpiod_chip_info_get_label(struct gpiod_chip_info *i) { (void)i; return "pinctrl-rp1"; }
+size_t gpiod_chip_info_get_num_lines(struct gpiod_chip_info *i) { (void)i; return NLINES; }
+
+struct gpiod_line_info *gpiod_chip_get_line_info(struct gpiod_chip *c, unsigned int offset)
+{
+    assert_true(c->open);
+    if (offset >= NLINES) {
+        errno = EINVAL;
+        return NULL;
+    }
+    config_objects++;
+    the_line_info.line = &c->line[offset];
+    return &the_line_info;
+}
+void gpiod_line_info_free(struct gpiod_line_info *i) { assert_ptr_equal(i, &the_line_info); config_objects--; }
+bool gpiod_line_info_is_used(struct gpiod_line_info *i) { return i->line->busy || i->line->requested; }
+const char *gpiod_line_info_get_consumer(struct gpiod_line_info *i)
+{
+    return gpiod_line_info_is_used(i) ? i->line->consumer : NULL;
+}
+
+struct gpiod_line_settings *gpiod_line_settings_new(void)
+{
+    config_objects++;
+    memset(&the_settings, 0, sizeof the_settings);
+    return &the_settings;
+}
+void gpiod_line_settings_free(struct gpiod_line_settings *s) { assert_ptr_equal(s, &the_settings); config_objects--; }
+int gpiod_line_settings_set_direction(struct gpiod_line_settings *s, enum gpiod_line_direction d)
+{
+    s->output = d == GPIOD_LINE_DIRECTION_OUTPUT;
+    return 0;
+}
+void gpiod_line_settings_set_active_low(struct gpiod_line_settings *s, bool active_low) { s->active_low = active_low; }
+int gpiod_line_settings_set_output_value(struct gpiod_line_settings *s, enum gpiod_line_value v)
+{
+    s->value = v == GPIOD_LINE_VALUE_ACTIVE;
+    return 0;
+}
+
+struct gpiod_line_config *gpiod_line_config_new(void)
+{
+    config_objects++;
+    memset(&the_line_config, 0, sizeof the_line_config);
+    return &the_line_config;
+}
+void gpiod_line_config_free(struct gpiod_line_config *c) { assert_ptr_equal(c, &the_line_config); config_objects--; }
+int gpiod_line_config_add_line_settings(struct gpiod_line_config *c, const unsigned int *offsets,
+                                        size_t num_offsets, struct gpiod_line_settings *s)
+{
+    assert_int_equal(num_offsets, 1);
+    if (offsets[0] >= NLINES) {
+        errno = EINVAL;
+        return -1;
+    }
+    c->n = 1;
+    c->offset = offsets[0];
+    c->s = *s; /* copied, as libgpiod does */
+    return 0;
+}
+
+struct gpiod_request_config *gpiod_request_config_new(void)
+{
+    config_objects++;
+    memset(&the_request_config, 0, sizeof the_request_config);
+    return &the_request_config;
+}
+void gpiod_request_config_free(struct gpiod_request_config *c) { assert_ptr_equal(c, &the_request_config); config_objects--; }
+void gpiod_request_config_set_consumer(struct gpiod_request_config *c, const char *consumer)
+{
+    snprintf(c->consumer, sizeof c->consumer, "%s", consumer ? consumer : "");
+}
+
+struct gpiod_line_request *gpiod_chip_request_lines(struct gpiod_chip *c,
+                                                    struct gpiod_request_config *rc,
+                                                    struct gpiod_line_config *lc)
+{
+    assert_true(c->open);
+    assert_int_equal(lc->n, 1);
+    assert_true(lc->s.output);
+    struct gpiod_line_request *l = &c->line[lc->offset];
+    if (request_line(l, rc ? rc->consumer : "?", lc->s.active_low, lc->s.value) != 0)
+        return NULL;
+    return l;
+}
+
+void gpiod_line_request_release(struct gpiod_line_request *r) { release_line(r); }
+int gpiod_line_request_set_value(struct gpiod_line_request *r, unsigned int offset,
+                                 enum gpiod_line_value v)
+{
+    assert_int_equal(offset, r->offset);
+    return set_line(r, v == GPIOD_LINE_VALUE_ACTIVE);
+}
+enum gpiod_line_value gpiod_line_request_get_value(struct gpiod_line_request *r, unsigned int offset)
+{
+    assert_int_equal(offset, r->offset);
+    int v = get_line(r);
+    return v < 0 ? GPIOD_LINE_VALUE_ERROR : v ? GPIOD_LINE_VALUE_ACTIVE : GPIOD_LINE_VALUE_INACTIVE;
+}
+#endif
 
 /* ---- helpers ---- */
 static int held(void)
@@ -154,7 +313,7 @@ static int held(void)
     int n = 0;
     for (unsigned i = 0; i < NLINES; i++)
         n += chip.line[i].requested;
-    return n + chips_opened;
+    return n + chips_opened + config_objects;
 }
 
 static void reset_chip(void)
@@ -162,6 +321,7 @@ static void reset_chip(void)
     memset(&chip, 0, sizeof chip);
     level_line = 17;
     chips_opened = 0;
+    config_objects = 0;
     fail_request_at = -1;
     requests_made = 0;
     beam_sets = 0;
@@ -287,11 +447,15 @@ static void test_every_failing_init_releases(void **state)
     }
 }
 
-/* A process that exits, or dies of a signal, with the beam on leaves it off. */
+/* A process that exits, or dies of a signal, with the beam on leaves it off: the signals that end
+ * a process by default and the faults (SIGSEGV, SIGBUS, SIGFPE, SIGILL: raised, and SIGSEGV also
+ * from a real invalid write, which recurs after the handler returns). */
+#define REAL_SEGFAULT (-1)
 static void test_exit_and_signal_leave_the_beam_off(void **state)
 {
     (void)state;
-    const int sigs[] = {0 /* exit() */, SIGTERM, SIGINT, SIGHUP};
+    const int sigs[] = {0 /* exit() */, SIGTERM, SIGINT, SIGHUP, SIGQUIT, SIGABRT,
+                        SIGSEGV, SIGBUS, SIGFPE, SIGILL, REAL_SEGFAULT};
     for (size_t i = 0; i < sizeof sigs / sizeof sigs[0]; i++) {
         reset_chip();
         int fds[2];
@@ -302,16 +466,22 @@ static void test_exit_and_signal_leave_the_beam_off(void **state)
         if (pid == 0) {
             close(fds[0]);
             level_pipe = fds[1];
+            struct rlimit no_core = {0, 0};
+            setrlimit(RLIMIT_CORE, &no_core);
             struct hal_light light = {0};
             struct hal_gpiod_config c = pi5(0);
             char err[512];
-            signal(SIGTERM, SIG_DFL);
-            signal(SIGINT, SIG_DFL);
-            signal(SIGHUP, SIG_DFL);
+            for (size_t k = 1; k < sizeof sigs / sizeof sigs[0]; k++)
+                if (sigs[k] > 0)
+                    signal(sigs[k], SIG_DFL);
             if (hal_gpiod_light_init(&light, &c, err, sizeof err) || hal_light_set(&light, 1))
                 _exit(98);
-            if (sigs[i])
+            if (sigs[i] == REAL_SEGFAULT) {
+                volatile uintptr_t nowhere = (uintptr_t)(getpid() < 0); /* 0, unknown to gcc */
+                *(volatile int *)nowhere = 1;
+            } else if (sigs[i]) {
                 raise(sigs[i]);
+            }
             exit(0);
         }
         close(fds[1]);
@@ -323,15 +493,17 @@ static void test_exit_and_signal_leave_the_beam_off(void **state)
         levels[got > 0 ? got : 0] = '\0';
         int status = 0;
         assert_int_equal(waitpid(pid, &status, 0), pid);
-        if (sigs[i]) {
-            assert_true(WIFSIGNALED(status)); /* it still died of the signal */
-            assert_int_equal(WTERMSIG(status), sigs[i]);
+        int want = sigs[i] == REAL_SEGFAULT ? SIGSEGV : sigs[i];
+        if (want) {
+            if (!WIFSIGNALED(status) || WTERMSIG(status) != want) /* it still died of it */
+                fail_msg("case %zu: status %#x, expected death by signal %d", i, status, want);
         } else {
             assert_true(WIFEXITED(status));
             assert_int_equal(WEXITSTATUS(status), 0);
         }
         /* requested off, switched on, switched off on the way out */
-        assert_string_equal(levels, "010");
+        if (strcmp(levels, "010"))
+            fail_msg("case %zu (signal %d): beam levels '%s', expected 010", i, want, levels);
     }
     /* a handler the program has is left alone (serve installs its own after opening) */
     reset_chip();
@@ -595,7 +767,7 @@ static void test_output_failures(void **state)
          "Device or resource busy, expected a line no driver or program holds"},
         {"gpiochip9", 5, -1, -1, -ENOENT,
          "RS-485 driver enable: gpio chip 'gpiochip9' (line 5): cannot open it: No such file or "
-         "directory; GPIO chips here: "},
+         "directory; GPIO chips here: gpiochip0, expected one of them"},
     };
     for (size_t i = 0; i < sizeof cases / sizeof cases[0]; i++) {
         reset_chip();
@@ -836,7 +1008,17 @@ static void test_serve_refuses_a_bad_de_line(void **state)
 static int setup(void **state)
 {
     (void)state;
-    return tu_mkdtemp(dir, sizeof dir, "/tmp/phasecam-gpiod-lines-XXXXXX");
+    if (tu_mkdtemp(dir, sizeof dir, "/tmp/phasecam-gpiod-lines-XXXXXX"))
+        return -1;
+    /* the chips the backends look up and list: gpiochip0 alone (libgpiod 2.x has no lookup by
+     * label; gpiod_lines.c opens each chip of this folder and asks its label) */
+    static char dev[96];
+    snprintf(dev, sizeof dev, "%s/dev", dir);
+    if (mkdir(dev, 0755) != 0)
+        return -1;
+    write_file("dev/gpiochip0", "");
+    hal_gpiod_test_set_dev_dir(dev);
+    return 0;
 }
 
 static int teardown(void **state)

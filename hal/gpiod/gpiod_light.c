@@ -2,11 +2,11 @@
 #include "gpiod_light.h"
 
 #include <errno.h>
-#include <gpiod.h>
 #include <signal.h>
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
+#include "gpiod_lines.h"
 #include "gpiod_output.h"
 
 enum { LINE_BEAM, LINE_TRIGGER, LINE_LED, LINES };
@@ -15,7 +15,7 @@ static const char *const line_key[LINES] = {"beam_line", "trigger_line", "status
 struct gpiod_light_data {
     int in_use;
     struct gpiod_chip *chip;
-    struct gpiod_line *line[LINES]; /* NULL: not wired or not requested */
+    struct hal_gpio_line line[LINES]; /* handle NULL: not wired or not requested */
     char chip_name[64];
     int on;
 };
@@ -26,25 +26,27 @@ static struct gpiod_light_data gl; /* one instance per process */
  * While the lines are held, the signals that end a process by default switch the beam and LED
  * off first (an ioctl each), then end it as they would have; exit() closes through atexit. A
  * handler the program installs later (serve's) replaces ours and closes the light itself. */
-static const int guarded_signals[] = {SIGINT, SIGTERM, SIGHUP, SIGQUIT, SIGABRT};
+static const int guarded_signals[] = {SIGINT,  SIGTERM, SIGHUP, SIGQUIT, SIGABRT,
+                                     SIGSEGV, SIGBUS,  SIGFPE, SIGILL};
 #define NGUARDED (sizeof guarded_signals / sizeof guarded_signals[0])
 static struct sigaction saved_action[NGUARDED];
 static volatile sig_atomic_t guarded[NGUARDED];
 
 static void on_fatal_signal(int sig)
 {
+    /* async-signal-safe: an ioctl per line (hal_gpio_set), sigaction, raise */
     int e = errno;
-    if (gl.line[LINE_BEAM])
-        gpiod_line_set_value(gl.line[LINE_BEAM], 0);
-    if (gl.line[LINE_LED])
-        gpiod_line_set_value(gl.line[LINE_LED], 0);
+    (void)hal_gpio_set(&gl.line[LINE_BEAM], 0);
+    (void)hal_gpio_set(&gl.line[LINE_LED], 0);
     for (size_t i = 0; i < NGUARDED; i++)
         if (guarded_signals[i] == sig && guarded[i]) {
             sigaction(sig, &saved_action[i], NULL);
             guarded[i] = 0;
         }
     errno = e;
-    raise(sig); /* delivered on return, with the action the process had before */
+    /* delivered on return, with the action the process had before; a fault (SIGSEGV, SIGBUS,
+     * SIGFPE, SIGILL) from an instruction also recurs when the instruction runs again */
+    raise(sig);
 }
 
 static void guard_signals(void)
@@ -91,17 +93,12 @@ static void close_at_exit(void)
 /* Releases every requested line, beam and LED switched off first, and closes the chip. */
 static void release_all(void)
 {
-    if (gl.line[LINE_BEAM])
-        gpiod_line_set_value(gl.line[LINE_BEAM], 0);
-    if (gl.line[LINE_LED])
-        gpiod_line_set_value(gl.line[LINE_LED], 0);
+    (void)hal_gpio_set(&gl.line[LINE_BEAM], 0);
+    (void)hal_gpio_set(&gl.line[LINE_LED], 0);
     for (int i = 0; i < LINES; i++)
-        if (gl.line[i]) {
-            gpiod_line_release(gl.line[i]);
-            gl.line[i] = NULL;
-        }
+        hal_gpio_release(&gl.line[i]);
     if (gl.chip) {
-        gpiod_chip_close(gl.chip);
+        hal_gpio_chip_close(gl.chip);
         gl.chip = NULL;
     }
     gl.on = 0;
@@ -112,38 +109,33 @@ static int request(int which, int32_t offset, int active_low, int initial, const
 {
     if (offset == HAL_GPIOD_NO_LINE)
         return 0;
-    unsigned lines = gpiod_chip_num_lines(gl.chip);
-    if (offset < 0 || (unsigned)offset >= lines)
+    unsigned lines = hal_gpio_chip_num_lines(gl.chip);
+    if (offset < 0 || (unsigned)offset >= lines) {
+        char label[64];
+        hal_gpio_chip_label(gl.chip, label, sizeof label);
         return hal_errf(-EINVAL, err, n,
                     "gpio chip '%s' (%s): %s = %d does not exist, expected a line offset 0 to %u",
-                    gl.chip_name, gpiod_chip_label(gl.chip), line_key[which], (int)offset,
-                    lines ? lines - 1u : 0u);
-    struct gpiod_line *line = gpiod_chip_get_line(gl.chip, (unsigned)offset);
-    if (!line) {
-        int e = errno ? errno : EIO;
-        return hal_errf(-e, err, n, "gpio chip '%s': %s = %d: cannot get the line: %s", gl.chip_name,
-                    line_key[which], (int)offset, strerror(e));
+                    gl.chip_name, label, line_key[which], (int)offset, lines ? lines - 1u : 0u);
     }
-    int flags = active_low ? GPIOD_LINE_REQUEST_FLAG_ACTIVE_LOW : 0;
-    if (gpiod_line_request_output_flags(line, consumer, flags, initial) != 0) {
-        int e = errno ? errno : EIO;
-        const char *user = gpiod_line_is_used(line) ? gpiod_line_consumer(line) : NULL;
-        return hal_errf(-e, err, n, "gpio chip '%s': %s = %d: cannot request it as an output: %s%s%s%s",
-                    gl.chip_name, line_key[which], (int)offset, strerror(e),
-                    user ? " (held by '" : "", user ? user : "", user ? "')" : "");
-    }
-    gl.line[which] = line;
+    char user[64];
+    int rc = hal_gpio_request_output(gl.chip, (unsigned)offset, active_low, initial, consumer,
+                                     &gl.line[which], user, sizeof user);
+    if (rc)
+        return hal_errf(rc, err, n, "gpio chip '%s': %s = %d: cannot request it as an output: %s%s%s%s",
+                    gl.chip_name, line_key[which], (int)offset, strerror(-rc),
+                    user[0] ? " (held by '" : "", user, user[0] ? "')" : "");
     return 0;
 }
 
 static int light_set(const struct hal_light *light, int on)
 {
     (void)light;
-    if (!gl.in_use || !gl.line[LINE_BEAM])
+    if (!gl.in_use || !gl.line[LINE_BEAM].handle)
         return -ENODEV;
     /* the active-low flag makes 1 mean "beam on" whatever the wiring */
-    if (gpiod_line_set_value(gl.line[LINE_BEAM], on ? 1 : 0) != 0)
-        return errno ? -errno : -EIO;
+    int rc = hal_gpio_set(&gl.line[LINE_BEAM], on ? 1 : 0);
+    if (rc)
+        return rc;
     gl.on = on ? 1 : 0;
     return 0;
 }
@@ -153,11 +145,11 @@ static int light_get(const struct hal_light *light, int *on)
     (void)light;
     if (!on)
         return -EINVAL;
-    if (!gl.in_use || !gl.line[LINE_BEAM])
+    if (!gl.in_use || !gl.line[LINE_BEAM].handle)
         return -ENODEV;
-    int v = gpiod_line_get_value(gl.line[LINE_BEAM]);
+    int v = hal_gpio_get(&gl.line[LINE_BEAM]);
     if (v < 0)
-        return errno ? -errno : -EIO;
+        return v;
     *on = v;
     return 0;
 }
@@ -192,7 +184,7 @@ int hal_gpiod_light_init(struct hal_light *light, const struct hal_gpiod_config 
     const char *consumer = cfg->consumer ? cfg->consumer : "phasecam";
 
     errno = 0;
-    gl.chip = gpiod_chip_open_lookup(cfg->chip);
+    gl.chip = hal_gpio_chip_open(cfg->chip);
     if (!gl.chip) {
         int e = errno ? errno : ENOENT;
         char chips[256];

@@ -1,12 +1,14 @@
 /* The beam's switch, the camera trigger and the status LED on GPIO lines, through libgpiod 1.6
- * (the v1 API Debian 12 ships).
+ * (Debian 12) or 2.x (Debian 13), whichever the build found (gpiod_lines.h).
  * - beam: output, active high or low per board; requested switched off, forced off on close.
  * - trigger (optional): output held inactive, so a camera's external trigger input never floats.
  * - status LED (optional): output, on while the lines are held, off on close.
  * Every line is requested in init and released in close and on every error path of init; the
  * chip is opened once. A released output keeps its level, so the beam is switched off before
- * release, at exit() (atexit), and on SIGINT, SIGTERM, SIGHUP, SIGQUIT or SIGABRT while those
- * still have their default action (the process then ends as it would have). One instance per
+ * release, at exit() (atexit), and on SIGINT, SIGTERM, SIGHUP, SIGQUIT, SIGABRT and the faults
+ * SIGSEGV, SIGBUS, SIGFPE, SIGILL while those still have their default action (the process then
+ * ends as it would have). SIGKILL cannot be caught: the systemd unit's ExecStopPost runs
+ * `phasecam light off` for it. One instance per
  * process (the state is static): a second init answers -EBUSY. */
 #ifndef GPIOD_LIGHT_H
 #define GPIOD_LIGHT_H

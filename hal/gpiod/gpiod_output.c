@@ -3,7 +3,6 @@
 
 #include <dirent.h>
 #include <errno.h>
-#include <gpiod.h>
 #include <stdio.h>
 #include <string.h>
 #include "hal.h"
@@ -11,7 +10,7 @@
 void hal_gpiod_list_chips(char *out, size_t n)
 {
     out[0] = '\0';
-    DIR *d = opendir("/dev");
+    DIR *d = opendir(hal_gpio_dev_dir());
     size_t used = 0;
     if (d) {
         struct dirent *e;
@@ -28,12 +27,11 @@ void hal_gpiod_output_close(struct hal_gpiod_output *o)
 {
     if (!o || !o->chip)
         return;
-    if (o->line) {
-        (void)gpiod_line_set_value(o->line, o->idle);
-        gpiod_line_release(o->line);
-        o->line = NULL;
+    if (o->line.handle) {
+        (void)hal_gpio_set(&o->line, o->idle);
+        hal_gpio_release(&o->line);
     }
-    gpiod_chip_close(o->chip);
+    hal_gpio_chip_close(o->chip);
     o->chip = NULL;
 }
 
@@ -49,7 +47,7 @@ int hal_gpiod_output_open(struct hal_gpiod_output *o, const struct hal_gpiod_out
     unsigned line = cfg->line;
 
     errno = 0;
-    o->chip = gpiod_chip_open_lookup(chip);
+    o->chip = hal_gpio_chip_open(chip);
     if (!o->chip) {
         int e = errno ? errno : ENOENT;
         char chips[256];
@@ -58,25 +56,22 @@ int hal_gpiod_output_open(struct hal_gpiod_output *o, const struct hal_gpiod_out
                         "chips here: %s, expected one of them (name, /dev path, label or number) "
                         "in %s", what, chip, line, strerror(e), chips, cfg->source);
     }
-    unsigned lines = gpiod_chip_num_lines(o->chip);
+    unsigned lines = hal_gpio_chip_num_lines(o->chip);
     int rc = 0;
+    char user[64];
     if (line >= lines) {
+        char label[64];
+        hal_gpio_chip_label(o->chip, label, sizeof label);
         rc = hal_errf(-EINVAL, err, err_len, "%s: gpio chip '%s' (%s): line %u does not exist, "
-                      "expected a line offset 0 to %u in %s", what, chip,
-                      gpiod_chip_label(o->chip), line, lines ? lines - 1u : 0u, cfg->source);
-    } else if (!(o->line = gpiod_chip_get_line(o->chip, line))) {
-        int e = errno ? errno : EIO;
-        rc = hal_errf(-e, err, err_len, "%s: gpio chip '%s': line %u: cannot get the line: %s",
-                      what, chip, line, strerror(e));
-    } else if (gpiod_line_request_output(o->line, cfg->consumer ? cfg->consumer : "phasecam",
-                                         o->idle) != 0) {
-        int e = errno ? errno : EIO;
-        const char *user = gpiod_line_is_used(o->line) ? gpiod_line_consumer(o->line) : NULL;
-        rc = hal_errf(-e, err, err_len, "%s: gpio chip '%s': line %u: cannot request it as an "
+                      "expected a line offset 0 to %u in %s", what, chip, label, line,
+                      lines ? lines - 1u : 0u, cfg->source);
+    } else if ((rc = hal_gpio_request_output(o->chip, line, 0, o->idle,
+                                             cfg->consumer ? cfg->consumer : "phasecam", &o->line,
+                                             user, sizeof user)) != 0) {
+        rc = hal_errf(rc, err, err_len, "%s: gpio chip '%s': line %u: cannot request it as an "
                       "output: %s%s%s%s, expected a line no driver or program holds", what, chip,
-                      line, strerror(e), user ? " (held by '" : "", user ? user : "",
-                      user ? "')" : "");
-        o->line = NULL; /* not ours to release */
+                      line, strerror(-rc), user[0] ? " (held by '" : "", user,
+                      user[0] ? "')" : "");
     }
     if (rc)
         hal_gpiod_output_close(o);
@@ -85,7 +80,7 @@ int hal_gpiod_output_open(struct hal_gpiod_output *o, const struct hal_gpiod_out
 
 int hal_gpiod_output_set(struct hal_gpiod_output *o, int value)
 {
-    if (!o || !o->line)
+    if (!o || !o->line.handle)
         return -ENODEV;
-    return gpiod_line_set_value(o->line, value ? 1 : 0) != 0 ? (errno ? -errno : -EIO) : 0;
+    return hal_gpio_set(&o->line, value);
 }

@@ -1,4 +1,4 @@
-/* One GPIO output line through libgpiod 1.6 (v1 API): requested at open, set, released at close
+/* One GPIO output line through libgpiod 1.6 or 2.x (gpiod_lines.h): requested at open, set, released at close
  * (set back to its idle value first: a released output keeps its level). libgpiod allocates its
  * chip and line objects in open only; set is one ioctl. Each line has its own chip handle, so it
  * can share a chip with the gpiod light (gpiod_light.h). */
@@ -7,9 +7,7 @@
 
 #include <stddef.h>
 #include <stdint.h>
-
-struct gpiod_chip;
-struct gpiod_line;
+#include "gpiod_lines.h"
 
 struct hal_gpiod_output_config {
     const char *chip;          /* name (gpiochip0), /dev path, label (pinctrl-rp1) or number */
@@ -22,7 +20,7 @@ struct hal_gpiod_output_config {
 
 struct hal_gpiod_output {
     struct gpiod_chip *chip;   /* NULL: not open */
-    struct gpiod_line *line;
+    struct hal_gpio_line line;
     int idle;
 };
 
