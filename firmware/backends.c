@@ -79,8 +79,12 @@ static int libcamera_open(struct hal_camera *cam, const struct fw_board *b, stru
 {
     (void)s;
     (void)env;
+    /* the exposures and gain the board will ask, checked against the configured mode */
     struct hal_libcamera_config c = {b->camera_id, b->sensor_width_px, b->sensor_height_px,
-                                     b->bit_depth};
+                                     b->bit_depth, b->n_exposures ? b->exposures_us : &b->exposure_us,
+                                     b->n_exposures ? b->n_exposures : 1,
+                                     b->n_exposures ? "exposures_us" : "exposure_us",
+                                     b->analogue_gain};
     s->camera_why = hal_libcamera_last_error;
     return hal_libcamera_camera_init(cam, &c, err, err_len);
 }

@@ -1,9 +1,16 @@
 /* The libcamera camera (lc_camera.h): the project's only C++, kept behind an extern "C" API.
- * Everything that allocates (manager, configuration, buffers, requests, mappings, control
- * lists) happens in init and configure; a capture only starts, queues, waits, copies, stops.
- * libcamera itself allocates inside its calls, which this file cannot change. No exception
- * leaves this file: each C entry catches. */
+ * Everything that allocates (manager, configuration, buffers, requests, mappings, the control
+ * list) happens in init and configure; a capture only starts, queues, waits, copies, stops.
+ * The controls go in the start list alone, built once at configure with every key it will hold;
+ * set_exposure and set_gain overwrite its values in place (same keys, same sizes: no new node,
+ * no new storage), and requests carry no controls, so Request::reuse() has nothing to free.
+ * libcamera itself allocates inside its calls (start() copies the list from 0.5 on), which this
+ * file cannot change. The decisions (format asked, format returned, controls, limits) are
+ * lc_format.c's plain functions. Versions: Debian 12's 0.0.3, Debian 13's 0.4, the Raspberry Pi
+ * fork's 0.3 and later; LIBCAMERA_VERSION_* guards what differs. No exception leaves this file:
+ * each C entry catches. */
 #include "lc_camera.h"
+#include "lc_format.h"
 #include "lc_unpack.h"
 #include "pc_limits.h"
 
@@ -26,58 +33,24 @@
 #include <vector>
 
 #include <libcamera/libcamera.h>
+#include <libcamera/version.h>
 
 namespace lc = libcamera;
+
+/* SensorConfiguration (the sensor mode: bit depth and output size) from 0.2 (the Raspberry Pi
+ * fork's 0.1.0+rpt too); ExposureTimeMode and AnalogueGainMode from 0.5. */
+#define LC_AT_LEAST(maj, min)                                                                      \
+    (LIBCAMERA_VERSION_MAJOR > (maj) ||                                                           \
+     (LIBCAMERA_VERSION_MAJOR == (maj) && LIBCAMERA_VERSION_MINOR >= (min)))
+#define LC_HAS_SENSOR_CONFIG LC_AT_LEAST(0, 2)
+#define LC_HAS_EXPOSURE_MODE LC_AT_LEAST(0, 5)
 
 namespace {
 
 constexpr uint32_t kDefaultTimeoutMs = 10000; /* a capture asked with timeout 0 */
 constexpr int kMaxWrongFrames = 8;            /* frames not at our exposure before -ERANGE */
 
-/* Raw and mono formats this backend unpacks; Bayer order does not matter to a mono reading. */
-struct RawFormat {
-    lc::PixelFormat pf;
-    lc_layout layout;
-};
-const RawFormat kRawFormats[] = {
-    {lc::formats::R8, {LC_PACK_U8, 8}},
-    {lc::formats::SRGGB8, {LC_PACK_U8, 8}},
-    {lc::formats::SGRBG8, {LC_PACK_U8, 8}},
-    {lc::formats::SGBRG8, {LC_PACK_U8, 8}},
-    {lc::formats::SBGGR8, {LC_PACK_U8, 8}},
-    {lc::formats::R10, {LC_PACK_U16LE, 10}},
-    {lc::formats::SRGGB10, {LC_PACK_U16LE, 10}},
-    {lc::formats::SGRBG10, {LC_PACK_U16LE, 10}},
-    {lc::formats::SGBRG10, {LC_PACK_U16LE, 10}},
-    {lc::formats::SBGGR10, {LC_PACK_U16LE, 10}},
-    {lc::formats::R12, {LC_PACK_U16LE, 12}},
-    {lc::formats::SRGGB12, {LC_PACK_U16LE, 12}},
-    {lc::formats::SGRBG12, {LC_PACK_U16LE, 12}},
-    {lc::formats::SGBRG12, {LC_PACK_U16LE, 12}},
-    {lc::formats::SBGGR12, {LC_PACK_U16LE, 12}},
-    /* 16-bit containers carry the sensor's bits at the top */
-    {lc::formats::SRGGB16, {LC_PACK_U16LE_MSB, 16}},
-    {lc::formats::SGRBG16, {LC_PACK_U16LE_MSB, 16}},
-    {lc::formats::SGBRG16, {LC_PACK_U16LE_MSB, 16}},
-    {lc::formats::SBGGR16, {LC_PACK_U16LE_MSB, 16}},
-    {lc::formats::R10_CSI2P, {LC_PACK_CSI2P10, 10}},
-    {lc::formats::SRGGB10_CSI2P, {LC_PACK_CSI2P10, 10}},
-    {lc::formats::SGRBG10_CSI2P, {LC_PACK_CSI2P10, 10}},
-    {lc::formats::SGBRG10_CSI2P, {LC_PACK_CSI2P10, 10}},
-    {lc::formats::SBGGR10_CSI2P, {LC_PACK_CSI2P10, 10}},
-    {lc::formats::SRGGB12_CSI2P, {LC_PACK_CSI2P12, 12}},
-    {lc::formats::SGRBG12_CSI2P, {LC_PACK_CSI2P12, 12}},
-    {lc::formats::SGBRG12_CSI2P, {LC_PACK_CSI2P12, 12}},
-    {lc::formats::SBGGR12_CSI2P, {LC_PACK_CSI2P12, 12}},
-};
-
-const RawFormat *find_format(const lc::PixelFormat &pf)
-{
-    for (const RawFormat &f : kRawFormats)
-        if (f.pf == pf)
-            return &f;
-    return nullptr;
-}
+hal_libcamera_test_options g_test = {nullptr, 0, 0}; /* test-only (lc_camera.h) */
 
 bool near(double got, double want, double rel, double abs_tol)
 {
@@ -114,6 +87,11 @@ int why(int rc, const char *fmt, ...)
     return rc;
 }
 
+int why_text(int rc, const char *text)
+{
+    return why(rc, "libcamera: %s", text);
+}
+
 class LcCamera {
 public:
     ~LcCamera() { shutdown(); }
@@ -129,7 +107,12 @@ public:
 private:
     void on_complete(lc::Request *r);
     void unconfigure();
-    void apply_controls(lc::ControlList &list) const;
+    int choose_format(lc::StreamConfiguration &sc, std::string &asked, int &bayer, char *err,
+                      size_t n);
+    int validate_and_configure(uint32_t w, uint32_t h, char *err, size_t n);
+    int read_controls(char *err, size_t n);
+    int allocate(uint32_t h, char *err, size_t n);
+    void fill_start_controls();
     bool frame_matches(const lc::ControlList &md) const;
     int copy_out(lc::Request *r, const lc::FrameBuffer *fb, void *buf, size_t bytes,
                  hal_frame_info *info);
@@ -138,7 +121,7 @@ private:
     std::unique_ptr<lc::CameraManager> cm_;
     std::shared_ptr<lc::Camera> cam_;
     bool acquired_ = false, connected_ = false, configured_ = false;
-    bool has_gain_ = false, has_ae_ = false, has_fdl_ = false;
+    lc_control_plan plan_ = {};
     std::unique_ptr<lc::CameraConfiguration> config_;
     std::unique_ptr<lc::FrameBufferAllocator> alloc_;
     lc::Stream *stream_ = nullptr;
@@ -148,7 +131,11 @@ private:
     lc_layout layout_ = {};
     uint32_t width_ = 0, height_ = 0, stride_ = 0, bit_depth_ = 12;
     uint32_t max_w_ = 0, max_h_ = 0;
-    int32_t exposure_min_ = 0, exposure_max_ = 0;
+    int64_t exposure_min_ = 0, exposure_max_ = 0;   /* after configure(), for the mode */
+    double gain_min_ = 0.0, gain_max_ = 0.0;
+    std::vector<uint32_t> board_exposures_;
+    std::string exposures_key_ = "exposure_us";
+    double board_gain_ = 1.0;
     uint32_t exposure_us_ = 10000;
     double gain_ = 1.0;
     std::string id_, model_;
@@ -165,6 +152,11 @@ int LcCamera::open(const hal_libcamera_config &cfg, char *err, size_t n)
     bit_depth_ = cfg.bit_depth;
     if (bit_depth_ < 8 || bit_depth_ > 16)
         return hal_errf(-EINVAL, err, n, "libcamera: bit depth %u, expected 8 to 16", bit_depth_);
+    if (cfg.exposures_us && cfg.n_exposures)
+        board_exposures_.assign(cfg.exposures_us, cfg.exposures_us + cfg.n_exposures);
+    if (cfg.exposures_key)
+        exposures_key_ = cfg.exposures_key;
+    board_gain_ = cfg.analogue_gain > 0.0 ? cfg.analogue_gain : 1.0;
     cm_ = std::make_unique<lc::CameraManager>();
     int rc = cm_->start();
     if (rc)
@@ -196,20 +188,6 @@ int LcCamera::open(const hal_libcamera_config &cfg, char *err, size_t n)
                      id_.c_str(), std::strerror(rc < 0 ? -rc : EBUSY));
     acquired_ = true;
 
-    const lc::ControlInfoMap &ci = cam_->controls();
-    auto exp = ci.find(lc::controls::ExposureTime.id());
-    if (exp == ci.end())
-        return hal_errf(-ENOTSUP, err, n,
-                     "camera '%s' has no manual exposure (controls::ExposureTime), expected a "
-                     "sensor whose exposure libcamera can set", id_.c_str());
-    if (exp->second.min().type() == lc::ControlTypeInteger32)
-        exposure_min_ = exp->second.min().get<int32_t>();
-    if (exp->second.max().type() == lc::ControlTypeInteger32)
-        exposure_max_ = exp->second.max().get<int32_t>();
-    has_gain_ = ci.count(lc::controls::AnalogueGain.id()) != 0;
-    has_ae_ = ci.count(lc::controls::AeEnable.id()) != 0;
-    has_fdl_ = ci.count(lc::controls::FrameDurationLimits.id()) != 0;
-
     const lc::ControlList &props = cam_->properties();
     if (auto sz = props.get(lc::properties::PixelArraySize)) {
         max_w_ = sz->width;
@@ -233,75 +211,153 @@ std::string LcCamera::formats_offered(const lc::StreamFormats &sf) const
     return s.empty() ? std::string("none") : s;
 }
 
-int LcCamera::configure(uint32_t w, uint32_t h, hal_pixfmt f, char *err, size_t n)
+/* The format to ask for: the unpacked twin of the best raw format offered (lc_format.c). */
+int LcCamera::choose_format(lc::StreamConfiguration &sc, std::string &asked, int &bayer,
+                            char *err, size_t n)
+{
+    std::vector<std::string> names;
+    for (const lc::PixelFormat &pf : sc.formats().pixelformats())
+        names.push_back(g_test.luma_as_mono8 && pf == lc::formats::NV12 ? "R8" : pf.toString());
+    std::vector<const char *> ptrs;
+    for (const std::string &s : names)
+        ptrs.push_back(s.c_str());
+    char pick[32], why[320];
+    bayer = 0;
+    if (lc_format_request(ptrs.data(), ptrs.size(), bit_depth_, pick, sizeof pick, &bayer, why,
+                          sizeof why))
+        return hal_errf(-ENOTSUP, err, n, "camera '%s' %s", id_.c_str(), why);
+    asked = g_test.request_format ? g_test.request_format : pick;
+    sc.pixelFormat = lc::PixelFormat::fromString(asked);
+    if (g_test.luma_as_mono8 && asked == "R8" && !g_test.request_format)
+        sc.pixelFormat = lc::formats::NV12;
+    return 0;
+}
+
+/* validate() may change the Bayer order (a sensor mounted rotated: the HQ camera's overlay says
+ * rotation = 180), the packing (a Pi 5 gives 16-bit for unpacked) and the stride: all taken from
+ * what it returns. Only a changed size is refused, and a format this backend cannot read. */
+int LcCamera::validate_and_configure(uint32_t w, uint32_t h, char *err, size_t n)
 {
     const char *id = id_.c_str();
-    if (f != HAL_PIXFMT_MONO16)
-        return hal_errf(-EINVAL, err, n, "camera '%s': pixel format %d asked, expected MONO16", id,
-                     (int)f);
-    if (configured_ && w == width_ && h == height_)
-        return 0; /* buffers are allocated and mapped once */
-    unconfigure();
     config_ = cam_->generateConfiguration({lc::StreamRole::Raw});
+    if (!config_ || config_->empty()) /* a mono camera may have no raw role */
+        config_ = cam_->generateConfiguration({lc::StreamRole::StillCapture});
     if (!config_ || config_->empty())
         return hal_errf(-ENOTSUP, err, n, "camera '%s' offers no raw stream", id);
     lc::StreamConfiguration &sc = config_->at(0);
+    std::string asked;
+    int bayer = 0;
+    int rc = choose_format(sc, asked, bayer, err, n);
+    if (rc)
+        return rc;
     const lc::Size want(w, h);
-    const RawFormat *pick = nullptr;
-    int best = -1;
-    for (const lc::PixelFormat &pf : sc.formats().pixelformats()) {
-        const RawFormat *rf = find_format(pf);
-        if (!rf)
-            continue;
-        std::vector<lc::Size> sizes = sc.formats().sizes(pf);
-        bool lists = std::find(sizes.begin(), sizes.end(), want) != sizes.end();
-        int r = lc_layout_rank(&rf->layout, bit_depth_, lists ? 1 : 0);
-        if (r >= 0 && (best < 0 || r < best)) {
-            best = r;
-            pick = rf;
-        }
-    }
-    if (!pick)
-        return hal_errf(-ENOTSUP, err, n,
-                     "camera '%s' offers no raw format this backend unpacks at %u bits; it "
-                     "offers: %s", id, bit_depth_, formats_offered(sc.formats()).c_str());
-    sc.pixelFormat = pick->pf;
     sc.size = want;
     if (sc.bufferCount < 1)
         sc.bufferCount = 1;
-    if (config_->validate() == lc::CameraConfiguration::Invalid || sc.size != want ||
-        sc.pixelFormat != pick->pf)
-        return hal_errf(-EINVAL, err, n,
-                     "camera '%s' cannot deliver %ux%u %s (it proposes %s); it offers: %s, "
-                     "expected sensor_width_px and sensor_height_px of a sensor mode", id, w, h,
-                     pick->pf.toString().c_str(), sc.toString().c_str(),
-                     formats_offered(sc.formats()).c_str());
-    int rc = cam_->configure(config_.get());
+    lc::CameraConfiguration::Status st = lc::CameraConfiguration::Invalid;
+#if LC_HAS_SENSOR_CONFIG
+    if (bayer) { /* pin the sensor mode, as rpicam-apps does; a pipeline that refuses: without */
+        lc::SensorConfiguration sensor;
+        sensor.bitDepth = bit_depth_;
+        sensor.outputSize = want;
+        config_->sensorConfig = sensor;
+        st = config_->validate();
+        if (st == lc::CameraConfiguration::Invalid) {
+            config_->sensorConfig.reset();
+            sc.pixelFormat = lc::PixelFormat::fromString(asked);
+            sc.size = want;
+        }
+    }
+#endif
+    if (st == lc::CameraConfiguration::Invalid)
+        st = config_->validate();
+    if (st == lc::CameraConfiguration::Invalid)
+        return hal_errf(-EINVAL, err, n, "camera '%s' refuses %ux%u %s as invalid; it offers: %s, "
+                        "expected sensor_width_px and sensor_height_px of a sensor mode", id, w, h,
+                        asked.c_str(), formats_offered(sc.formats()).c_str());
+    if (sc.size != want)
+        return hal_errf(-EINVAL, err, n, "camera '%s' cannot deliver %ux%u: validate() proposes "
+                        "%s; it offers: %s, expected sensor_width_px and sensor_height_px of a "
+                        "sensor mode", id, w, h, sc.toString().c_str(),
+                        formats_offered(sc.formats()).c_str());
+    std::string got = sc.pixelFormat.toString();
+    if (g_test.luma_as_mono8 && sc.pixelFormat == lc::formats::NV12)
+        got = "R8"; /* test-only: the luma plane as 8-bit mono */
+    char why[384];
+    rc = lc_format_layout(id, asked.c_str(), got.c_str(), bit_depth_, &layout_, why, sizeof why);
+    if (rc)
+        return hal_errf(rc, err, n, "%s", why);
+    rc = cam_->configure(config_.get());
     if (rc)
         return hal_errf(rc < 0 ? rc : -EIO, err, n, "camera '%s': configure %s failed: %s", id,
                      sc.toString().c_str(), std::strerror(rc < 0 ? -rc : EIO));
     stream_ = sc.stream();
     stride_ = sc.stride;
-    layout_ = pick->layout;
-    if (layout_.packing == LC_PACK_U16LE_MSB)
-        layout_.bits = bit_depth_;
     size_t row = lc_row_bytes(&layout_, w);
     if (stride_ < row)
         return hal_errf(-EPROTO, err, n, "camera '%s': stride %u for %u samples of %s, expected at "
-                     "least %zu bytes", id, stride_, w, pick->pf.toString().c_str(), row);
+                     "least %zu bytes", id, stride_, w, got.c_str(), row);
+    return 0;
+}
 
+/* The controls and their limits as the configured mode has them: before configure() a
+ * Raspberry Pi reports a placeholder exposure range (1 to 66666 us). */
+int LcCamera::read_controls(char *err, size_t n)
+{
+    const char *id = id_.c_str();
+    const lc::ControlInfoMap &ci = cam_->controls();
+    std::vector<const char *> names;
+    for (const auto &c : ci)
+        names.push_back(c.first->name().c_str());
+    if (g_test.skip_exposure_control)
+        names.push_back("ExposureTime");
+    char why[320];
+    int rc = lc_plan_controls(id, names.data(), names.size(), &plan_, why, sizeof why);
+    if (rc)
+        return hal_errf(rc, err, n, "%s", why);
+    exposure_min_ = exposure_max_ = 0;
+    auto exp = ci.find(lc::controls::ExposureTime.id());
+    if (exp != ci.end()) {
+        if (exp->second.min().type() == lc::ControlTypeInteger32)
+            exposure_min_ = exp->second.min().get<int32_t>();
+        if (exp->second.max().type() == lc::ControlTypeInteger32)
+            exposure_max_ = exp->second.max().get<int32_t>();
+    }
+    gain_min_ = gain_max_ = 0.0;
+    auto gain = ci.find(lc::controls::AnalogueGain.id());
+    if (gain != ci.end()) {
+        if (gain->second.min().type() == lc::ControlTypeFloat)
+            gain_min_ = gain->second.min().get<float>();
+        if (gain->second.max().type() == lc::ControlTypeFloat)
+            gain_max_ = gain->second.max().get<float>();
+    }
+    rc = lc_check_exposures(id, board_exposures_.data(), board_exposures_.size(),
+                            exposures_key_.c_str(), exposure_min_, exposure_max_, width_, height_,
+                            why, sizeof why);
+    if (!rc && plan_.gain)
+        rc = lc_check_gain(id, board_gain_, gain_min_, gain_max_, why, sizeof why);
+    if (!rc && !plan_.gain && board_gain_ != 1.0)
+        rc = hal_errf(-ENOTSUP, why, sizeof why, "camera '%s' has no analogue gain control, "
+                      "expected analogue_gain = 1", id);
+    return rc ? hal_errf(rc, err, n, "%s", why) : 0;
+}
+
+int LcCamera::allocate(uint32_t h, char *err, size_t n)
+{
+    const char *id = id_.c_str();
     alloc_ = std::make_unique<lc::FrameBufferAllocator>(cam_);
-    rc = alloc_->allocate(stream_);
+    int rc = alloc_->allocate(stream_);
     if (rc <= 0)
-        return hal_errf(rc < 0 ? rc : -ENOMEM, err, n, "camera '%s': cannot allocate buffers: %s", id,
-                     std::strerror(rc < 0 ? -rc : ENOMEM));
+        return hal_errf(rc < 0 ? rc : -ENOMEM, err, n, "camera '%s': cannot allocate buffers: %s "
+                        "(libcamera needs a DMA heap, /dev/dma_heap/*, or /dev/udmabuf, which "
+                        "the user can open)", id, std::strerror(rc < 0 ? -rc : ENOMEM));
     const auto &buffers = alloc_->buffers(stream_);
+    size_t row = lc_row_bytes(&layout_, width_);
     size_t frame = (size_t)stride_ * (h - 1u) + row;
     for (size_t i = 0; i < buffers.size(); i++) {
         const auto &planes = buffers[i]->planes();
-        if (planes.size() != 1)
-            return hal_errf(-ENOTSUP, err, n, "camera '%s': %zu planes per raw buffer, expected 1",
-                         id, planes.size());
+        if (planes.empty())
+            return hal_errf(-ENOTSUP, err, n, "camera '%s': a raw buffer with no plane", id);
         const lc::FrameBuffer::Plane &p = planes[0];
         Mapping m;
         m.fd = p.fd.get();
@@ -329,23 +385,54 @@ int LcCamera::configure(uint32_t w, uint32_t h, hal_pixfmt f, char *err, size_t 
         requests_.push_back(std::move(req));
     }
     done_.reserve(requests_.size());
-    start_controls_ = std::make_unique<lc::ControlList>(cam_->controls());
-    apply_controls(*start_controls_);
+    return 0;
+}
+
+int LcCamera::configure(uint32_t w, uint32_t h, hal_pixfmt f, char *err, size_t n)
+{
+    if (f != HAL_PIXFMT_MONO16)
+        return hal_errf(-EINVAL, err, n, "camera '%s': pixel format %d asked, expected MONO16",
+                        id_.c_str(), (int)f);
+    if (configured_ && w == width_ && h == height_)
+        return 0; /* buffers are allocated and mapped once */
+    unconfigure();
     width_ = w;
     height_ = h;
+    int rc = validate_and_configure(w, h, err, n);
+    if (!rc)
+        rc = read_controls(err, n);
+    if (!rc)
+        rc = allocate(h, err, n);
+    if (rc)
+        return rc;
+    /* every key the list will hold, inserted now: later sets overwrite in place */
+    start_controls_ = std::make_unique<lc::ControlList>(cam_->controls());
+    fill_start_controls();
     configured_ = true;
     return 0;
 }
 
-void LcCamera::apply_controls(lc::ControlList &list) const
+/* Manual exposure and gain, auto white balance off (it adds start-up frames: with a
+ * multi-second exposure the first capture would time out), a frame at least as long as the
+ * exposure (the pipeline raises the minimum to the mode's). Overwriting a key already in the
+ * list with a value of the same size allocates nothing. */
+void LcCamera::fill_start_controls()
 {
-    if (has_ae_)
+    lc::ControlList &list = *start_controls_;
+    if (plan_.ae_enable)
         list.set(lc::controls::AeEnable, false);
+#if LC_HAS_EXPOSURE_MODE
+    if (plan_.exposure_mode)
+        list.set(lc::controls::ExposureTimeMode, lc::controls::ExposureTimeModeManual);
+    if (plan_.gain_mode)
+        list.set(lc::controls::AnalogueGainMode, lc::controls::AnalogueGainModeManual);
+#endif
+    if (plan_.awb_enable)
+        list.set(lc::controls::AwbEnable, false);
     list.set(lc::controls::ExposureTime, static_cast<int32_t>(exposure_us_));
-    if (has_gain_)
+    if (plan_.gain)
         list.set(lc::controls::AnalogueGain, static_cast<float>(gain_));
-    /* a frame at least as long as the exposure; the pipeline raises the minimum to the mode's */
-    if (has_fdl_) {
+    if (plan_.frame_duration) {
         int64_t d = static_cast<int64_t>(exposure_us_) + 1000;
         list.set(lc::controls::FrameDurationLimits, {d, d + 200000});
     }
@@ -395,13 +482,14 @@ int LcCamera::set_exposure(uint32_t us)
     g_last_error[0] = '\0';
     if (us < 1 || us > static_cast<uint32_t>(INT32_MAX))
         return -EINVAL;
-    if ((exposure_min_ > 0 && static_cast<int64_t>(us) < exposure_min_) ||
-        (exposure_max_ > 0 && static_cast<int64_t>(us) > exposure_max_))
-        return why(-ERANGE, "libcamera: exposure %u us is outside the camera's %d to %d us", us,
-                   exposure_min_, exposure_max_);
+    char why[320];
+    int rc = lc_check_exposures(id_.c_str(), &us, 1, "exposure", exposure_min_, exposure_max_,
+                                width_, height_, why, sizeof why);
+    if (rc)
+        return why_text(rc, why);
     exposure_us_ = us;
     if (start_controls_)
-        apply_controls(*start_controls_);
+        fill_start_controls();
     return 0;
 }
 
@@ -410,12 +498,16 @@ int LcCamera::set_gain(double g)
     g_last_error[0] = '\0';
     if (!(g >= PC_ANALOGUE_GAIN_MIN && g <= PC_ANALOGUE_GAIN_MAX))
         return -EINVAL;
-    if (!has_gain_ && g != 1.0)
+    if (!plan_.gain && g != 1.0)
         return why(-ENOTSUP, "libcamera: camera '%s' has no analogue gain control, expected "
                    "analogue_gain = 1", id_.c_str());
+    char text[320];
+    int rc = plan_.gain ? lc_check_gain(id_.c_str(), g, gain_min_, gain_max_, text, sizeof text) : 0;
+    if (rc)
+        return why_text(rc, text);
     gain_ = g;
     if (start_controls_)
-        apply_controls(*start_controls_);
+        fill_start_controls();
     return 0;
 }
 
@@ -501,8 +593,7 @@ int LcCamera::capture(void *buf, size_t bytes, uint32_t timeout_ms, hal_frame_in
         return why(rc < 0 ? rc : -EIO, "libcamera: camera '%s' did not start: %s", id_.c_str(),
                    std::strerror(rc < 0 ? -rc : EIO));
     for (auto &req : requests_) {
-        req->reuse(lc::Request::ReuseBuffers);
-        apply_controls(req->controls());
+        req->reuse(lc::Request::ReuseBuffers); /* no controls: the start list holds them */
         rc = cam_->queueRequest(req.get());
         if (rc) {
             cam_->stop();
@@ -547,7 +638,6 @@ int LcCamera::capture(void *buf, size_t bytes, uint32_t timeout_ms, hal_frame_in
             break;
         }
         r->reuse(lc::Request::ReuseBuffers);
-        apply_controls(r->controls());
         rc = cam_->queueRequest(r);
         lk.lock();
         if (rc) {
@@ -684,6 +774,11 @@ extern "C" const char *hal_libcamera_last_error(const struct hal_camera *cam)
 {
     (void)cam;
     return g_last_error;
+}
+
+extern "C" void hal_libcamera_test_set_options(const struct hal_libcamera_test_options *o)
+{
+    g_test = o ? *o : hal_libcamera_test_options{nullptr, 0, 0};
 }
 
 extern "C" void hal_libcamera_test_hold_manager(int hold)
