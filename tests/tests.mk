@@ -24,3 +24,8 @@ TEST_APART ?= test_proto_server test_proto_clients test_proto_inproc test_hw_gpi
 
 # The allocation counter wraps the allocator at link time.
 $(BUILD)/tests/test_alloc: LDFLAGS += -Wl,--wrap=malloc,--wrap=calloc,--wrap=realloc
+
+# The libcamera lifecycle through libcamera 0.4's virtual camera (tests/lc_virtual.c): not a
+# suite (Debian 12's 0.0.3 has no virtual pipeline); .ci/run builds and runs it in Debian 13.
+$(BUILD)/tests/lc_virtual: $(BUILD)/tests/lc_virtual.o $(TEST_COMMON) $(ALL_LIBS)
+	$(LINK) $(LDFLAGS) -o $@ $< $(TEST_COMMON) $(ALL_LIBS) $(TEST_LDLIBS) $(LDLIBS)

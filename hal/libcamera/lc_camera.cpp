@@ -223,10 +223,14 @@ int LcCamera::choose_format(lc::StreamConfiguration &sc, std::string &asked, int
         ptrs.push_back(s.c_str());
     char pick[32], why[320];
     bayer = 0;
-    if (lc_format_request(ptrs.data(), ptrs.size(), bit_depth_, pick, sizeof pick, &bayer, why,
-                          sizeof why))
-        return hal_errf(-ENOTSUP, err, n, "camera '%s' %s", id_.c_str(), why);
-    asked = g_test.request_format ? g_test.request_format : pick;
+    if (g_test.request_format) { /* test-only: that format, whatever is offered */
+        asked = g_test.request_format;
+    } else {
+        if (lc_format_request(ptrs.data(), ptrs.size(), bit_depth_, pick, sizeof pick, &bayer,
+                              why, sizeof why))
+            return hal_errf(-ENOTSUP, err, n, "camera '%s' %s", id_.c_str(), why);
+        asked = pick;
+    }
     sc.pixelFormat = lc::PixelFormat::fromString(asked);
     if (g_test.luma_as_mono8 && asked == "R8" && !g_test.request_format)
         sc.pixelFormat = lc::formats::NV12;
