@@ -33,12 +33,16 @@
 #include "measurement.h"
 #include "reference_file.h"
 #include "regmap.h"
+#include "sd_notify.h"
 
 
 /* Longest wait of one loop turn: the loop checks its stop flag at least this often. */
 #define TURN_MS 100
 /* The worker's nice value: the pipeline's computation yields the CPU to the Modbus loop. */
 #define WORKER_NICE 10
+/* A capture phase with no progress for twice a pair's longest (two captures' timeouts and light
+ * settles) plus this has hung: the watchdog pings stop (sd_notify.h). */
+#define STALL_MARGIN_MS 10000u
 
 _Static_assert(MB_MAX_EXPOSURES == FW_MAX_EXPOSURES, "the map's bracket is the firmware's");
 _Static_assert(MB_MAX_FRAMES_AVERAGED == FW_MAX_FRAMES_PER_EXPOSURE,
@@ -66,6 +70,10 @@ struct serve {
     int reference_used;
     /* set by the loop (under lock too), polled by the worker between captures without it */
     atomic_int abort_flag;
+    /* the worker's last progress while it captures (0: not capturing), and how long a pair may
+     * take; read by the loop for the watchdog */
+    atomic_ullong capture_beat_ms;
+    atomic_ullong capture_stall_ms;
     /* the loop's own */
     uint16_t encoded_seq;
     int encoded;
@@ -127,6 +135,8 @@ static uint16_t error_for(int rc, int command)
 static void on_progress(void *ctx, int pct)
 {
     struct serve *s = ctx;
+    if (atomic_load(&s->capture_beat_ms))
+        atomic_store(&s->capture_beat_ms, mono_ms());
     pthread_mutex_lock(&s->lock);
     s->progress_pct = (uint16_t)(pct < 0 ? 0 : pct > 100 ? 100 : pct);
     pthread_mutex_unlock(&s->lock);
@@ -137,6 +147,7 @@ static void on_stage(void *ctx, enum fw_measure_stage stage)
     struct serve *s = ctx;
     if (stage != FW_STAGE_PROCESSING)
         return;
+    atomic_store(&s->capture_beat_ms, 0); /* computing: no device to hang */
     pthread_mutex_lock(&s->lock);
     if (step(s, FW_EV_CAPTURES_DONE))
         log_refused(s, FW_EV_CAPTURES_DONE);
@@ -164,6 +175,10 @@ static void *worker_main(void *arg)
         pthread_mutex_unlock(&s->lock);
 
         uint64_t t0 = mono_ms();
+        atomic_store(&s->capture_stall_ms, 2u * ((uint64_t)job.plan.timeout_ms +
+                                                 job.plan.light_settle_us / 1000u) +
+                                               STALL_MARGIN_MS);
+        atomic_store(&s->capture_beat_ms, t0);
         int rc;
         err[0] = '\0';
         if (job.command == MB_CMD_MEASURE) {
@@ -177,6 +192,7 @@ static void *worker_main(void *arg)
                 rc = fw_errf(-ENODATA, err, sizeof err, "the reference capture gave no reference");
         }
         uint64_t dt = mono_ms() - t0;
+        atomic_store(&s->capture_beat_ms, 0);
 
         pthread_mutex_lock(&s->lock);
         enum fw_event outcome = !rc ? FW_EV_JOB_SUCCEEDED
@@ -532,14 +548,31 @@ int fw_cmd_serve(const struct fw_serve_args *a, FILE *out, FILE *errs)
                 (unsigned)cfg.unit_id, mb_de_name(server.rtu.de_used));
     fflush(out);
 
-    int code = FW_EXIT_OK;
+    /* systemd (Type=notify): ready now; the watchdog pinged while the loop turns and no capture
+     * has hung */
+    struct fw_notify notify;
+    fw_notify_open(&notify, errs);
+    fw_notify_send(&notify, "READY=1\nSTATUS=serving");
+    int code = FW_EXIT_OK, stalled = 0;
     while (!stop_signal) {
         if ((rc = mb_server_step(&server, TURN_MS))) {
             snprintf(err, sizeof err, "poll failed: %s", strerror(-rc));
             code = fail(errs, FW_EXIT_FAIL, err);
             break;
         }
+        uint64_t now = mono_ms(), beat = atomic_load(&sv.capture_beat_ms);
+        uint64_t limit = atomic_load(&sv.capture_stall_ms);
+        int hung = beat && now > beat && now - beat > limit;
+        if (hung && !stalled)
+            fprintf(errs, "phasecam serve: a capture has made no progress for %llu s, expected "
+                    "a dark/frame pair within %llu s; the watchdog pings stop (systemd restarts "
+                    "the service)\n", (unsigned long long)((now - beat) / 1000u),
+                    (unsigned long long)(limit / 1000u));
+        stalled = hung;
+        fw_notify_tick(&notify, now, !hung);
     }
+    fw_notify_send(&notify, "STOPPING=1");
+    fw_notify_close(&notify);
 
     /* stop: abort a running job at its next capture, wait for the worker, light off */
     pthread_mutex_lock(&sv.lock);

@@ -69,8 +69,8 @@ static void test_install_layout(void **state)
     assert_mode(path, 0755);
     snprintf(want, sizeof want, "%s/phasecam", tu_build_dir());
     assert_true(same_file(path, want));
-    const char *boards[] = {"rpi5", "sim"};
-    for (size_t i = 0; i < 2; i++) {
+    const char *boards[] = {"rpi5", "rpi4", "sim"};
+    for (size_t i = 0; i < 3; i++) {
         snprintf(path, sizeof path, "%s/root/etc/phasecam/%s.conf", dest, boards[i]);
         assert_mode(path, 0644);
         snprintf(want, sizeof want, "board/%s.conf", boards[i]);
@@ -90,6 +90,10 @@ static void test_install_layout(void **state)
     assert_string_equal(unit_value(text, "ExecStopPost", v, sizeof v),
                         "-/usr/bin/phasecam light off --board /etc/phasecam/rpi5.conf");
     assert_string_equal(unit_value(text, "Restart", v, sizeof v), "on-failure");
+    assert_string_equal(unit_value(text, "RestartPreventExitStatus", v, sizeof v), "2");
+    assert_string_equal(unit_value(text, "Type", v, sizeof v), "notify");
+    assert_string_equal(unit_value(text, "NotifyAccess", v, sizeof v), "main");
+    assert_string_equal(unit_value(text, "WatchdogSec", v, sizeof v), "30s");
     assert_string_equal(unit_value(text, "WantedBy", v, sizeof v), "multi-user.target");
 
     /* the default PREFIX, /usr/local: everything under it */
