@@ -8,6 +8,8 @@ PKG_CONFIG ?= pkg-config
 # The CPU a board's build is tuned for, with CROSS: the Raspberry Pi 5's BCM2712 is four
 # Cortex-A76 (Armv8.2-A). qemu-user's default CPU ("max") runs that code. CPU_FLAGS= for none.
 CPU_FLAGS_rpi5 := -mcpu=cortex-a76
+# the Raspberry Pi 4's BCM2711: four Cortex-A72 (Armv8-A)
+CPU_FLAGS_rpi4 := -mcpu=cortex-a72
 CPU_FLAGS ?= $(CPU_FLAGS_$(BOARD))
 ifneq ($(CROSS),)
 CROSS_TRIPLET := $(patsubst %-,%,$(CROSS))
