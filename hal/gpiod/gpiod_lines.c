@@ -26,8 +26,6 @@ static void copy_text(char *out, size_t n, const char *s)
 
 #if HAL_GPIOD_API == 1
 
-const char *hal_gpio_api_name(void) { return "libgpiod 1.6 (v1 API)"; }
-
 struct gpiod_chip *hal_gpio_chip_open(const char *descr) { return gpiod_chip_open_lookup(descr); }
 void hal_gpio_chip_close(struct gpiod_chip *chip) { gpiod_chip_close(chip); }
 unsigned hal_gpio_chip_num_lines(struct gpiod_chip *chip) { return gpiod_chip_num_lines(chip); }
@@ -83,8 +81,6 @@ void hal_gpio_release(struct hal_gpio_line *line)
 }
 
 #elif HAL_GPIOD_API == 2
-
-const char *hal_gpio_api_name(void) { return "libgpiod 2.x (v2 API)"; }
 
 static int all_digits(const char *s)
 {

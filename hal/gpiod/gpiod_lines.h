@@ -36,9 +36,6 @@ int hal_gpio_get(const struct hal_gpio_line *line);
 /* Releases the line (its level stays); harmless when not requested. */
 void hal_gpio_release(struct hal_gpio_line *line);
 
-/* "libgpiod 1.6 (v1 API)" or "libgpiod 2.x (v2 API)": the API this build uses. */
-const char *hal_gpio_api_name(void);
-
 /* ---- test-only ---- */
 /* The folder chips are looked up and listed in ("/dev" when NULL). */
 void hal_gpiod_test_set_dev_dir(const char *dir);
