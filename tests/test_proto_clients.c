@@ -1,8 +1,9 @@
 /* build/phasecam serve against real Modbus clients that no one here wrote: mbpoll (Debian,
- * libmodbus underneath) and pymodbus (Debian's python3-pymodbus 3.0, run by /usr/bin/python3
- * from tests/modbus/pymodbus_client.py), over TCP and over RTU on a pseudo-terminal pair made by
- * socat. Each reads the identity, writes settings, starts a measurement on the simulated board,
- * waits for it and reads the whole result back; p is compared here with the scene's truth.
+ * libmodbus underneath) and pymodbus (Debian's python3-pymodbus: 3.0 in Debian 12, 3.8 in
+ * Debian 13; run by /usr/bin/python3 from tests/modbus/pymodbus_client.py), over TCP and over RTU
+ * on a pseudo-terminal pair made by socat. Each reads the identity, writes settings, starts a
+ * measurement on the simulated board, waits for it and reads the whole result back; p is
+ * compared here with the scene's truth.
  *
  * Truth: Henyey-Greenstein with the scene's g, normalised to 4 pi over the sphere (the map's
  * normalisation), computed here from the formula, not by the simulator or the pipeline.

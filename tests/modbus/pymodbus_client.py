@@ -1,9 +1,10 @@
 #!/usr/bin/python3
-"""An integrator's client, written with pymodbus (Debian's python3-pymodbus 3.0) from
-proto/REGISTERS.md alone: reads the identity, writes settings, starts a measurement, waits for
-it and reads the whole result back. tests/test_proto_clients.c runs it against
-`phasecam serve` over TCP and over RTU (a socat pseudo-terminal pair) and checks what it
-prints; the physics (p against the scene's truth) is checked there, not here.
+"""An integrator's client, written with pymodbus (Debian's python3-pymodbus: 3.0 in Debian 12,
+3.8 in Debian 13; it runs on both) from proto/REGISTERS.md alone: reads the identity, writes
+settings, starts a measurement, waits for it and reads the whole result back.
+tests/test_proto_clients.c runs it against `phasecam serve` over TCP and over RTU (a socat
+pseudo-terminal pair) and checks what it prints; the physics (p against the scene's truth) is
+checked there, not here.
 
 usage: pymodbus_client.py tcp HOST PORT OUT | rtu DEVICE BAUD OUT  [--bins N] [--seq S]
                           [--check-map REGISTERS.csv COMMANDS.csv]
@@ -15,15 +16,13 @@ Run it with /usr/bin/python3 (the interpreter that has Debian's pymodbus)."""
 
 import argparse
 import csv
+import inspect
 import statistics
 import sys
 import time
 
 from pymodbus.client import ModbusSerialClient, ModbusTcpClient
-from pymodbus.constants import Endian
-from pymodbus.mei_message import ReadDeviceInformationRequest
-from pymodbus.other_message import ReportSlaveIdRequest
-from pymodbus.payload import BinaryPayloadBuilder, BinaryPayloadDecoder
+from pymodbus.exceptions import ModbusException
 
 UNIT = 1
 # addresses from proto/REGISTERS.md (input registers unless said otherwise)
@@ -57,22 +56,66 @@ def exception_code(rr):
     return 0
 
 
+# pymodbus changed its API between Debian 12 (3.0) and Debian 13 (3.8); what differs is asked of
+# the installed module, not of its version string.
+# the unit id keyword: slave= in 3.0 and 3.8, device_id= in later releases
+UNIT_KW = ("device_id" if "device_id" in
+           inspect.signature(ModbusTcpClient.read_input_registers).parameters else "slave")
+ID = {UNIT_KW: UNIT}
+# floats: the client's converters where it has them (3.8; 3.8 says its payload module goes in
+# 3.9), else the payload module with 3.0's Endian.Big
+HAS_CONVERT = hasattr(ModbusTcpClient, "convert_from_registers")
+
+
 def floats(words):
+    """ABCD float32 pairs of registers, as a list."""
+    if len(words) % 2:
+        raise Fail(f"{len(words)} registers are no whole number of float32 pairs")
+    if not words:
+        return []
+    if HAS_CONVERT:
+        out = ModbusTcpClient.convert_from_registers(
+            list(words), ModbusTcpClient.DATATYPE.FLOAT32, word_order="big")
+        return out if isinstance(out, list) else [out]          # one float comes back bare
+    from pymodbus.constants import Endian
+    from pymodbus.payload import BinaryPayloadDecoder
     dec = BinaryPayloadDecoder.fromRegisters(words, byteorder=Endian.Big, wordorder=Endian.Big)
     return [dec.decode_32bit_float() for _ in range(len(words) // 2)]
 
 
 def f32_words(value):
+    if HAS_CONVERT:
+        return ModbusTcpClient.convert_to_registers(
+            float(value), ModbusTcpClient.DATATYPE.FLOAT32, word_order="big")
+    from pymodbus.constants import Endian
+    from pymodbus.payload import BinaryPayloadBuilder
     b = BinaryPayloadBuilder(byteorder=Endian.Big, wordorder=Endian.Big)
     b.add_32bit_float(value)
     return b.to_registers()
+
+
+def read_device_identification(c):
+    """Read Device Identification (0x2B/0x0E), basic objects from object 0."""
+    if hasattr(c, "read_device_information"):
+        return c.read_device_information(read_code=1, object_id=0, **ID)
+    # pymodbus 3.0: no client method; the request is built and executed
+    from pymodbus.mei_message import ReadDeviceInformationRequest
+    return c.execute(ReadDeviceInformationRequest(read_code=1, object_id=0, unit=UNIT))
+
+
+def report_server_id(c):
+    """Report Server ID (0x11)."""
+    if hasattr(c, "report_slave_id"):
+        return c.report_slave_id(**ID)
+    from pymodbus.other_message import ReportSlaveIdRequest      # pymodbus 3.0, as above
+    return c.execute(ReportSlaveIdRequest(unit=UNIT))
 
 
 def read_input(c, addr, count):
     out = []
     while count > 0:
         n = min(CHUNK, count)
-        out += ok(c.read_input_registers(addr, n, slave=UNIT), f"read input {addr}+{n}").registers
+        out += ok(c.read_input_registers(addr, count=n, **ID), f"read input {addr}+{n}").registers
         addr += n
         count -= n
     return out
@@ -82,7 +125,7 @@ def read_bits(c, addr, count):
     out = []
     while count > 0:
         n = min(2000, count)
-        out += ok(c.read_discrete_inputs(addr, n, slave=UNIT), f"read discrete {addr}+{n}").bits[:n]
+        out += ok(c.read_discrete_inputs(addr, count=n, **ID), f"read discrete {addr}+{n}").bits[:n]
         addr += n
         count -= n
     return out
@@ -108,10 +151,10 @@ def check_map(c, registers_csv, commands_csv, put):
 
     def read(table, a, n):
         if table == "discrete":
-            return c.read_discrete_inputs(a, n, slave=UNIT)
+            return c.read_discrete_inputs(a, count=n, **ID)
         if table == "input":
-            return c.read_input_registers(a, n, slave=UNIT)
-        return c.read_holding_registers(a, n, slave=UNIT)
+            return c.read_input_registers(a, count=n, **ID)
+        return c.read_holding_registers(a, count=n, **ID)
 
     for r in rows:
         t, a, n = r["table"], int(r["address"]), int(r["count"])
@@ -129,16 +172,16 @@ def check_map(c, registers_csv, commands_csv, put):
             continue
         words = ok(read(t, a, n), f"{r['name']}: read").registers
         if r["access"] == "r":
-            if exception_code(c.write_registers(a, words, slave=UNIT)) != 2:
+            if exception_code(c.write_registers(a, words, **ID)) != 2:
                 raise Fail(f"{r['name']}: a write to a read-only register was not refused with 02")
             refused += 1
         elif r["name"] == "command":
             # nothing has run: it holds 0, which is no command code
-            if exception_code(c.write_registers(a, words, slave=UNIT)) != 3:
+            if exception_code(c.write_registers(a, words, **ID)) != 3:
                 raise Fail("command: writing 0 was not refused with 03")
             refused += 1
         else:
-            ok(c.write_registers(a, words, slave=UNIT), f"{r['name']}: write its own value back")
+            ok(c.write_registers(a, words, **ID), f"{r['name']}: write its own value back")
             writes += 1
     with open(commands_csv, newline="") as f:
         cmds = {row["name"]: int(row["code"]) for row in csv.DictReader(f)}
@@ -183,32 +226,31 @@ def main():
         return 0
 
     # identity
-    ident = ok(c.read_input_registers(MAGIC, 6, slave=UNIT), "identity").registers
+    ident = ok(c.read_input_registers(MAGIC, count=6, **ID), "identity").registers
     put("magic", f"0x{ident[0] << 16 | ident[1]:08X}")
     put("map_version", ident[MAP_VERSION])
     put("fw_version", ident[FW_VERSION] << 16 | ident[FW_VERSION + 1])
     put("max_bins", ident[MAX_BINS])
-    di = ok(c.execute(ReadDeviceInformationRequest(read_code=1, object_id=0, unit=UNIT)),
-            "read device identification")
+    di = ok(read_device_identification(c), "read device identification")
     for k, name in ((0, "vendor"), (1, "product_code"), (2, "revision")):
         put(name, di.information.get(k, b"?").decode("ascii", "replace"))
-    rs = ok(c.execute(ReportSlaveIdRequest(unit=UNIT)), "report server id")
-    # pymodbus 3.0 keeps the whole payload (server id, run indicator, text) as the identifier
+    rs = ok(report_server_id(c), "report server id")
+    # pymodbus 3.0 and 3.8 keep the whole payload (server id, run indicator, text) as the identifier
     put("server_id", rs.identifier[2:].decode("ascii", "replace"))
     put("server_id_unit", rs.identifier[0])
     put("server_id_run", rs.identifier[1])
 
     # exceptions a careless client meets: each must be the map's code
-    put("ex_coils", exception_code(c.read_coils(0, 1, slave=UNIT)))
-    put("ex_bins_7", exception_code(c.write_register(H_BINS, 7, slave=UNIT)))
-    put("ex_write_ack", exception_code(c.write_register(2, 1, slave=UNIT)))
-    put("ex_unmapped", exception_code(c.read_input_registers(6, 1, slave=UNIT)))
-    put("ex_command_99", exception_code(c.write_registers(H_COMMAND, [99, 1], slave=UNIT)))
+    put("ex_coils", exception_code(c.read_coils(0, count=1, **ID)))
+    put("ex_bins_7", exception_code(c.write_register(H_BINS, 7, **ID)))
+    put("ex_write_ack", exception_code(c.write_register(2, 1, **ID)))
+    put("ex_unmapped", exception_code(c.read_input_registers(6, count=1, **ID)))
+    put("ex_command_99", exception_code(c.write_registers(H_COMMAND, [99, 1], **ID)))
 
     # settings: depth and pixel as ABCD floats, bins, one frame per exposure; read back
-    ok(c.write_registers(H_DEPTH, f32_words(50.0) + f32_words(0.05), slave=UNIT), "write geometry")
-    ok(c.write_registers(H_BINS, [a.bins, 1], slave=UNIT), "write bins, frames")
-    h = ok(c.read_holding_registers(H_DEPTH, 6, slave=UNIT), "read settings").registers
+    ok(c.write_registers(H_DEPTH, f32_words(50.0) + f32_words(0.05), **ID), "write geometry")
+    ok(c.write_registers(H_BINS, [a.bins, 1], **ID), "write bins, frames")
+    h = ok(c.read_holding_registers(H_DEPTH, count=6, **ID), "read settings").registers
     d, px = floats(h[0:4])
     put("depth_mm", f"{d:.6g}")
     put("pixel_mm", f"{px:.6g}")
@@ -217,7 +259,7 @@ def main():
 
     # measure: command_seq and command in one write, acked at once
     before = read_input(c, RESULT_SEQ, 1)[0]
-    ok(c.write_registers(H_COMMAND, [CMD_MEASURE, a.seq], slave=UNIT), "measure")
+    ok(c.write_registers(H_COMMAND, [CMD_MEASURE, a.seq], **ID), "measure")
     st = read_input(c, STATUS, 4)
     put("command_ack", st[3])
     put("busy_after_command", 1 if st[0] & ST_BUSY else 0)
@@ -232,7 +274,7 @@ def main():
         if time.monotonic() > end:
             raise Fail(f"no done or fault bit within 600 s (status 0x{status:04x})")
         t0 = time.perf_counter()
-        status = ok(c.read_input_registers(STATUS, 3, slave=UNIT), "status").registers[0]
+        status = ok(c.read_input_registers(STATUS, count=3, **ID), "status").registers[0]
         if status & ST_BUSY:
             lat.append((time.perf_counter() - t0) * 1000.0)
         time.sleep(0.005)
@@ -277,6 +319,6 @@ def main():
 if __name__ == "__main__":
     try:
         sys.exit(main())
-    except Fail as e:
+    except (Fail, ModbusException) as e:    # 3.8 raises on no answer where 3.0 returned an error
         print(f"pymodbus_client: {e}", file=sys.stderr)
         sys.exit(1)
