@@ -8,6 +8,7 @@
 #include "mb_server.h"
 #include "pc_config.h"
 #include "pc_limits.h"
+#include "report.h"
 
 enum opt_type { O_PATH, O_POS_DOUBLE, O_NONNEG_DOUBLE, O_U32, O_U64, O_POINT, O_INPUTS, O_FLAG };
 
@@ -25,8 +26,9 @@ struct opt {
 #define XSTR(x) #x
 #define STR(x) XSTR(x)
 #define BINS_EXPECT "a whole number of annular bins, " STR(PC_BINS_MIN) " to " STR(PC_BINS_MAX)
-#define MAX_OPTS 16
+#define MAX_OPTS 20
 
+#define LABEL_EXPECT "the sample's name, 1 to " STR(FW_LABEL_MAX) " bytes of printable UTF-8"
 #define EXPOSURE_RANGE PC_EXPOSURE_US_MIN, PC_EXPOSURE_US_MAX
 #define INPUT_EXPECT(what)                                                                         \
     what ": FILE or FILE:EXPOSURE_US (a binary PGM; exposure " STR(PC_EXPOSURE_US_MIN) " to "      \
@@ -66,6 +68,7 @@ static const struct opt measure_opts[] = {
     {"st-per-mm", O_NONNEG_DOUBLE, offsetof(struct fw_measure_args, st_per_mm),
      offsetof(struct fw_measure_args, st_given), 0, PC_ST_PER_MM_MIN, PC_ST_PER_MM_MAX,
      "the medium's extinction per mm, " STR(PC_ST_PER_MM_MIN) " to " STR(PC_ST_PER_MM_MAX)},
+    {"label", O_PATH, offsetof(struct fw_measure_args, label), NO_FLAG, 0, 0, 0, LABEL_EXPECT},
 };
 
 static const struct opt simulate_opts[] = {
@@ -93,6 +96,7 @@ static const struct opt run_opts[] = {
      "a reference file written by phasecam reference"},
     {"reference-scene", O_PATH, offsetof(struct fw_run_args, reference_scene), NO_FLAG, 0, 0, 0,
      "a clear-water scene for the sim backends, captured as the reference first"},
+    {"label", O_PATH, offsetof(struct fw_run_args, label), NO_FLAG, 0, 0, 0, LABEL_EXPECT},
 };
 
 static const struct opt reference_opts[] = {
@@ -323,6 +327,16 @@ static int parse(int argc, char *const argv[], const char *cmd, const struct opt
     return 0;
 }
 
+/* --label: text for the plot and the JSON, refused with its reason */
+static int check_label(const char *cmd, const char *label, char *err, size_t err_len)
+{
+    char why[160], sv[256];
+    if (label && fw_label_check(label, why, sizeof why))
+        return fw_errf(-EINVAL, err, err_len, "phasecam %s: --label '%s': %s", cmd,
+                       shown(sv, sizeof sv, label), why);
+    return 0;
+}
+
 int fw_cli_parse_measure(int argc, char *const argv[], struct fw_measure_args *a, char *err,
                          size_t err_len)
 {
@@ -330,6 +344,7 @@ int fw_cli_parse_measure(int argc, char *const argv[], struct fw_measure_args *a
     int rc = parse(argc, argv, "measure", measure_opts, NOPTS(measure_opts), (char *)a, &a->help,
                    err, err_len);
     if (rc || a->help) return rc;
+    if ((rc = check_label("measure", a->label, err, err_len))) return rc;
     a->frame_path = a->frames.item[0].path;
     a->dark_path = a->darks.item[0].path;
     if (a->reference_out && a->references.n == 0)
@@ -396,7 +411,10 @@ int fw_cli_parse_simulate(int argc, char *const argv[], struct fw_simulate_args 
 int fw_cli_parse_run(int argc, char *const argv[], struct fw_run_args *a, char *err, size_t err_len)
 {
     memset(a, 0, sizeof *a);
-    return parse(argc, argv, "run", run_opts, NOPTS(run_opts), (char *)a, &a->help, err, err_len);
+    int rc = parse(argc, argv, "run", run_opts, NOPTS(run_opts), (char *)a, &a->help, err, err_len);
+    if (rc || a->help)
+        return rc;
+    return check_label("run", a->label, err, err_len);
 }
 
 static const char usage_head[] =
@@ -409,13 +427,14 @@ static const char usage_measure[] =
     "                 [--center X,Y] [--bins N] [--csv OUT] [--json OUT] [--svg OUT]\n"
     "                 [--st-per-mm S] [--reference W.pgm[:US]]... [--reference-in REF.txt]\n"
     "                 [--reference-out REF.txt] [--tabphase OUT.xml] [--beta-csv OUT]\n"
+    "                 [--label TEXT]\n"
     "  Measures p(theta) from frames (light on) and darks (light off), binary PGM files of the\n"
     "  same size and maxval. A sample at maxval counts as saturated. Without --center the beam is\n"
     "  found in the frame. --frame may repeat: FILE:EXPOSURE_US makes a bracket (each bin takes\n"
     "  the longest exposure where it is unsaturated), the same exposure twice is averaged; each\n"
     "  exposure needs a --dark FILE:US (or one dark without exposure for all). --reference gives\n"
-    "  clear-water frames (extinction, glare, absolute scattering). Prints a table; writes the\n"
-    "  files asked for.\n";
+    "  clear-water frames (extinction, glare, absolute scattering). --label names the sample in\n"
+    "  the plot and the JSON. Prints a table; writes the files asked for.\n";
 
 static const char usage_simulate[] =
     "phasecam simulate --scene S --out DIR [--seed N] [--exposure-us US]\n"
@@ -425,7 +444,7 @@ static const char usage_simulate[] =
 
 static const char usage_run[] =
     "phasecam run --board B.conf [--scene S] [--out DIR] [--bins N] [--reference REF.txt]\n"
-    "             [--reference-scene CLEAR.scene]\n"
+    "             [--reference-scene CLEAR.scene] [--label TEXT]\n"
     "  The whole measurement through the board's devices (board/README.md), with the board's\n"
     "  exposure bracket and frames averaged. --scene is needed by the sim backends;\n"
     "  --reference-scene captures a clear-water reference first (sim). Writes a result set,\n"

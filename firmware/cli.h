@@ -33,6 +33,7 @@ struct fw_measure_args {
     const char *csv_path, *json_path, *svg_path; /* NULL: not written */
     int st_given;
     double st_per_mm;
+    const char *label;       /* the sample's name; NULL: none */
     int help;                /* --help seen: print usage, nothing else parsed */
 };
 
@@ -54,6 +55,7 @@ struct fw_run_args {
     const char *reference_scene;  /* sim: capture the reference from this clear-water scene first */
     int bins_given;
     uint32_t bins;
+    const char *label;            /* the sample's name; NULL: none */
     int help;
 };
 

@@ -40,7 +40,7 @@ static int write_results(FILE *out, FILE *errs, const pc_result *r, const pc_set
         else if (i == 1)
             rc = fw_report_json(paths[i], r, s, meta, err, sizeof err);
         else
-            rc = fw_report_svg(paths[i], r, err, sizeof err);
+            rc = fw_report_svg(paths[i], r, meta, err, sizeof err);
         if (rc) {
             fail(errs, fw_exit_status(rc, FW_ORIGIN_INPUT), err);
             if (code == FW_EXIT_OK || fw_exit_status(rc, FW_ORIGIN_INPUT) == FW_EXIT_FAIL)
@@ -73,6 +73,35 @@ static int write_extras(FILE *out, FILE *errs, const pc_result *r, const char *t
             fprintf(out, "wrote %s\n", beta);
     }
     return code;
+}
+
+/* ---- provenance: every input file with its SHA-256 ---- */
+static struct fw_report_file input_files[3 * FW_MAX_INPUTS + 4];
+static uint32_t n_input_files;
+
+static int add_input_file(const char *role, const char *path, uint32_t exposure_us, char *err,
+                          size_t err_len)
+{
+    if (!path)
+        return 0;
+    if (n_input_files >= sizeof input_files / sizeof input_files[0])
+        return fw_errf(-EINVAL, err, err_len, "more than %zu input files",
+                       sizeof input_files / sizeof input_files[0]);
+    struct fw_report_file *f = &input_files[n_input_files];
+    *f = (struct fw_report_file){role, path, exposure_us, ""};
+    int rc = fw_sha256_file(path, f->sha256, err, err_len);
+    if (!rc)
+        n_input_files++;
+    return rc;
+}
+
+static int add_input_list(const char *role, const struct fw_input_list *l, char *err,
+                          size_t err_len)
+{
+    int rc = 0;
+    for (uint32_t i = 0; i < l->n && !rc; i++)
+        rc = add_input_file(role, l->item[i].path, l->item[i].exposure_us, err, err_len);
+    return rc;
 }
 
 /* ---- measure from files: the measurement loop with PGM files as its pair source ---- */
@@ -220,9 +249,18 @@ int fw_cmd_measure(const struct fw_measure_args *a, FILE *out, FILE *errs)
     rc = fw_measure_pairs(&src, &no_hooks, &b, &s, ref.valid ? &ref : NULL, NULL, r, err, sizeof err);
     if (rc) /* from files, a frame without beam or data is bad input */
         return fail(errs, fw_exit_status(rc, FW_ORIGIN_INPUT), err);
+    char when[32];
+    fw_report_utc_now(when, sizeof when);
+    n_input_files = 0;
+    if ((rc = add_input_list("frame", &a->frames, err, sizeof err)) ||
+        (rc = add_input_list("dark", &a->darks, err, sizeof err)) ||
+        (rc = add_input_list("reference", &a->references, err, sizeof err)) ||
+        (rc = add_input_file("reference_file", a->reference_in, 0, err, sizeof err)))
+        return fail(errs, fw_exit_status(rc, FW_ORIGIN_INPUT), err);
     fw_report_table(out, r, FW_TABLE_MAX_ROWS);
     struct fw_report_meta meta = {"measure", a->frame_path, a->dark_path, NULL, NULL,
-                                  fs.shape.width, fs.shape.height, (double)fs.shape.maxval, NULL};
+                                  fs.shape.width, fs.shape.height, (double)fs.shape.maxval, NULL,
+                                  a->label, when, input_files, n_input_files, NULL};
     int code = write_results(out, errs, r, &s, &meta, a->csv_path, a->json_path, a->svg_path);
     int code2 = write_extras(out, errs, r, a->tabphase_path, a->beta_path);
     return code ? code : code2;
@@ -396,11 +434,20 @@ int fw_cmd_run(const struct fw_run_args *a, FILE *out, FILE *errs)
     }
     fw_devices_close(&ses);
     double ms = (double)(t1.tv_sec - t0.tv_sec) * 1e3 + (double)(t1.tv_nsec - t0.tv_nsec) / 1e6;
+    char when[32], board_hash[FW_SHA256_HEX_LEN];
+    fw_report_utc_now(when, sizeof when);
+    n_input_files = 0;
+    if ((rc = fw_sha256_file(a->board_path, board_hash, err, sizeof err)) ||
+        (rc = add_input_file("scene", a->scene_path, 0, err, sizeof err)) ||
+        (rc = add_input_file("reference_scene", a->reference_scene, 0, err, sizeof err)) ||
+        (rc = add_input_file("reference_file", a->reference_in, 0, err, sizeof err)))
+        return fail(errs, fw_exit_status(rc, FW_ORIGIN_INPUT), err);
     fw_report_table(out, r, FW_TABLE_MAX_ROWS);
     struct fw_set_content set = {
         .r = r, .s = &s,
         .report = {"run", NULL, NULL, a->board_path, a->scene_path, plan.width_px, plan.height_px,
-                   (double)((1u << plan.bit_depth) - 1u), NULL},
+                   (double)((1u << plan.bit_depth) - 1u), NULL, a->label, when, input_files,
+                   n_input_files, board_hash},
         .reference_used = ref.valid, .duration_ms = ms > 0 && ms < 4e9 ? (uint32_t)ms : 0,
         /* a flagged result is still a result: the exports that need a fit or D are left out */
         .tabphase = r->fit.ok, .beta = r->absolute_ok,

@@ -3,7 +3,9 @@
 
 #include <errno.h>
 #include <math.h>
+#include <stdarg.h>
 #include <string.h>
+#include <time.h>
 #include "atomic_file.h"
 #include "fw_config.h"
 
@@ -134,6 +136,35 @@ static void put_str(FILE *fp, const char *s)
     fputc('"', fp);
 }
 
+int fw_label_check(const char *label, char *err, size_t err_len)
+{
+    size_t len = strlen(label);
+    if (len == 0 || len > FW_LABEL_MAX)
+        return fw_errf(-EINVAL, err, err_len, "label of %zu bytes, expected 1 to %d bytes of text",
+                       len, FW_LABEL_MAX);
+    for (const unsigned char *p = (const unsigned char *)label; *p;) {
+        size_t n = utf8_len(p);
+        size_t at = (size_t)(p - (const unsigned char *)label);
+        if (n == 0)
+            return fw_errf(-EINVAL, err, err_len, "label: byte %zu (0x%02x) is not UTF-8, expected "
+                           "printable UTF-8 text", at, *p);
+        /* C0, DEL and C1 controls */
+        if (*p < 0x20 || *p == 0x7f || (p[0] == 0xc2 && p[1] < 0xa0))
+            return fw_errf(-EINVAL, err, err_len, "label: a control character at byte %zu, expected "
+                           "printable UTF-8 text", at);
+        p += n;
+    }
+    return 0;
+}
+
+void fw_report_utc_now(char *buf, size_t n)
+{
+    time_t t = time(NULL);
+    struct tm tm;
+    if (!gmtime_r(&t, &tm) || !strftime(buf, n, "%Y-%m-%dT%H:%M:%SZ", &tm))
+        snprintf(buf, n, "unknown");
+}
+
 static void key(FILE *fp, const char *indent, const char *k)
 {
     fprintf(fp, "%s\"%s\": ", indent, k);
@@ -232,12 +263,34 @@ int fw_report_write_json(FILE *fp, const pc_result *r, const pc_settings *s,
     kv_str(fp, I, "phasecam_version", FW_VERSION, 0);
     if (meta->measurement_id)
         kv_str(fp, I, "measurement_id", meta->measurement_id, 0);
+    char now[32];
+    fw_report_utc_now(now, sizeof now);
+    kv_str(fp, I, "time_utc", meta->time_utc ? meta->time_utc : now, 0);
+    kv_str(fp, I, "label", meta->label, 0);
     kv_str(fp, I, "command", meta->command, 0);
     key(fp, I, "inputs");
     fputs("{\n", fp);
     kv_str(fp, II, "frame", meta->frame_path, 0);
     kv_str(fp, II, "dark", meta->dark_path, 0);
+    key(fp, II, "files");
+    fputc('[', fp);
+    for (uint32_t i = 0; i < meta->n_files && meta->files; i++) {
+        const struct fw_report_file *f = &meta->files[i];
+        fputs(i ? ",\n      {\"role\": " : "\n      {\"role\": ", fp);
+        put_str(fp, f->role);
+        fputs(", \"path\": ", fp);
+        put_str(fp, f->path);
+        if (f->exposure_us)
+            fprintf(fp, ", \"exposure_us\": %u", (unsigned)f->exposure_us);
+        else
+            fputs(", \"exposure_us\": null", fp);
+        fputs(", \"sha256\": ", fp);
+        put_str(fp, f->sha256);
+        fputc('}', fp);
+    }
+    fputs(meta->n_files && meta->files ? "\n    ],\n" : "],\n", fp);
     kv_str(fp, II, "board", meta->board_path, 0);
+    kv_str(fp, II, "board_sha256", meta->board_sha256, 0);
     kv_str(fp, II, "scene", meta->scene_path, 0);
     kv_uint(fp, II, "width_px", meta->width_px, 0);
     kv_uint(fp, II, "height_px", meta->height_px, 0);
@@ -384,15 +437,106 @@ int fw_report_write_json(FILE *fp, const pc_result *r, const pc_settings *s,
     return stream_status(fp);
 }
 
+static const char *fmt(char *buf, size_t n, const char *f, double v)
+{
+    if (isfinite(v))
+        snprintf(buf, n, f, v);
+    else
+        snprintf(buf, n, "-");
+    return buf;
+}
+
 /* ---- SVG ---- */
-#define SVG_W 800.0
-#define SVG_H 500.0
+/* The plot on the left, a column of text on the right. Every text sits on its own row of the
+ * column, or at an axis tick at least one label's size from the next, so no two can overlap;
+ * each text's box (from its length at a generous glyph width) is kept for the tests. */
+#define SVG_W 1000.0
+#define SVG_H 540.0
 #define PLOT_L 80.0
-#define PLOT_R 20.0
-#define PLOT_T 40.0
-#define PLOT_B 60.0
-#define PLOT_W (SVG_W - PLOT_L - PLOT_R)
-#define PLOT_H (SVG_H - PLOT_T - PLOT_B)
+#define PLOT_T 44.0
+#define PLOT_W 560.0
+#define PLOT_H 430.0
+#define PANEL_X 668.0
+#define PANEL_W (SVG_W - PANEL_X - 12.0)
+#define PANEL_FONT 12.0
+#define PANEL_ROW 17.0
+
+static struct fw_svg_box svg_boxes[FW_SVG_MAX_BOXES];
+static unsigned svg_n_boxes;
+
+unsigned fw_report_svg_boxes(const struct fw_svg_box **boxes)
+{
+    *boxes = svg_boxes;
+    return svg_n_boxes;
+}
+
+/* An upper bound on a glyph's advance in em in DejaVu Sans (Debian's sans-serif, among the
+ * widest): W, M, m, w about 1.0, other capitals 0.79, = + < > 0.84, lower case and digits 0.64;
+ * anything not ASCII counts as a full em (CJK is 1.0). Bold is at most 12 % wider. */
+static double glyph_em(const unsigned char *c)
+{
+    if (*c >= 0x80) return 1.0;
+    if (strchr("WMmw@%", *c)) return 1.0;
+    if (strchr("=+<>~^#&", *c)) return 0.84;
+    if (*c >= 'A' && *c <= 'Z') return 0.79;
+    if (strchr("ijl.,:;'|! ", *c)) return 0.33;
+    return 0.64;
+}
+
+static int is_bold(const char *attrs) { return attrs && strstr(attrs, "bold"); }
+
+/* The width bound of s at size px: per code point (continuation bytes not counted). */
+static double text_width(const char *s, double size, int bold)
+{
+    double em = 0;
+    for (const unsigned char *p = (const unsigned char *)s; *p; p++)
+        if ((*p & 0xc0) != 0x80)
+            em += glyph_em(p);
+    return em * size * (bold ? 1.12 : 1.0);
+}
+
+static void box_add(double x0, double y0, double x1, double y1, const char *what)
+{
+    if (svg_n_boxes >= FW_SVG_MAX_BOXES)
+        return;
+    struct fw_svg_box *b = &svg_boxes[svg_n_boxes++];
+    *b = (struct fw_svg_box){x0, y0, x1, y1, ""};
+    snprintf(b->text, sizeof b->text, "%s", what);
+}
+
+/* Text for XML: & < > " escaped, control bytes and what is not UTF-8 as U+FFFD. */
+static void put_xml(FILE *fp, const char *s)
+{
+    for (const unsigned char *p = (const unsigned char *)s; *p;) {
+        size_t n = utf8_len(p);
+        if (*p == '&') fputs("&amp;", fp);
+        else if (*p == '<') fputs("&lt;", fp);
+        else if (*p == '>') fputs("&gt;", fp);
+        else if (*p == '"') fputs("&quot;", fp);
+        else if (*p < 0x20 || *p == 0x7f || n == 0) fputs("\xef\xbf\xbd", fp);
+        else {
+            fwrite(p, 1, n, fp);
+            p += n;
+            continue;
+        }
+        p++;
+    }
+}
+
+enum anchor { A_START, A_MIDDLE, A_END };
+
+/* One line of text at baseline y; its box is registered. */
+static void svg_text(FILE *fp, double x, double y, enum anchor an, double size, const char *attrs,
+                     const char *s)
+{
+    static const char *const names[] = {"start", "middle", "end"};
+    double w = text_width(s, size, is_bold(attrs)), x0 = an == A_START ? x : an == A_MIDDLE ? x - w / 2 : x - w;
+    box_add(x0, y - 0.8 * size, x0 + w, y + 0.25 * size, s);
+    fprintf(fp, "<text x=\"%.1f\" y=\"%.1f\" text-anchor=\"%s\" font-size=\"%.0f\"%s%s>", x, y,
+            names[an], size, attrs ? " " : "", attrs ? attrs : "");
+    put_xml(fp, s);
+    fputs("</text>\n", fp);
+}
 
 /* A step of 1, 2 or 5 times a power of ten giving about `ticks` intervals over span. */
 static double nice_step(double span, double ticks)
@@ -423,8 +567,16 @@ static int fit_drawable(const pc_result *r)
     return r->fit.ok && isfinite(r->fit.g) && fabs(r->fit.g) < 1.0;
 }
 
+/* The two-term curve is drawn when its parameters are measured. */
+static int tthg_drawable(const pc_result *r)
+{
+    return r->fit2.ok && r->fit2.determined && isfinite(r->fit2.scale) && r->fit2.scale > 0 &&
+           fabs(r->fit2.g1) < 1.0 && fabs(r->fit2.g2) < 1.0 && isfinite(r->fit2.w);
+}
+
 static void svg_axes(FILE *fp, const struct axes *a)
 {
+    char s[64];
     fprintf(fp, "<rect x=\"%.1f\" y=\"%.1f\" width=\"%.1f\" height=\"%.1f\" fill=\"none\" "
                 "stroke=\"#000\"/>\n", PLOT_L, PLOT_T, PLOT_W, PLOT_H);
     double step = nice_step(a->x_max, 6.0);
@@ -437,8 +589,8 @@ static void svg_axes(FILE *fp, const struct axes *a)
                 PLOT_T, x, PLOT_T + PLOT_H);
         fprintf(fp, "<line x1=\"%.2f\" y1=\"%.1f\" x2=\"%.2f\" y2=\"%.1f\" stroke=\"#000\"/>\n", x,
                 PLOT_T + PLOT_H, x, PLOT_T + PLOT_H + 5);
-        fprintf(fp, "<text x=\"%.2f\" y=\"%.1f\" text-anchor=\"middle\">%g</text>\n", x,
-                PLOT_T + PLOT_H + 20, t);
+        snprintf(s, sizeof s, "%g", t);
+        svg_text(fp, x, PLOT_T + PLOT_H + 20, A_MIDDLE, 13, NULL, s);
     }
     for (int d = (int)a->dec_lo; d <= (int)a->dec_hi; d++) {
         double y = sy(a, pow(10.0, d));
@@ -446,28 +598,209 @@ static void svg_axes(FILE *fp, const struct axes *a)
                 PLOT_L, y, PLOT_L + PLOT_W, y);
         fprintf(fp, "<line x1=\"%.1f\" y1=\"%.2f\" x2=\"%.1f\" y2=\"%.2f\" stroke=\"#000\"/>\n",
                 PLOT_L - 6, y, PLOT_L, y);
+        /* 10 with the exponent raised 7 px in 10 px type */
+        snprintf(s, sizeof s, "%d", d);
+        double w = text_width("10", 13, 0) + text_width(s, 10, 0), x1 = PLOT_L - 9;
+        snprintf(s, sizeof s, "10^%d", d);
+        box_add(x1 - w, y + 4 - 0.8 * 13 - 7, x1, y + 4 + 0.25 * 13, s);
         fprintf(fp, "<text x=\"%.1f\" y=\"%.2f\" text-anchor=\"end\">10<tspan dy=\"-7\" "
-                    "font-size=\"10\">%d</tspan></text>\n", PLOT_L - 9, y + 4, d);
+                    "font-size=\"10\">%d</tspan></text>\n", x1, y + 4, d);
         for (int m = 2; m <= 9 && d < (int)a->dec_hi; m++) {
             double ym = sy(a, m * pow(10.0, d));
             fprintf(fp, "<line x1=\"%.1f\" y1=\"%.2f\" x2=\"%.1f\" y2=\"%.2f\" stroke=\"#000\"/>\n",
                     PLOT_L - 3, ym, PLOT_L, ym);
         }
     }
-    fprintf(fp, "<text x=\"%.1f\" y=\"%.1f\" text-anchor=\"middle\">scattering angle θ (deg)</text>\n",
-            PLOT_L + PLOT_W / 2, SVG_H - 15);
-    fprintf(fp, "<text transform=\"translate(22,%.1f) rotate(-90)\" text-anchor=\"middle\">"
-                "p(θ), 4π over the sphere</text>\n", PLOT_T + PLOT_H / 2);
+    svg_text(fp, PLOT_L + PLOT_W / 2, SVG_H - 18, A_MIDDLE, 13, NULL, "scattering angle θ (deg)");
+    /* the y title turned a quarter: its box is the text's, turned */
+    const char *yt = "p(θ), 4π over the sphere";
+    double w = text_width(yt, 13, 0), cy = PLOT_T + PLOT_H / 2;
+    box_add(22 - 0.8 * 13, cy - w / 2, 22 + 0.25 * 13, cy + w / 2, yt);
+    fprintf(fp, "<text transform=\"translate(22,%.1f) rotate(-90)\" text-anchor=\"middle\">%s</text>\n",
+            cy, yt);
 }
 
-static int write_svg(FILE *fp, const pc_result *r, const char *measurement_id);
-int fw_report_write_svg(FILE *fp, const pc_result *r) { return write_svg(fp, r, NULL); }
+/* The text column: rows top to bottom, long texts wrapped at a blank or comma. */
+struct panel {
+    FILE *fp;
+    double y;
+};
 
-static int write_svg(FILE *fp, const pc_result *r, const char *measurement_id)
+static void panel_row(struct panel *p, double size, const char *attrs, const char *s)
+{
+    char line[256];
+    while (*s) {
+        /* the longest prefix within the column, cut after a blank or comma if any */
+        size_t bytes = 0, cut = 0;
+        double w = 0;
+        while (s[bytes] && bytes + 4 < sizeof line) {
+            size_t n = utf8_len((const unsigned char *)s + bytes);
+            if (n == 0) n = 1;
+            double gw = glyph_em((const unsigned char *)s + bytes) * size * (is_bold(attrs) ? 1.12 : 1.0);
+            if (bytes > 0 && w + gw > PANEL_W) break;
+            w += gw;
+            bytes += n;
+            if (s[bytes - 1] == ' ' || s[bytes - 1] == ',') cut = bytes;
+        }
+        if (s[bytes] && cut > 0) bytes = cut;
+        memcpy(line, s, bytes);
+        line[bytes] = '\0';
+        p->y += size + 5.0 > PANEL_ROW ? size + 5.0 : PANEL_ROW;
+        svg_text(p->fp, PANEL_X, p->y, A_START, size, attrs, line);
+        s += bytes;
+        while (*s == ' ') s++;
+    }
+}
+
+static void panel_printf(struct panel *p, const char *f, ...) FW_PRINTF(2, 3);
+static void panel_printf(struct panel *p, const char *f, ...)
+{
+    char s[512];
+    va_list ap;
+    va_start(ap, f);
+    vsnprintf(s, sizeof s, f, ap);
+    va_end(ap);
+    panel_row(p, PANEL_FONT, NULL, s);
+}
+
+/* value ± error with its unit, or "not measured" and why */
+static void panel_value(struct panel *p, const char *name, int measured, double v, double e,
+                        const char *f, const char *unit, const char *why)
+{
+    char a[32], b[32];
+    if (measured && isfinite(v)) {
+        snprintf(a, sizeof a, f, v);
+        if (isfinite(e)) snprintf(b, sizeof b, "%.2g", e);
+        panel_printf(p, "%s = %s%s%s%s", name, a, isfinite(e) ? " ± " : "", isfinite(e) ? b : "", unit);
+    } else {
+        panel_printf(p, "%s: not measured (%s)", name, why);
+    }
+}
+
+/* The legend's sample glyph at the start of the next row, then its text beside it. */
+enum glyph { G_POINT, G_HG, G_TTHG, G_RANGE };
+static void panel_legend(struct panel *p, enum glyph g, const char *s)
+{
+    double y = p->y + PANEL_ROW, x = PANEL_X, mid = y - 4.0;
+    switch (g) {
+    case G_POINT:
+        fprintf(p->fp, "<line x1=\"%.1f\" y1=\"%.1f\" x2=\"%.1f\" y2=\"%.1f\" stroke=\"#1f77b4\"/>"
+                       "<circle cx=\"%.1f\" cy=\"%.1f\" r=\"2.2\" fill=\"#1f77b4\"/>\n",
+                x + 12, mid - 6, x + 12, mid + 6, x + 12, mid);
+        break;
+    case G_HG:
+        fprintf(p->fp, "<line x1=\"%.1f\" y1=\"%.1f\" x2=\"%.1f\" y2=\"%.1f\" stroke=\"#d62728\" "
+                       "stroke-width=\"1.5\"/>\n", x, mid, x + 24, mid);
+        break;
+    case G_TTHG:
+        fprintf(p->fp, "<line x1=\"%.1f\" y1=\"%.1f\" x2=\"%.1f\" y2=\"%.1f\" stroke=\"#2ca02c\" "
+                       "stroke-width=\"1.5\" stroke-dasharray=\"6 3\"/>\n", x, mid, x + 24, mid);
+        break;
+    case G_RANGE:
+        fprintf(p->fp, "<rect x=\"%.1f\" y=\"%.1f\" width=\"24\" height=\"10\" fill=\"#e8f3e8\" "
+                       "stroke=\"#9c9\"/>\n", x, mid - 5);
+        break;
+    }
+    p->y = y;
+    svg_text(p->fp, x + 32, y, A_START, PANEL_FONT, NULL, s);
+}
+
+static void svg_curve(FILE *fp, const pc_result *r, const struct axes *a, int two_term)
+{
+    fprintf(fp, "<polyline fill=\"none\" stroke=\"%s\" stroke-width=\"1.5\"%s points=\"",
+            two_term ? "#2ca02c" : "#d62728", two_term ? " stroke-dasharray=\"6 3\"" : "");
+    const int samples = 400;
+    double y_floor = PLOT_T + PLOT_H + 20.0, y_ceil = PLOT_T - 20.0;
+    for (int k = 0, first = 1; k <= samples; k++) {
+        double t = a->x_max * k / samples, c = cos(t * M_PI / 180.0);
+        double v = two_term ? r->fit2.scale * (r->fit2.w * pc_hg(r->fit2.g1, c) +
+                                               (1 - r->fit2.w) * pc_hg(r->fit2.g2, c))
+                            : pc_hg(r->fit.g, c);
+        double y = v > 0 ? sy(a, v) : y_floor;
+        if (!isfinite(y))
+            continue;
+        y = fmin(fmax(y, y_ceil), y_floor); /* the clip path hides what is past the frame */
+        fprintf(fp, "%s%.2f,%.2f", first ? "" : " ", sx(a, t), y);
+        first = 0;
+    }
+    fputs("\"/>\n", fp);
+}
+
+static void svg_panel(FILE *fp, const pc_result *r, const struct fw_report_meta *meta, double t_lo,
+                      double t_hi, uint32_t n)
+{
+    struct panel p = {fp, PLOT_T - 17.0};
+    char a[32], b[32], c[32], fl[400];
+    const char *label = meta && meta->label && meta->label[0] ? meta->label : NULL;
+    panel_row(&p, 15, "font-weight=\"bold\"", label ? label : "(no label)");
+    char now[32];
+    fw_report_utc_now(now, sizeof now);
+    panel_printf(&p, "measured %s (UTC)", meta && meta->time_utc ? meta->time_utc : now);
+    if (meta && meta->measurement_id)
+        panel_printf(&p, "measurement %s", meta->measurement_id);
+    p.y += 6;
+    if (r->fit.ok && r->fit.at_bound)
+        panel_printf(&p, "HG: g %s %.4f, at the search bound (a limit)", r->fit.g < 0 ? "≤" : "≥",
+                     r->fit.g);
+    else if (r->fit.ok)
+        panel_printf(&p, "HG: g = %s ± %s, χ²_red %s", fmt(a, sizeof a, "%.4f", r->fit.g),
+                     fmt(b, sizeof b, "%.4f", r->fit.g_err), fmt(c, sizeof c, "%.3g", r->fit.chi2_red));
+    else
+        panel_printf(&p, "HG fit failed");
+    if (tthg_drawable(r)) {
+        panel_printf(&p, "two-term HG: w = %s ± %s, χ²_red %s", fmt(a, sizeof a, "%.3f", r->fit2.w),
+                     fmt(b, sizeof b, "%.3f", r->fit2.w_err), fmt(c, sizeof c, "%.3g", r->fit2.chi2_red));
+        panel_printf(&p, "g1 = %s ± %s, g2 = %s ± %s", fmt(a, sizeof a, "%.4f", r->fit2.g1),
+                     fmt(b, sizeof b, "%.4f", r->fit2.g1_err), fmt(c, sizeof c, "%.3f", r->fit2.g2),
+                     fmt(fl, sizeof fl, "%.3f", r->fit2.g2_err));
+        if (!r->fit2.improves_on_hg)
+            panel_printf(&p, "(no better than HG)");
+    } else if (r->fit2.ok && !r->fit2.improves_on_hg) {
+        panel_printf(&p, "two-term HG: not needed (no better than HG)");
+    } else if (r->fit2.ok) {
+        panel_printf(&p, "two-term HG: not determined (a parameter at its bound or unbounded)");
+    } else {
+        panel_printf(&p, "two-term HG: fit failed");
+    }
+    panel_value(&p, "st", r->st_measured, r->st_per_mm, r->st_err_per_mm, "%.4g", " /mm",
+                "no reference");
+    panel_value(&p, "ss", r->absolute_ok, r->ss_per_mm, r->ss_err_per_mm, "%.4g", " /mm",
+                "no unsaturated spot");
+    panel_value(&p, "transmission", r->st_measured, r->transmission, r->transmission_err, "%.4f", "",
+                "no reference");
+    if (r->absolute_ok && isfinite(r->tau_s))
+        panel_printf(&p, "tau_s = ss Z = %.3g", r->tau_s);
+    else if (isfinite(r->tau_s) && r->tau_s > 0)
+        panel_printf(&p, "tau_s <= st Z = %.3g (a bound)", r->tau_s);
+    else
+        panel_printf(&p, "tau_s: not known (no ss, no st)");
+    if (n > 0)
+        panel_printf(&p, "valid θ: %.2f to %.2f deg, %u of %u bins", t_lo, t_hi, n, nbins(r));
+    else
+        panel_printf(&p, "valid θ: none, 0 of %u bins", nbins(r));
+    fw_flag_list(fl, sizeof fl, r->global_flags, 1);
+    for (char *q = fl; (q = strchr(q, ',')); q++) /* a blank after each comma: rows break there */
+        if (strlen(fl) + 2 < sizeof fl) {
+            memmove(q + 2, q + 1, strlen(q + 1) + 1);
+            q[1] = ' ';
+        }
+    panel_printf(&p, "flags: %s", fl);
+    p.y += 8;
+    panel_legend(&p, G_POINT, "measured p ± 1σ");
+    if (fit_drawable(r))
+        panel_legend(&p, G_HG, "HG fit");
+    if (tthg_drawable(r))
+        panel_legend(&p, G_TTHG, "two-term HG fit");
+    if (n > 0)
+        panel_legend(&p, G_RANGE, "valid range");
+}
+
+static int write_svg(FILE *fp, const pc_result *r, const struct fw_report_meta *meta)
 {
     struct axes a = {0.0, 0.0, 0.0};
-    double lo = INFINITY, hi = 0.0, t_all = 0.0;
+    double lo = INFINITY, hi = 0.0, t_all = 0.0, t_lo = INFINITY, t_hi = 0.0;
     uint32_t n = 0;
+    svg_n_boxes = 0;
     for (uint32_t i = 0; i < nbins(r); i++) {
         if (isfinite(r->theta_deg[i]) && r->theta_deg[i] > t_all)
             t_all = r->theta_deg[i];
@@ -476,6 +809,8 @@ static int write_svg(FILE *fp, const pc_result *r, const char *measurement_id)
         double p = r->p[i], e = fabs(r->p_err[i]);
         if (r->theta_deg[i] > a.x_max)
             a.x_max = r->theta_deg[i];
+        t_lo = fmin(t_lo, r->theta_deg[i]);
+        t_hi = fmax(t_hi, r->theta_deg[i]);
         lo = fmin(lo, p - e > 0.0 ? p - e : p);
         hi = fmax(hi, p + e);
         n++;
@@ -500,30 +835,24 @@ static int write_svg(FILE *fp, const pc_result *r, const char *measurement_id)
                 "<svg xmlns=\"http://www.w3.org/2000/svg\" width=\"%.0f\" height=\"%.0f\" "
                 "viewBox=\"0 0 %.0f %.0f\" font-family=\"sans-serif\" font-size=\"13\">\n",
             SVG_W, SVG_H, SVG_W, SVG_H);
-    if (measurement_id)
-        fprintf(fp, "<!-- measurement_id %s -->\n", measurement_id);
+    if (meta && meta->measurement_id)
+        fprintf(fp, "<!-- measurement_id %s -->\n", meta->measurement_id);
     fprintf(fp, "<rect width=\"100%%\" height=\"100%%\" fill=\"#fff\"/>\n");
     fprintf(fp, "<clipPath id=\"plot\"><rect x=\"%.1f\" y=\"%.1f\" width=\"%.1f\" height=\"%.1f\"/>"
                 "</clipPath>\n", PLOT_L, PLOT_T, PLOT_W, PLOT_H);
-    fprintf(fp, "<text x=\"%.1f\" y=\"24\" text-anchor=\"middle\" font-size=\"15\">phase function "
-                "p(θ): %u valid bins of %u</text>\n", SVG_W / 2, n, nbins(r));
+    char title[96];
+    snprintf(title, sizeof title, "phase function p(θ): %u valid bins of %u", n, nbins(r));
+    svg_text(fp, PLOT_L + PLOT_W / 2, 26, A_MIDDLE, 15, NULL, title);
+    if (n > 0) /* the valid range, under everything */
+        fprintf(fp, "<rect x=\"%.2f\" y=\"%.1f\" width=\"%.2f\" height=\"%.1f\" fill=\"#e8f3e8\"/>\n",
+                sx(&a, t_lo), PLOT_T, sx(&a, t_hi) - sx(&a, t_lo), PLOT_H);
     svg_axes(fp, &a);
 
     fputs("<g clip-path=\"url(#plot)\">\n", fp);
-    if (fit_drawable(r)) {
-        fputs("<polyline fill=\"none\" stroke=\"#d62728\" stroke-width=\"1.5\" points=\"", fp);
-        const int samples = 400;
-        double y_floor = PLOT_T + PLOT_H + 20.0, y_ceil = PLOT_T - 20.0;
-        for (int k = 0; k <= samples; k++) {
-            double t = a.x_max * k / samples;
-            double y = sy(&a, pc_hg(r->fit.g, cos(t * M_PI / 180.0)));
-            if (!isfinite(y))
-                continue;
-            y = fmin(fmax(y, y_ceil), y_floor); /* the clip path hides what is past the frame */
-            fprintf(fp, "%s%.2f,%.2f", k ? " " : "", sx(&a, t), y);
-        }
-        fputs("\"/>\n", fp);
-    }
+    if (fit_drawable(r))
+        svg_curve(fp, r, &a, 0);
+    if (tthg_drawable(r))
+        svg_curve(fp, r, &a, 1);
     double y_bottom = PLOT_T + PLOT_H + 5.0;
     fputs("<g stroke=\"#1f77b4\">\n", fp);
     for (uint32_t i = 0; i < nbins(r); i++) {
@@ -540,41 +869,19 @@ static int write_svg(FILE *fp, const pc_result *r, const char *measurement_id)
             fprintf(fp, "<circle cx=\"%.2f\" cy=\"%.2f\" r=\"2.2\"/>\n", sx(&a, r->theta_deg[i]),
                     sy(&a, r->p[i]));
     fputs("</g>\n</g>\n", fp);
-
-    /* legend, top right inside the plot */
-    double lx = PLOT_L + PLOT_W - 250.0, ly = PLOT_T + 10.0;
-    fprintf(fp, "<rect x=\"%.1f\" y=\"%.1f\" width=\"240\" height=\"48\" fill=\"#fff\" "
-                "stroke=\"#999\"/>\n", lx, ly);
-    fprintf(fp, "<line x1=\"%.1f\" y1=\"%.1f\" x2=\"%.1f\" y2=\"%.1f\" stroke=\"#1f77b4\"/>"
-                "<circle cx=\"%.1f\" cy=\"%.1f\" r=\"2.2\" fill=\"#1f77b4\"/>\n",
-            lx + 20, ly + 10, lx + 20, ly + 22, lx + 20, ly + 16);
-    fprintf(fp, "<text x=\"%.1f\" y=\"%.1f\">measured p ± 1σ</text>\n", lx + 36, ly + 20);
-    if (fit_drawable(r)) {
-        fprintf(fp, "<line x1=\"%.1f\" y1=\"%.1f\" x2=\"%.1f\" y2=\"%.1f\" stroke=\"#d62728\" "
-                    "stroke-width=\"1.5\"/>\n", lx + 8, ly + 36, lx + 32, ly + 36);
-        fprintf(fp, "<text x=\"%.1f\" y=\"%.1f\">HG fit, g = %.4f", lx + 36, ly + 40, r->fit.g);
-        if (isfinite(r->fit.g_err))
-            fprintf(fp, " ± %.4f", r->fit.g_err);
-        fputs("</text>\n", fp);
-    } else {
-        fprintf(fp, "<text x=\"%.1f\" y=\"%.1f\">HG fit failed</text>\n", lx + 36, ly + 40);
-    }
     if (n == 0)
-        fprintf(fp, "<text x=\"%.1f\" y=\"%.1f\" text-anchor=\"middle\" font-size=\"18\">"
-                    "no valid bins</text>\n", PLOT_L + PLOT_W / 2, PLOT_T + PLOT_H / 2);
+        svg_text(fp, PLOT_L + PLOT_W / 2, PLOT_T + PLOT_H / 2, A_MIDDLE, 18, NULL, "no valid bins");
+    svg_panel(fp, r, meta, t_lo, t_hi, n);
     fputs("</svg>\n", fp);
     return stream_status(fp);
 }
 
-/* ---- terminal table ---- */
-static const char *fmt(char *buf, size_t n, const char *f, double v)
+int fw_report_write_svg(FILE *fp, const pc_result *r, const struct fw_report_meta *meta)
 {
-    if (isfinite(v))
-        snprintf(buf, n, f, v);
-    else
-        snprintf(buf, n, "-");
-    return buf;
+    return write_svg(fp, r, meta);
 }
+
+/* ---- terminal table ---- */
 
 void fw_flag_list(char *buf, size_t n, uint32_t flags, int global)
 {
@@ -628,6 +935,22 @@ void fw_report_table(FILE *fp, const pc_result *r, unsigned max_rows)
                 fmt(c, sizeof c, "%.3f", r->fit2.g2), fmt(fl, sizeof fl, "%.3f", r->fit2.g2_err),
                 fmt(d2, sizeof d2, "%.3f", r->fit2.w), fmt(e2, sizeof e2, "%.3f", r->fit2.w_err),
                 fmt(f2, sizeof f2, "%.3g", r->fit2.chi2_red));
+    if (r->st_measured)
+        fprintf(fp, "extinction: transmission %s +- %s, st = %s +- %s /mm\n",
+                fmt(a, sizeof a, "%.4f", r->transmission), fmt(b, sizeof b, "%.4f", r->transmission_err),
+                fmt(c, sizeof c, "%.4g", r->st_per_mm), fmt(d2, sizeof d2, "%.2g", r->st_err_per_mm));
+    else
+        fprintf(fp, "extinction: transmission and st not measured (no reference)\n");
+    if (r->absolute_ok)
+        fprintf(fp, "scattering: ss = %s +- %s /mm, tau_s = ss Z = %s\n",
+                fmt(a, sizeof a, "%.4g", r->ss_per_mm), fmt(b, sizeof b, "%.2g", r->ss_err_per_mm),
+                fmt(c, sizeof c, "%.3g", r->tau_s));
+    else if (isfinite(r->tau_s) && r->tau_s > 0)
+        fprintf(fp, "scattering: ss not measured (no unsaturated direct spot), tau_s <= st Z = %s\n",
+                fmt(c, sizeof c, "%.3g", r->tau_s));
+    else
+        fprintf(fp, "scattering: ss not measured (no unsaturated direct spot), tau_s not known "
+                "(no ss, no st)\n");
     fw_flag_list(fl, sizeof fl, r->global_flags, 1);
     fprintf(fp, "global flags: %s\n", fl);
     fprintf(fp, "pixels: %u used, %u saturated, %u outliers\n", r->pixels_used, r->pixels_saturated,
@@ -673,9 +996,10 @@ static int json_writer(FILE *fp, void *ctx, char *err, size_t err_len)
 
 static int svg_writer(FILE *fp, void *ctx, char *err, size_t err_len)
 {
+    const struct report_ctx *j = ctx;
     (void)err;
     (void)err_len;
-    return fw_report_write_svg(fp, ((const struct report_ctx *)ctx)->r);
+    return fw_report_write_svg(fp, j->r, j->meta);
 }
 
 /* ---- absolute scattering CSV ---- */
@@ -799,9 +1123,10 @@ int fw_report_json(const char *path, const pc_result *r, const pc_settings *s,
     return fw_atomic_write_file(path, json_writer, &c, err, err_len);
 }
 
-int fw_report_svg(const char *path, const pc_result *r, char *err, size_t err_len)
+int fw_report_svg(const char *path, const pc_result *r, const struct fw_report_meta *meta,
+                  char *err, size_t err_len)
 {
-    struct report_ctx c = {r, NULL, NULL};
+    struct report_ctx c = {r, NULL, meta};
     return fw_atomic_write_file(path, svg_writer, &c, err, err_len);
 }
 
@@ -819,7 +1144,7 @@ int fw_report_write_set_file(FILE *fp, enum fw_set_file which, const pc_result *
     case FW_SET_JSON:
         return fw_report_write_json(fp, r, s, meta);
     case FW_SET_SVG:
-        return write_svg(fp, r, id);
+        return write_svg(fp, r, meta);
     case FW_SET_TABPHASE:
         fprintf(fp, "<!-- measurement_id %s -->\n", id);
         return tabphase_writer(fp, &c, err, err_len);

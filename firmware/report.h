@@ -9,6 +9,22 @@
 #include <stdio.h>
 #include "fw_util.h"
 #include "pc.h"
+#include "sha256.h"
+
+/* One input file of a measurement, with its content hash. */
+struct fw_report_file {
+    const char *role;               /* "frame", "dark", "reference", "reference_file", "scene" */
+    const char *path;
+    uint32_t exposure_us;           /* 0: none given */
+    char sha256[FW_SHA256_HEX_LEN];
+};
+
+/* A sample's label: 1 to FW_LABEL_MAX bytes of UTF-8 without control characters. */
+#define FW_LABEL_MAX 64
+/* 0, or -EINVAL with what was wrong in err. */
+FW_MUST_CHECK int fw_label_check(const char *label, char *err, size_t err_len);
+/* The time now as "2026-12-17T15:30:12Z" (at least 21 bytes). */
+void fw_report_utc_now(char *buf, size_t n);
 
 /* Where a result came from, for the JSON; any field may be NULL. */
 struct fw_report_meta {
@@ -18,6 +34,11 @@ struct fw_report_meta {
     uint32_t width_px, height_px;   /* frame size */
     double saturation_dn;
     const char *measurement_id;     /* of a result set (result_set.h); NULL: none */
+    const char *label;              /* the sample's name (fw_label_check); NULL: none */
+    const char *time_utc;           /* when measured, fw_report_utc_now's form; NULL: when written */
+    const struct fw_report_file *files; /* every input file; n_files of them */
+    uint32_t n_files;
+    const char *board_sha256;       /* of board_path's content; NULL: no board */
 };
 
 /* A bin is valid if the pipeline says so and both p and p_err are finite. */
@@ -36,7 +57,14 @@ const char *fw_report_normalisation(const pc_result *r);
 int fw_report_write_csv(FILE *fp, const pc_result *r);
 int fw_report_write_json(FILE *fp, const pc_result *r, const pc_settings *s,
                          const struct fw_report_meta *meta);
-int fw_report_write_svg(FILE *fp, const pc_result *r);
+int fw_report_write_svg(FILE *fp, const pc_result *r, const struct fw_report_meta *meta);
+/* The boxes of the texts the last SVG written holds (estimated from their lengths), for tests. */
+#define FW_SVG_MAX_BOXES 160
+struct fw_svg_box {
+    double x0, y0, x1, y1;
+    char text[48];
+};
+unsigned fw_report_svg_boxes(const struct fw_svg_box **boxes);
 /* At most max_rows rows (every k-th bin), plus centre, fit and flags. */
 void fw_report_table(FILE *fp, const pc_result *r, unsigned max_rows);
 
@@ -56,6 +84,7 @@ enum fw_set_file { FW_SET_CSV, FW_SET_JSON, FW_SET_SVG, FW_SET_TABPHASE, FW_SET_
 int fw_report_write_set_file(FILE *fp, enum fw_set_file which, const pc_result *r,
                              const pc_settings *s, const struct fw_report_meta *meta, char *err,
                              size_t err_len);
-FW_MUST_CHECK int fw_report_svg(const char *path, const pc_result *r, char *err, size_t err_len);
+FW_MUST_CHECK int fw_report_svg(const char *path, const pc_result *r,
+                                const struct fw_report_meta *meta, char *err, size_t err_len);
 
 #endif

@@ -377,7 +377,9 @@ static void test_json(void **state)
 {
     (void)state;
     make_result();
-    struct fw_report_meta meta = {"measure", "dir/frame \"1\".pgm", "d\xff.pgm", NULL, NULL, 400, 300, 4095, NULL};
+    struct fw_report_meta meta = {.command = "measure", .frame_path = "dir/frame \"1\".pgm",
+                                  .dark_path = "d\xff.pgm", .width_px = 400, .height_px = 300,
+                                  .saturation_dn = 4095};
     pc_settings s;
     pc_settings_default(&s);
     const char *p = tmp_path("r.json");
@@ -421,13 +423,13 @@ static void test_svg(void **state)
     (void)state;
     make_result();
     const char *p = tmp_path("r.svg");
-    assert_int_equal(fw_report_svg(p, &res, err, sizeof err), 0);
+    assert_int_equal(fw_report_svg(p, &res, NULL, err, sizeof err), 0);
     tu_slurp(p, text, sizeof text);
     assert_false(has_nan_or_inf(text));
     assert_non_null(strstr(text, "<svg xmlns=\"http://www.w3.org/2000/svg\""));
     assert_non_null(strstr(text, "</svg>\n"));
     assert_non_null(strstr(text, "<polyline")); /* the HG curve */
-    assert_non_null(strstr(text, "HG fit, g = 0.8500"));
+    assert_non_null(strstr(text, "HG: g = 0.8500 ± 0.0020"));
     assert_non_null(strstr(text, "scattering angle"));
     /* one circle per plotted bin plus the legend's */
     int circles = 0;
@@ -438,12 +440,13 @@ static void test_svg(void **state)
     memset(res.valid, 0, sizeof res.valid);
     res.fit.ok = 0;
     res.fit.g = NAN;
-    assert_int_equal(fw_report_svg(p, &res, err, sizeof err), 0);
+    assert_int_equal(fw_report_svg(p, &res, NULL, err, sizeof err), 0);
     tu_slurp(p, text, sizeof text);
     assert_false(has_nan_or_inf(text));
     assert_null(strstr(text, "<polyline"));
     assert_non_null(strstr(text, "no valid bins"));
     assert_non_null(strstr(text, "HG fit failed"));
+    assert_null(strstr(text, "valid range")); /* nothing to shade */
 }
 
 static void test_table(void **state)
@@ -459,7 +462,7 @@ static void test_table(void **state)
     int lines = 0;
     for (const char *c = text; *c; c++)
         lines += *c == '\n';
-    assert_true(lines <= 40 + 9);
+    assert_true(lines <= 40 + 11); /* 11 lines of summary */
     assert_non_null(strstr(text, "centre (101.25, 99.50) px +- 0.03 px"));
     assert_non_null(strstr(text, "HG fit: g = 0.8500 +- 0.0020, chi2_red - over 95 bins"));
     assert_non_null(strstr(text, "global flags: no_halo,too_few_radii"));
