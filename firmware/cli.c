@@ -31,7 +31,7 @@ struct opt {
 #define LABEL_EXPECT "the sample's name, 1 to " STR(FW_LABEL_MAX) " bytes of printable UTF-8"
 #define EXPOSURE_RANGE PC_EXPOSURE_US_MIN, PC_EXPOSURE_US_MAX
 #define INPUT_EXPECT(what)                                                                         \
-    what ": FILE or FILE:EXPOSURE_US (a binary PGM; exposure " STR(PC_EXPOSURE_US_MIN) " to "      \
+    what ": FILE or FILE:EXPOSURE_US (a binary PGM, 16-bit PNG or DNG; exposure " STR(PC_EXPOSURE_US_MIN) " to "      \
          STR(PC_EXPOSURE_US_MAX) " us), repeatable"
 static const struct opt measure_opts[] = {
     {"frame", O_INPUTS, offsetof(struct fw_measure_args, frames), NO_FLAG, 1, EXPOSURE_RANGE,
@@ -428,9 +428,10 @@ static const char usage_measure[] =
     "                 [--st-per-mm S] [--reference W.pgm[:US]]... [--reference-in REF.txt]\n"
     "                 [--reference-out REF.txt] [--tabphase OUT.xml] [--beta-csv OUT]\n"
     "                 [--label TEXT]\n"
-    "  Measures p(theta) from frames (light on) and darks (light off), binary PGM files of the\n"
-    "  same size and maxval. A sample at maxval counts as saturated. Without --center the beam is\n"
-    "  found in the frame. --frame may repeat: FILE:EXPOSURE_US makes a bracket (each bin takes\n"
+    "  Measures p(theta) from frames (light on) and darks (light off) of the same size: binary\n"
+    "  PGM, 8- or 16-bit greyscale PNG or camera raw (DNG; JPEG is not linear and is refused).\n"
+    "  A sample at maxval (PNG: 2^sBIT - 1; raw: the white level) counts as saturated.\n"
+    "  Without --center the beam is found in the frame. --frame may repeat: FILE:EXPOSURE_US makes a bracket (each bin takes\n"
     "  the longest exposure where it is unsaturated), the same exposure twice is averaged; each\n"
     "  exposure needs a --dark FILE:US (or one dark without exposure for all). --reference gives\n"
     "  clear-water frames (extinction, glare, absolute scattering). --label names the sample in\n"

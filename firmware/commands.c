@@ -13,6 +13,7 @@
 #include "measurement.h"
 #include "pgm.h"
 #include "reference_file.h"
+#include "replay/replay.h"
 #include "report.h"
 #include "result_set.h"
 #include "serve.h"
@@ -114,11 +115,30 @@ struct file_source {
 
 static uint32_t nominal_exposure(const struct fw_input *in) { return in->exposure_us ? in->exposure_us : 1; }
 
+/* An input image: PGM through pgm.c, PNG and camera raw through the replay backend's readers;
+ * info->maxval is the saturation level (a PNG's sBIT or a raw file's white level). */
+static int read_image(const char *path, uint16_t *buf, struct fw_pgm_info *info, char *err,
+                      size_t err_len)
+{
+    enum hal_image_format f;
+    int rc = hal_image_sniff(path, &f, err, err_len);
+    if (rc) return rc;
+    if (f == HAL_IMAGE_PGM)
+        return fw_pgm_read(path, buf, FW_FRAME_MAX_SAMPLES, info, err, err_len);
+    struct hal_image_info hi;
+    if ((rc = hal_image_read(path, buf, FW_FRAME_MAX_SAMPLES, &hi, err, err_len))) return rc;
+    if (!(hi.saturation_dn >= 1 && hi.saturation_dn <= 65535))
+        return fw_errf(-EINVAL, err, err_len, "%s: saturation level %g, expected 1 to 65535", path,
+                       hi.saturation_dn);
+    *info = (struct fw_pgm_info){hi.width, hi.height, (uint32_t)hi.saturation_dn, 2, 0};
+    return 0;
+}
+
 static int read_checked(struct file_source *fs, const char *path, uint16_t *buf, char *err,
                         size_t err_len)
 {
     struct fw_pgm_info info;
-    int rc = fw_pgm_read(path, buf, FW_FRAME_MAX_SAMPLES, &info, err, err_len);
+    int rc = read_image(path, buf, &info, err, err_len);
     if (rc) return rc;
     if (!fs->have_shape) {
         fs->shape = info;
@@ -198,7 +218,7 @@ int fw_cmd_measure(const struct fw_measure_args *a, FILE *out, FILE *errs)
 {
     char err[FW_ERR_MAX];
     struct fw_pgm_info fi;
-    int rc = fw_pgm_read(a->frame_path, fw_frame_buffer(), FW_FRAME_MAX_SAMPLES, &fi, err, sizeof err);
+    int rc = read_image(a->frame_path, fw_frame_buffer(), &fi, err, sizeof err);
     if (rc)
         return fail(errs, fw_exit_status(rc, FW_ORIGIN_INPUT), err);
     if (a->center_given && (a->center_px[0] > fi.width || a->center_px[1] > fi.height)) {

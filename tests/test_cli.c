@@ -817,7 +817,7 @@ static void test_measure_bad_files(void **state)
     char *const badmagic[] = {"phasecam", "measure", "--frame", (char *)bad, "--dark", (char *)d,
                               "--depth-mm", "50", "--pixel-mm", "0.05", NULL};
     assert_int_equal(run(badmagic), 2);
-    assert_non_null(strstr(err_text, "bad.pgm: bad magic"));
+    assert_non_null(strstr(err_text, "bad.pgm is a Netpbm P2 file, expected a binary PGM (P5)"));
     char *const outside[] = {"phasecam", "measure", "--frame", (char *)f, "--dark", (char *)d,
                              "--depth-mm", "50", "--pixel-mm", "0.05", "--center", "400,10", NULL};
     assert_int_equal(run(outside), 2);

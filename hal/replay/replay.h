@@ -69,4 +69,26 @@ int hal_record_light_init(struct hal_light *light, const struct hal_record_confi
  * first min(count, HAL_RECORD_MAX_EVENTS) in *events. */
 size_t hal_record_light_events(const struct hal_record_event **events);
 
+/* ---- one still image from a file (phasecam measure's inputs) ----
+ * The recording's readers, told apart by the file's first bytes: binary PGM (P5), 8- or 16-bit
+ * greyscale PNG, a camera raw file LibRaw reads (DNG, ...). A JPEG is refused with the reason:
+ * its samples are tone-mapped and lossy, not linear in the light. */
+enum hal_image_format { HAL_IMAGE_PGM = 0, HAL_IMAGE_PNG, HAL_IMAGE_RAW };
+struct hal_image_info {
+    enum hal_image_format format;
+    uint32_t width, height;
+    double saturation_dn;   /* a sample at or above this is clipped */
+    double black_level_dn;  /* what the file states (raw); a dark frame removes it anyway */
+    int has_exposure;       /* the file states its exposure */
+    uint32_t exposure_us;
+};
+/* Which format path holds: 0, -EINVAL (a JPEG, a PNG or PGM of another kind, too short) with
+ * the reason and what to give instead in err, or -errno when it cannot be read. */
+int hal_image_sniff(const char *path, enum hal_image_format *format, char *err, size_t err_len);
+/* Reads path into buf (cap_samples long, row stride = width); buf NULL: only its header.
+ * The readers' memory is made on the first call (libpng's arena, LibRaw's handle) and kept. */
+int hal_image_read(const char *path, uint16_t *buf, size_t cap_samples, struct hal_image_info *info,
+                   char *err, size_t err_len);
+const char *hal_image_format_name(enum hal_image_format format);
+
 #endif
