@@ -12,6 +12,7 @@
 #include "fw_config.h"
 #include "measurement.h"
 #include "pgm.h"
+#include "progress.h"
 #include "reference_file.h"
 #include "replay/replay.h"
 #include "report.h"
@@ -325,8 +326,13 @@ int fw_cmd_simulate(const struct fw_simulate_args *a, FILE *out, FILE *errs)
         .light_settle_us = 0,
     };
     struct fw_capture cap;
+    struct fw_tty_progress tty;
+    fw_tty_progress_start(&tty, errs, "simulate", NULL);
+    sim_set_photon_progress(fw_tty_progress_photons, &tty);
     /* capture first: a failed capture leaves no empty directory behind */
     rc = fw_capture_pair(&ses.dev, &plan, &cap, err, sizeof err);
+    sim_set_photon_progress(NULL, NULL);
+    fw_tty_progress_end(&tty);
     if (!rc)
         rc = fw_mkdir_p(a->out_dir, err, sizeof err);
     if (rc) {
@@ -414,7 +420,13 @@ int fw_cmd_run(const struct fw_run_args *a, FILE *out, FILE *errs)
         struct fw_session rses;
         if ((rc = fw_devices_open(&board, &renv, &rses, err, sizeof err)))
             return fail(errs, fw_exit_status(rc, FW_ORIGIN_INPUT), err);
-        rc = fw_reference_devices(&rses.dev, &plan, &s, &ref, err, sizeof err);
+        struct fw_capture_plan rplan = plan;
+        struct fw_tty_progress rtty;
+        fw_tty_progress_start(&rtty, errs, "reference", &rplan);
+        sim_set_photon_progress(fw_tty_progress_photons, &rtty);
+        rc = fw_reference_devices(&rses.dev, &rplan, &s, &ref, err, sizeof err);
+        sim_set_photon_progress(NULL, NULL);
+        fw_tty_progress_end(&rtty);
         fw_devices_close(&rses);
         if (rc)
             return fail(errs, fw_exit_status(rc, FW_ORIGIN_DEVICE),
@@ -432,9 +444,14 @@ int fw_cmd_run(const struct fw_run_args *a, FILE *out, FILE *errs)
     enum fw_fault fault = FW_FAULT_NONE;
     plan.fault = &fault;
     struct timespec t0, t1;
+    struct fw_tty_progress tty;
+    fw_tty_progress_start(&tty, errs, "run", &plan);
+    sim_set_photon_progress(fw_tty_progress_photons, &tty);
     clock_gettime(CLOCK_MONOTONIC, &t0);
     rc = fw_measure_devices(&ses.dev, &plan, &s, ref.valid ? &ref : NULL, r, err, sizeof err);
     clock_gettime(CLOCK_MONOTONIC, &t1);
+    sim_set_photon_progress(NULL, NULL);
+    fw_tty_progress_end(&tty);
     if (rc) {
         /* a device fault: say which, and that the beam is off, before the devices close */
         char light[FW_ERR_MAX];
@@ -501,7 +518,12 @@ int fw_cmd_reference(const struct fw_reference_args *a, FILE *out, FILE *errs)
     struct fw_capture_plan plan;
     fw_capture_plan_from_board(&board, &plan);
     static pc_reference ref;
+    struct fw_tty_progress tty;
+    fw_tty_progress_start(&tty, errs, "reference", &plan);
+    sim_set_photon_progress(fw_tty_progress_photons, &tty);
     rc = fw_reference_devices(&ses.dev, &plan, &s, &ref, err, sizeof err);
+    sim_set_photon_progress(NULL, NULL);
+    fw_tty_progress_end(&tty);
     fw_devices_close(&ses);
     if (rc)
         return fail(errs, fw_exit_status(rc, FW_ORIGIN_DEVICE),

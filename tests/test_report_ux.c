@@ -338,6 +338,45 @@ static void test_json_provenance(void **state)
     assert_non_null(strstr(text, ">sample Ä</text>"));
 }
 
+/* ---- progress on a terminal, none elsewhere ---- */
+/* cmd under script(1): its stdin, stdout and stderr a pseudo-terminal; what it wrote in text */
+static int on_pty(const char *cmd)
+{
+    const char *ts = tmp_path("typescript");
+    int rc = tu_sh("script -q -e -c \"%s\" '%s' </dev/null >/dev/null 2>&1", cmd, ts);
+    tu_slurp(ts, text, sizeof text);
+    return rc;
+}
+
+static void test_progress_only_on_a_terminal(void **state)
+{
+    (void)state;
+    char cmd[2048];
+    const char *scene = tu_path("tests/scenes/ms_hg09_moderate.scene");
+    snprintf(cmd, sizeof cmd, "'%s' simulate --scene '%s' --out '%s' >/dev/null", tu_phasecam(),
+             scene, tmp_path("sim"));
+    assert_int_equal(on_pty(cmd), 0);
+    assert_non_null(strstr(text, "\r\033[Ksimulate: multiple scattering: 65536 of 2000000 photons (3 %)"));
+    assert_non_null(strstr(text, "simulate: multiple scattering: 2000000 of 2000000 photons (100 %)"));
+    snprintf(cmd, sizeof cmd, "'%s' run --board '%s' --scene '%s' --out '%s' >/dev/null", tu_phasecam(),
+             tu_path("board/sim.conf"), tu_path("tests/scenes/milk_hg09.scene"), tmp_path("run"));
+    assert_int_equal(on_pty(cmd), 0);
+    assert_non_null(strstr(text, "run: exposure 1 of "));
+    assert_non_null(strstr(text, ", frame 1 of "));
+    assert_non_null(strstr(text, "run: all frames captured, processing"));
+    /* the same with stderr a file: not a byte of it */
+    const char *e = tmp_path("stderr.txt");
+    assert_int_equal(tu_sh("'%s' simulate --scene '%s' --out '%s' >/dev/null 2>'%s'", tu_phasecam(),
+                           scene, tmp_path("sim2"), e), 0);
+    assert_int_equal(tu_slurp(e, text, sizeof text), 0);
+    assert_int_equal(tu_sh("'%s' run --board '%s' --scene '%s' --out '%s' >/dev/null 2>'%s'",
+                           tu_phasecam(), tu_path("board/sim.conf"),
+                           tu_path("tests/scenes/milk_hg09.scene"), tmp_path("run2"), e), 0);
+    tu_slurp(e, text, sizeof text);
+    assert_null(strstr(text, "exposure 1 of"));
+    assert_null(strchr(text, '\r'));
+}
+
 static int setup(void **state)
 {
     (void)state;
@@ -358,6 +397,7 @@ int main(void)
         cmocka_unit_test(test_svg_contents),
         cmocka_unit_test(test_svg_layout),
         cmocka_unit_test(test_json_provenance),
+        cmocka_unit_test(test_progress_only_on_a_terminal),
     };
     return cmocka_run_group_tests(tests, setup, teardown);
 }

@@ -12,6 +12,15 @@
 #include <string.h>
 #include "sim_internal.h"
 
+static sim_photon_progress_fn photon_progress;
+static void *photon_progress_ctx;
+
+void sim_set_photon_progress(sim_photon_progress_fn fn, void *ctx)
+{
+    photon_progress = fn;
+    photon_progress_ctx = ctx;
+}
+
 /* ---- phase-function sampling ---- */
 
 #define SIM_CDF_SUB 16        /* fine nodes per table interval */
@@ -218,6 +227,8 @@ void sim_ms_run(struct sim_ms *m, const struct sim_ms_geometry *geo)
     sim_rng_seed(&rng, m->seed);
     double po[SIM_MS_ORDERS];
     for (uint64_t ph = 0; ph < m->photons; ph++) {
+        if (photon_progress && (ph & 0xffffu) == 0 && ph > 0)
+            photon_progress(photon_progress_ctx, ph, m->photons);
         /* the beam meets the screen at the origin; it enters the top at -Z tan(tau) along the azimuth */
         double p[3] = {-z_mm * stau / ctau * geo->az_x, -z_mm * stau / ctau * geo->az_y, z_mm};
         double u[3] = {stau * geo->az_x, stau * geo->az_y, -ctau};
@@ -277,6 +288,8 @@ void sim_ms_run(struct sim_ms *m, const struct sim_ms_geometry *geo)
             m->order_w2[k] += po[k] * po[k];
         }
     }
+    if (photon_progress)
+        photon_progress(photon_progress_ctx, m->photons, m->photons);
     /* per bin: the mean over photons and its standard error, in e-/us */
     const double n = (double)m->photons, p0 = geo->power_e_per_us;
     for (uint32_t k = 0; k < m->n_bins; k++) {
