@@ -756,7 +756,7 @@ static void svg_panel(FILE *fp, const pc_result *r, const struct fw_report_meta 
         if (!r->fit2.improves_on_hg)
             panel_printf(&p, "(no better than HG)");
     } else if (r->fit2.ok && !r->fit2.improves_on_hg) {
-        panel_printf(&p, "two-term HG: not needed (no better than HG)");
+        panel_printf(&p, "two-term HG: not determined (no better than HG)");
     } else if (r->fit2.ok) {
         panel_printf(&p, "two-term HG: not determined (a parameter at its bound or unbounded)");
     } else {
@@ -922,7 +922,8 @@ void fw_report_table(FILE *fp, const pc_result *r, unsigned max_rows)
     else
         fprintf(fp, "HG fit: failed\n");
     if (r->fit2.ok && !r->fit2.improves_on_hg)
-        fprintf(fp, "two-term HG: no better than HG (chi2_red %s): a second term is not needed\n",
+        fprintf(fp, "two-term HG: not determined, no better than HG (chi2_red %s): a second term "
+                "is not needed\n",
                 fmt(a, sizeof a, "%.3g", r->fit2.chi2_red));
     else if (r->fit2.ok && !r->fit2.determined)
         fprintf(fp, "two-term HG: not determined (g1 %s, g2 %s, w %s +- %s: a parameter at its bound "

@@ -743,33 +743,72 @@ static void test_slant_uncorrected_measure(void **state)
     expect_no_flag("slant_uncorrected");
 }
 
-/* The docs keep up with the code: every flag the report can name is in README.md (in backquotes)
- * and every global flag in the register map's description with its bit value (REGISTERS.md and
- * registers.csv are generated from proto/regmap.c; tests/test_proto.c checks they are current). */
+/* The docs keep up with the code: every flag pipeline/pc_result.h defines has a name in the
+ * report (its enum's name in lower case), README.md names it in backquotes, and the register
+ * map's description lists it with its bit value (REGISTERS.md and registers.csv are generated
+ * from proto/regmap.c; tests/test_proto.c checks they are current, this reads both). */
 static void test_docs_list_every_flag(void **state)
 {
     (void)state;
-    static char readme[1 << 18], regs[1 << 17];
+    static char readme[1 << 18], regs[1 << 17], csv[1 << 17], header[1 << 16];
     assert_true(tu_slurp(tu_path("README.md"), readme, sizeof readme) > 0);
     assert_true(tu_slurp(tu_path("proto/REGISTERS.md"), regs, sizeof regs) > 0);
-    int n = 0;
+    assert_true(tu_slurp(tu_path("proto/registers.csv"), csv, sizeof csv) > 0);
+    assert_true(tu_slurp(tu_path("pipeline/pc_result.h"), header, sizeof header) > 0);
+    /* the flags the header defines: "PC_FLAG_NAME = 1u << N" and "PC_GFLAG_NAME = 1u << N" */
+    int n_global = 0, n_bin = 0;
+    for (const char *c = header; (c = strstr(c, "PC_")); c++) {
+        int global = !strncmp(c, "PC_GFLAG_", 9);
+        if (!global && strncmp(c, "PC_FLAG_", 8))
+            continue;
+        const char *name = c + (global ? 9 : 8);
+        char upper[64] = "", lower[64];
+        unsigned bit;
+        if (sscanf(name, "%63[A-Z_0-9] = 1u << %u", upper, &bit) != 2 || bit > 31)
+            continue;
+        for (size_t i = 0; i <= strlen(upper); i++)
+            lower[i] = (char)(upper[i] >= 'A' && upper[i] <= 'Z' ? upper[i] + 32 : upper[i]);
+        const char *have = global ? fw_global_flag_name(1u << bit) : fw_bin_flag_name(1u << bit);
+        if (!have || strcmp(have, lower))
+            fail_msg("pc_result.h's %s flag %s (bit %u) is named '%s' in the report, expected '%s'",
+                     global ? "global" : "bin", upper, bit, have ? have : "(none)", lower);
+        char q[96];
+        snprintf(q, sizeof q, "`%s`", lower);
+        if (!strstr(readme, q))
+            fail_msg("README.md does not name the %s flag %s", global ? "global" : "bin", q);
+        snprintf(q, sizeof q, " %u %s,", 1u << bit, lower);
+        char q2[96];
+        snprintf(q2, sizeof q2, " %u %s;", 1u << bit, lower);
+        char q3[96];
+        snprintf(q3, sizeof q3, " %u %s\"", 1u << bit, lower);
+        char q4[96];
+        snprintf(q4, sizeof q4, " %u %s |", 1u << bit, lower);
+        if (!strstr(regs, q) && !strstr(regs, q2) && !strstr(regs, q4))
+            fail_msg("proto/REGISTERS.md does not list '%u %s'", 1u << bit, lower);
+        if (!strstr(csv, q) && !strstr(csv, q2) && !strstr(csv, q3))
+            fail_msg("proto/registers.csv does not list '%u %s'", 1u << bit, lower);
+        n_global += global;
+        n_bin += !global;
+    }
+    assert_int_equal(n_global, 15);
+    assert_int_equal(n_bin, 8);
+    /* and the report names no flag the header lacks */
     for (uint32_t i = 0; i < 32; i++) {
-        uint32_t bit = 1u << i;
-        char q[80];
-        const char *g = fw_global_flag_name(bit), *b = fw_bin_flag_name(bit);
+        const char *g = fw_global_flag_name(1u << i), *b = fw_bin_flag_name(1u << i);
+        char q[96];
         if (g) {
-            snprintf(q, sizeof q, "`%s`", g);
-            if (!strstr(readme, q)) fail_msg("README.md does not name the global flag %s", q);
-            snprintf(q, sizeof q, " %u %s", bit, g);
-            if (!strstr(regs, q)) fail_msg("proto/REGISTERS.md does not list '%s'", q + 1);
-            n++;
+            snprintf(q, sizeof q, "PC_GFLAG_");
+            for (const char *k = g; *k && strlen(q) + 2 < sizeof q; k++)
+                q[strlen(q) + 1] = '\0', q[strlen(q)] = (char)(*k >= 'a' && *k <= 'z' ? *k - 32 : *k);
+            if (!strstr(header, q)) fail_msg("the report names global flag %s, pc_result.h has no %s", g, q);
         }
         if (b) {
-            snprintf(q, sizeof q, "`%s`", b);
-            if (!strstr(readme, q)) fail_msg("README.md does not name the bin flag %s", q);
+            snprintf(q, sizeof q, "PC_FLAG_");
+            for (const char *k = b; *k && strlen(q) + 2 < sizeof q; k++)
+                q[strlen(q) + 1] = '\0', q[strlen(q)] = (char)(*k >= 'a' && *k <= 'z' ? *k - 32 : *k);
+            if (!strstr(header, q)) fail_msg("the report names bin flag %s, pc_result.h has no %s", b, q);
         }
     }
-    assert_int_equal(n, 15);
 }
 
 #define T(f) cmocka_unit_test_setup_teardown(f, setup, teardown)

@@ -230,7 +230,8 @@ static void test_svg_contents(void **state)
     res.fit2.improves_on_hg = 0;
     assert_int_equal(fw_report_svg(p, &res, NULL, err, sizeof err), 0);
     tu_slurp(p, text, sizeof text);
-    assert_non_null(strstr(text, "two-term HG: not needed (no better than HG)"));
+    assert_non_null(strstr(text, ">two-term HG: not determined "));
+    assert_non_null(strstr(text, "(no better"));
 }
 
 /* The worst cases for the layout: every flag, the longest label of wide letters, 12 decades,
