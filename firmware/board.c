@@ -79,6 +79,7 @@ static const struct key keys[] = {
     {"light_settle_us", V_U32, F(light_settle_us), 0, 10000000, 0, NULL, 0, "microseconds"},
     {"output_dir", V_STR, F(output_dir), 0, 0, 0, NULL, 0, "a directory path, printable ASCII"},
     {"light_log", V_STR, F(light_log), 0, 0, 0, NULL, 0, "a file path, printable ASCII"},
+    {"label", V_STR, F(label), 0, 0, 0, NULL, 0, "the sample's name, printable ASCII, at most 64 bytes"},
 };
 #define NKEYS (sizeof keys / sizeof keys[0])
 _Static_assert(NKEYS <= FW_BOARD_KEYS_MAX, "raise FW_BOARD_KEYS_MAX");

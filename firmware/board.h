@@ -16,11 +16,13 @@ const char *fw_camera_kind_name(int kind);
 const char *fw_light_kind_name(int kind);
 const char *fw_clock_kind_name(int kind);
 
+#define FW_LABEL_BYTES 65            /* report.h's FW_LABEL_MAX and the NUL */
 #define FW_BOARD_NO_LINE (-1) /* a GPIO line that is not wired */
 #define FW_BOARD_KEYS_MAX 32
 
 struct fw_board {
     char name[64];
+    char label[FW_LABEL_BYTES];          /* the sample's name for the results; "" = none */
     int camera, light, clock;            /* fw_*_kind */
     char camera_id[256];                 /* backend-specific; "" = the first camera */
     uint32_t sensor_width_px, sensor_height_px;

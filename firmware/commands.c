@@ -483,7 +483,8 @@ int fw_cmd_run(const struct fw_run_args *a, FILE *out, FILE *errs)
     struct fw_set_content set = {
         .r = r, .s = &s,
         .report = {"run", NULL, NULL, a->board_path, a->scene_path, plan.width_px, plan.height_px,
-                   (double)((1u << plan.bit_depth) - 1u), NULL, a->label, when, input_files,
+                   (double)((1u << plan.bit_depth) - 1u), NULL,
+                   a->label ? a->label : board.label[0] ? board.label : NULL, when, input_files,
                    n_input_files, board_hash},
         .reference_used = ref.valid, .duration_ms = ms > 0 && ms < 4e9 ? (uint32_t)ms : 0,
         /* a flagged result is still a result: the exports that need a fit or D are left out */

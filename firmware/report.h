@@ -21,6 +21,8 @@ struct fw_report_file {
 
 /* A sample's label: 1 to FW_LABEL_MAX bytes of UTF-8 without control characters. */
 #define FW_LABEL_MAX 64
+#include "board.h"
+_Static_assert(FW_LABEL_BYTES == FW_LABEL_MAX + 1, "board.h's label size out of step");
 /* 0, or -EINVAL with what was wrong in err. */
 FW_MUST_CHECK int fw_label_check(const char *label, char *err, size_t err_len);
 /* The time now as "2026-12-17T15:30:12Z" (at least 21 bytes). */

@@ -370,12 +370,22 @@ static void test_progress_only_on_a_terminal(void **state)
     assert_int_equal(tu_sh("'%s' simulate --scene '%s' --out '%s' >/dev/null 2>'%s'", tu_phasecam(),
                            scene, tmp_path("sim2"), e), 0);
     assert_int_equal(tu_slurp(e, text, sizeof text), 0);
+    /* a board naming the sample (the board key label) */
+    const char *board = tmp_path("labelled.conf");
+    assert_int_equal(tu_sh("cat '%s' >'%s' && echo 'label = tank 3, 0.5 %% milk' >>'%s'",
+                           tu_path("board/sim.conf"), board, board), 0);
     assert_int_equal(tu_sh("'%s' run --board '%s' --scene '%s' --out '%s' >/dev/null 2>'%s'",
-                           tu_phasecam(), tu_path("board/sim.conf"),
-                           tu_path("tests/scenes/milk_hg09.scene"), tmp_path("run2"), e), 0);
+                           tu_phasecam(), board, tu_path("tests/scenes/milk_hg09.scene"),
+                           tmp_path("run2"), e), 0);
     tu_slurp(e, text, sizeof text);
     assert_null(strstr(text, "exposure 1 of"));
     assert_null(strchr(text, '\r'));
+    tu_slurp(tmp_path("run2/latest/result.json"), text, sizeof text);
+    assert_non_null(strstr(text, "\"label\": \"tank 3, 0.5 % milk\""));
+    assert_non_null(strstr(text, "\"board_sha256\": \""));
+    assert_non_null(strstr(text, sum_of(board)));
+    tu_slurp(tmp_path("run2/latest/result.svg"), text, sizeof text);
+    assert_non_null(strstr(text, ">tank 3, 0.5 % milk</text>"));
 }
 
 static int setup(void **state)
