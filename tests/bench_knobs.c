@@ -171,7 +171,11 @@ int main(void)
     mkdir("build/bench", 0755);
     FILE *fp = fopen("build/bench/knobs.svg", "w");
     if (!fp) { perror("build/bench/knobs.svg"); return 1; }
-    const double W = 900, H = 560, L = 80, R = 260, T = 40, B = 60;
+    /* tall enough for the label column: a heading per knob and a row per setting */
+    int n_knobs = 0;
+    for (int i = 0; i < nrows; i++) n_knobs += i == 0 || strcmp(rows[i - 1].knob, rows[i].knob);
+    const double W = 980, L = 80, R = 300, T = 40, B = 60;
+    const double H = fmax(600.0, T + 30 + 17.0 * n_knobs + 13.0 * nrows + B);
     double tmin = 1e9, tmax = 0, emin = 1e9, emax = 0;
     int plotted = 0;
     for (int i = 0; i < nrows; i++) {
@@ -209,31 +213,48 @@ int main(void)
     fprintf(fp, "<text x=\"%.0f\" y=\"%.0f\" text-anchor=\"middle\">time per measurement (log)</text>\n", (L + W - R) / 2, H - 18);
     fprintf(fp, "<text x=\"18\" y=\"%.0f\" transform=\"rotate(-90 18 %.0f)\" text-anchor=\"middle\">RMS error of log p (log)</text>\n", (T + H - B) / 2, (T + H - B) / 2);
     static const char *colours[] = {"#1f77b4", "#ff7f0e", "#2ca02c", "#d62728", "#9467bd", "#8c564b", "#e377c2", "#7f7f7f", "#bcbd22", "#17becf"};
-    int knob = -1, legend = 0;
+    int knob = -1;
     const char *last = NULL;
     for (int i = 0; i < nrows; i++) {
         if (!last || strcmp(last, rows[i].knob)) {
             if (last) fputs("\"/>\n", fp);
             knob++;
             last = rows[i].knob;
-            const char *col = colours[knob % 10];
-            fprintf(fp, "<rect x=\"%.0f\" y=\"%.0f\" width=\"12\" height=\"12\" fill=\"%s\"/><text x=\"%.0f\" y=\"%.0f\">%s</text>\n",
-                    W - R + 16, T + 18.0 * legend, col, W - R + 34, T + 18.0 * legend + 10, last);
-            legend++;
-            fprintf(fp, "<polyline fill=\"none\" stroke=\"%s\" stroke-width=\"1.5\" points=\"", col);
+            fprintf(fp, "<polyline fill=\"none\" stroke=\"%s\" stroke-width=\"1.5\" points=\"", colours[knob % 10]);
         }
         double tt = rows[i].o.capture_s + rows[i].o.compute_s, e = 100 * rows[i].o.rms;
         if (plottable(tt, e)) fprintf(fp, "%.1f,%.1f ", X(tt), Y(e));
     }
     if (last) fputs("\"/>\n", fp);
+    /* The labels: not beside the points (they cluster into a knot) but in the right-hand column,
+     * one row each under its knob's name, a thin leader from the point to its row: rows are
+     * ROW px apart, so no two texts can overlap. */
+    const double ROW = 13.0, col_x = W - R + 16;
+    double y = T + 4;
     knob = -1;
     last = NULL;
     for (int i = 0; i < nrows; i++) {
-        if (!last || strcmp(last, rows[i].knob)) { knob++; last = rows[i].knob; }
+        if (!last || strcmp(last, rows[i].knob)) {
+            knob++;
+            last = rows[i].knob;
+            y += ROW + 4;
+        }
+        const char *col = colours[knob % 10];
+        if (i == 0 || strcmp(rows[i - 1].knob, rows[i].knob)) {
+            fprintf(fp, "<rect x=\"%.0f\" y=\"%.1f\" width=\"10\" height=\"10\" fill=\"%s\"/>"
+                        "<text x=\"%.0f\" y=\"%.1f\" font-weight=\"bold\">%s</text>\n",
+                    col_x, y - 9, col, col_x + 16, y, last);
+        }
+        y += ROW;
         double tt = rows[i].o.capture_s + rows[i].o.compute_s, e = 100 * rows[i].o.rms;
-        if (!plottable(tt, e)) continue;
-        fprintf(fp, "<circle cx=\"%.1f\" cy=\"%.1f\" r=\"%d\" fill=\"%s\"/><text x=\"%.1f\" y=\"%.1f\" font-size=\"9\">%s</text>\n",
-                X(tt), Y(e), rows[i].is_default ? 5 : 3, colours[knob % 10], X(tt) + 6, Y(e) - 4, rows[i].setting);
+        if (plottable(tt, e))
+            fprintf(fp, "<line x1=\"%.1f\" y1=\"%.1f\" x2=\"%.1f\" y2=\"%.1f\" stroke=\"%s\" "
+                        "stroke-opacity=\"0.35\" stroke-width=\"0.7\"/>"
+                        "<circle cx=\"%.1f\" cy=\"%.1f\" r=\"%d\" fill=\"%s\"/>\n",
+                    X(tt), Y(e), col_x + 12, y - 4, col, X(tt), Y(e), rows[i].is_default ? 5 : 3, col);
+        fprintf(fp, "<text x=\"%.0f\" y=\"%.1f\" font-size=\"10\">%s%s%s</text>\n", col_x + 16, y,
+                rows[i].setting, rows[i].is_default ? " (default)" : "",
+                plottable(tt, e) ? "" : ": n/a");
     }
     fputs("</svg>\n", fp);
     fclose(fp);
