@@ -12,7 +12,9 @@
 #include "fw_config.h"
 #include "measurement.h"
 #include "pgm.h"
+#include "progress.h"
 #include "reference_file.h"
+#include "replay/replay.h"
 #include "report.h"
 #include "result_set.h"
 #include "serve.h"
@@ -40,7 +42,7 @@ static int write_results(FILE *out, FILE *errs, const pc_result *r, const pc_set
         else if (i == 1)
             rc = fw_report_json(paths[i], r, s, meta, err, sizeof err);
         else
-            rc = fw_report_svg(paths[i], r, err, sizeof err);
+            rc = fw_report_svg(paths[i], r, meta, err, sizeof err);
         if (rc) {
             fail(errs, fw_exit_status(rc, FW_ORIGIN_INPUT), err);
             if (code == FW_EXIT_OK || fw_exit_status(rc, FW_ORIGIN_INPUT) == FW_EXIT_FAIL)
@@ -75,6 +77,35 @@ static int write_extras(FILE *out, FILE *errs, const pc_result *r, const char *t
     return code;
 }
 
+/* ---- provenance: every input file with its SHA-256 ---- */
+static struct fw_report_file input_files[3 * FW_MAX_INPUTS + 4];
+static uint32_t n_input_files;
+
+static int add_input_file(const char *role, const char *path, uint32_t exposure_us, char *err,
+                          size_t err_len)
+{
+    if (!path)
+        return 0;
+    if (n_input_files >= sizeof input_files / sizeof input_files[0])
+        return fw_errf(-EINVAL, err, err_len, "more than %zu input files",
+                       sizeof input_files / sizeof input_files[0]);
+    struct fw_report_file *f = &input_files[n_input_files];
+    *f = (struct fw_report_file){role, path, exposure_us, ""};
+    int rc = fw_sha256_file(path, f->sha256, err, err_len);
+    if (!rc)
+        n_input_files++;
+    return rc;
+}
+
+static int add_input_list(const char *role, const struct fw_input_list *l, char *err,
+                          size_t err_len)
+{
+    int rc = 0;
+    for (uint32_t i = 0; i < l->n && !rc; i++)
+        rc = add_input_file(role, l->item[i].path, l->item[i].exposure_us, err, err_len);
+    return rc;
+}
+
 /* ---- measure from files: the measurement loop with PGM files as its pair source ---- */
 struct file_source {
     const struct fw_input_list *frames, *darks;
@@ -85,11 +116,30 @@ struct file_source {
 
 static uint32_t nominal_exposure(const struct fw_input *in) { return in->exposure_us ? in->exposure_us : 1; }
 
+/* An input image: PGM through pgm.c, PNG and camera raw through the replay backend's readers;
+ * info->maxval is the saturation level (a PNG's sBIT or a raw file's white level). */
+static int read_image(const char *path, uint16_t *buf, struct fw_pgm_info *info, char *err,
+                      size_t err_len)
+{
+    enum hal_image_format f;
+    int rc = hal_image_sniff(path, &f, err, err_len);
+    if (rc) return rc;
+    if (f == HAL_IMAGE_PGM)
+        return fw_pgm_read(path, buf, FW_FRAME_MAX_SAMPLES, info, err, err_len);
+    struct hal_image_info hi;
+    if ((rc = hal_image_read(path, buf, FW_FRAME_MAX_SAMPLES, &hi, err, err_len))) return rc;
+    if (!(hi.saturation_dn >= 1 && hi.saturation_dn <= 65535))
+        return fw_errf(-EINVAL, err, err_len, "%s: saturation level %g, expected 1 to 65535", path,
+                       hi.saturation_dn);
+    *info = (struct fw_pgm_info){hi.width, hi.height, (uint32_t)hi.saturation_dn, 2, 0};
+    return 0;
+}
+
 static int read_checked(struct file_source *fs, const char *path, uint16_t *buf, char *err,
                         size_t err_len)
 {
     struct fw_pgm_info info;
-    int rc = fw_pgm_read(path, buf, FW_FRAME_MAX_SAMPLES, &info, err, err_len);
+    int rc = read_image(path, buf, &info, err, err_len);
     if (rc) return rc;
     if (!fs->have_shape) {
         fs->shape = info;
@@ -169,7 +219,7 @@ int fw_cmd_measure(const struct fw_measure_args *a, FILE *out, FILE *errs)
 {
     char err[FW_ERR_MAX];
     struct fw_pgm_info fi;
-    int rc = fw_pgm_read(a->frame_path, fw_frame_buffer(), FW_FRAME_MAX_SAMPLES, &fi, err, sizeof err);
+    int rc = read_image(a->frame_path, fw_frame_buffer(), &fi, err, sizeof err);
     if (rc)
         return fail(errs, fw_exit_status(rc, FW_ORIGIN_INPUT), err);
     if (a->center_given && (a->center_px[0] > fi.width || a->center_px[1] > fi.height)) {
@@ -220,9 +270,18 @@ int fw_cmd_measure(const struct fw_measure_args *a, FILE *out, FILE *errs)
     rc = fw_measure_pairs(&src, &no_hooks, &b, &s, ref.valid ? &ref : NULL, NULL, r, err, sizeof err);
     if (rc) /* from files, a frame without beam or data is bad input */
         return fail(errs, fw_exit_status(rc, FW_ORIGIN_INPUT), err);
+    char when[32];
+    fw_report_utc_now(when, sizeof when);
+    n_input_files = 0;
+    if ((rc = add_input_list("frame", &a->frames, err, sizeof err)) ||
+        (rc = add_input_list("dark", &a->darks, err, sizeof err)) ||
+        (rc = add_input_list("reference", &a->references, err, sizeof err)) ||
+        (rc = add_input_file("reference_file", a->reference_in, 0, err, sizeof err)))
+        return fail(errs, fw_exit_status(rc, FW_ORIGIN_INPUT), err);
     fw_report_table(out, r, FW_TABLE_MAX_ROWS);
     struct fw_report_meta meta = {"measure", a->frame_path, a->dark_path, NULL, NULL,
-                                  fs.shape.width, fs.shape.height, (double)fs.shape.maxval, NULL};
+                                  fs.shape.width, fs.shape.height, (double)fs.shape.maxval, NULL,
+                                  a->label, when, input_files, n_input_files, NULL};
     int code = write_results(out, errs, r, &s, &meta, a->csv_path, a->json_path, a->svg_path);
     int code2 = write_extras(out, errs, r, a->tabphase_path, a->beta_path);
     return code ? code : code2;
@@ -267,8 +326,13 @@ int fw_cmd_simulate(const struct fw_simulate_args *a, FILE *out, FILE *errs)
         .light_settle_us = 0,
     };
     struct fw_capture cap;
+    struct fw_tty_progress tty;
+    fw_tty_progress_start(&tty, errs, "simulate", NULL);
+    sim_set_photon_progress(fw_tty_progress_photons, &tty);
     /* capture first: a failed capture leaves no empty directory behind */
     rc = fw_capture_pair(&ses.dev, &plan, &cap, err, sizeof err);
+    sim_set_photon_progress(NULL, NULL);
+    fw_tty_progress_end(&tty);
     if (!rc)
         rc = fw_mkdir_p(a->out_dir, err, sizeof err);
     if (rc) {
@@ -356,7 +420,13 @@ int fw_cmd_run(const struct fw_run_args *a, FILE *out, FILE *errs)
         struct fw_session rses;
         if ((rc = fw_devices_open(&board, &renv, &rses, err, sizeof err)))
             return fail(errs, fw_exit_status(rc, FW_ORIGIN_INPUT), err);
-        rc = fw_reference_devices(&rses.dev, &plan, &s, &ref, err, sizeof err);
+        struct fw_capture_plan rplan = plan;
+        struct fw_tty_progress rtty;
+        fw_tty_progress_start(&rtty, errs, "reference", &rplan);
+        sim_set_photon_progress(fw_tty_progress_photons, &rtty);
+        rc = fw_reference_devices(&rses.dev, &rplan, &s, &ref, err, sizeof err);
+        sim_set_photon_progress(NULL, NULL);
+        fw_tty_progress_end(&rtty);
         fw_devices_close(&rses);
         if (rc)
             return fail(errs, fw_exit_status(rc, FW_ORIGIN_DEVICE),
@@ -374,9 +444,14 @@ int fw_cmd_run(const struct fw_run_args *a, FILE *out, FILE *errs)
     enum fw_fault fault = FW_FAULT_NONE;
     plan.fault = &fault;
     struct timespec t0, t1;
+    struct fw_tty_progress tty;
+    fw_tty_progress_start(&tty, errs, "run", &plan);
+    sim_set_photon_progress(fw_tty_progress_photons, &tty);
     clock_gettime(CLOCK_MONOTONIC, &t0);
     rc = fw_measure_devices(&ses.dev, &plan, &s, ref.valid ? &ref : NULL, r, err, sizeof err);
     clock_gettime(CLOCK_MONOTONIC, &t1);
+    sim_set_photon_progress(NULL, NULL);
+    fw_tty_progress_end(&tty);
     if (rc) {
         /* a device fault: say which, and that the beam is off, before the devices close */
         char light[FW_ERR_MAX];
@@ -396,11 +471,21 @@ int fw_cmd_run(const struct fw_run_args *a, FILE *out, FILE *errs)
     }
     fw_devices_close(&ses);
     double ms = (double)(t1.tv_sec - t0.tv_sec) * 1e3 + (double)(t1.tv_nsec - t0.tv_nsec) / 1e6;
+    char when[32], board_hash[FW_SHA256_HEX_LEN];
+    fw_report_utc_now(when, sizeof when);
+    n_input_files = 0;
+    if ((rc = fw_sha256_file(a->board_path, board_hash, err, sizeof err)) ||
+        (rc = add_input_file("scene", a->scene_path, 0, err, sizeof err)) ||
+        (rc = add_input_file("reference_scene", a->reference_scene, 0, err, sizeof err)) ||
+        (rc = add_input_file("reference_file", a->reference_in, 0, err, sizeof err)))
+        return fail(errs, fw_exit_status(rc, FW_ORIGIN_INPUT), err);
     fw_report_table(out, r, FW_TABLE_MAX_ROWS);
     struct fw_set_content set = {
         .r = r, .s = &s,
         .report = {"run", NULL, NULL, a->board_path, a->scene_path, plan.width_px, plan.height_px,
-                   (double)((1u << plan.bit_depth) - 1u), NULL},
+                   (double)((1u << plan.bit_depth) - 1u), NULL,
+                   a->label ? a->label : board.label[0] ? board.label : NULL, when, input_files,
+                   n_input_files, board_hash},
         .reference_used = ref.valid, .duration_ms = ms > 0 && ms < 4e9 ? (uint32_t)ms : 0,
         /* a flagged result is still a result: the exports that need a fit or D are left out */
         .tabphase = r->fit.ok, .beta = r->absolute_ok,
@@ -434,7 +519,12 @@ int fw_cmd_reference(const struct fw_reference_args *a, FILE *out, FILE *errs)
     struct fw_capture_plan plan;
     fw_capture_plan_from_board(&board, &plan);
     static pc_reference ref;
+    struct fw_tty_progress tty;
+    fw_tty_progress_start(&tty, errs, "reference", &plan);
+    sim_set_photon_progress(fw_tty_progress_photons, &tty);
     rc = fw_reference_devices(&ses.dev, &plan, &s, &ref, err, sizeof err);
+    sim_set_photon_progress(NULL, NULL);
+    fw_tty_progress_end(&tty);
     fw_devices_close(&ses);
     if (rc)
         return fail(errs, fw_exit_status(rc, FW_ORIGIN_DEVICE),
