@@ -79,6 +79,8 @@ static const struct key keys[] = {
     {"light_settle_us", V_U32, F(light_settle_us), 0, 10000000, 0, NULL, 0, "microseconds"},
     {"output_dir", V_STR, F(output_dir), 0, 0, 0, NULL, 0, "a directory path, printable ASCII"},
     {"light_log", V_STR, F(light_log), 0, 0, 0, NULL, 0, "a file path, printable ASCII"},
+    {"reference_file", V_STR, F(reference_file), 0, 0, 0, NULL, 0,
+     "the path of a reference file (phasecam reference --out), printable ASCII"},
 };
 #define NKEYS (sizeof keys / sizeof keys[0])
 _Static_assert(NKEYS <= FW_BOARD_KEYS_MAX, "raise FW_BOARD_KEYS_MAX");

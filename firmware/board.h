@@ -44,6 +44,7 @@ struct fw_board {
     uint32_t light_settle_us;            /* wait after switching the light */
     char output_dir[256];
     char light_log[256];                 /* light = record: log of its calls; "" = none */
+    char reference_file[256];            /* a saved reference serve and run start with; "" = none */
     uint32_t key_line[FW_BOARD_KEYS_MAX]; /* line each key was set on, 0 = default */
 };
 

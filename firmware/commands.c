@@ -349,7 +349,11 @@ int fw_cmd_run(const struct fw_run_args *a, FILE *out, FILE *errs)
     memset(&ref, 0, sizeof ref);
     struct fw_capture_plan plan;
     fw_capture_plan_from_board(&board, &plan);
-    if (a->reference_in && (rc = fw_reference_load(a->reference_in, &ref, err, sizeof err)))
+    /* --reference, else the board's reference_file */
+    const char *ref_path = a->reference_in ? a->reference_in
+                         : board.reference_file[0] && !a->reference_scene ? board.reference_file
+                         : NULL;
+    if (ref_path && (rc = fw_reference_load(ref_path, &ref, err, sizeof err)))
         return fail(errs, fw_exit_status(rc, FW_ORIGIN_INPUT), err);
     if (a->reference_scene) { /* sim: the clear-water tank first, as an operator would */
         struct fw_backend_env renv = {a->board_path, a->reference_scene, 0, 0};

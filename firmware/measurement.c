@@ -52,6 +52,24 @@ int fw_errno_from_pc(pc_status st)
     return -EPROTO;
 }
 
+static void progress(const struct fw_capture_plan *p, int pct)
+{
+    if (p->progress) p->progress(p->progress_ctx, pct);
+}
+
+/* Progress of the running measurement (one at a time, as the buffers are static): three steps
+ * per pair (dark captured, frame captured, pair binned) over 0 to FW_PROGRESS_CAPTURED %; no
+ * measurement running (steps_total 0): nothing. */
+static uint32_t steps_done, steps_total;
+
+static void steps_reach(const struct fw_capture_plan *p, uint32_t done)
+{
+    if (!steps_total || done <= steps_done)
+        return;
+    steps_done = done < steps_total ? done : steps_total;
+    progress(p, (int)(FW_PROGRESS_CAPTURED * steps_done / steps_total));
+}
+
 static const char *dev_name(const char *n) { return n ? n : "?"; }
 
 const char *fw_fault_name(enum fw_fault f)
@@ -197,8 +215,10 @@ int fw_capture_pair(const struct fw_devices *dev, const struct fw_capture_plan *
     if (!rc)
         rc = capture_one(dev, plan, dark_buf, "dark frame (light off)", &out->dark, &out->dark_info,
                          err, err_len);
-    if (!rc)
+    if (!rc) {
+        steps_reach(plan, steps_done + 1); /* the dark of this pair */
         rc = set_light(dev, 1, plan, err, err_len);
+    }
     if (!rc)
         rc = capture_one(dev, plan, frame_buf, "frame (light on)", &out->frame, &out->frame_info,
                          err, err_len);
@@ -227,9 +247,33 @@ void fw_bracket_from_plan(const struct fw_capture_plan *plan, pc_bracket *b)
     b->frames_per_exposure = plan->frames_per_exposure ? plan->frames_per_exposure : 1;
 }
 
-static void progress(const struct fw_capture_plan *p, int pct)
+/* Every pair of the bracket into m, longest exposure first; *done counts the pairs binned. */
+static int pairs_into(const struct fw_pair_source *src, const struct fw_capture_plan *plan,
+                      const pc_bracket *b, pc_measurement *m, uint32_t total, uint32_t *done,
+                      char *err, size_t err_len)
 {
-    if (p->progress) p->progress(p->progress_ctx, pct);
+    for (uint32_t i = 0; i < b->n_exposures; i++) {
+        const uint32_t exposure_us = pc_measurement_exposure_us(m, i);
+        for (uint32_t j = 0; j < b->frames_per_exposure; j++) {
+            if (plan->abort_flag && atomic_load_explicit(plan->abort_flag, memory_order_relaxed))
+                return fw_errf(-ECANCELED, err, err_len, "measurement aborted after %u of %u frames",
+                               *done, total);
+            pc_frame f, d;
+            int rc = src->get(src->ctx, exposure_us, j, &f, &d, err, err_len);
+            if (rc) return rc;
+            steps_reach(plan, 3u * *done + 2u); /* dark and frame in (any source) */
+            pc_status st = pc_measurement_add_pair(m, &f, &d, exposure_us);
+            if (st == PC_ERR_NO_BEAM) return 0;
+            if (st != PC_OK)
+                return fw_errf(-EINVAL, err, err_len, "frame and dark at %u us: %s (%ux%u), expected "
+                               "the size of the first frame and a dark of the same size and format",
+                               exposure_us, pc_status_str(st), f.width, f.height);
+            ++*done;
+            steps_reach(plan, 3u * *done);
+        }
+        if (m->failed != PC_OK) break;
+    }
+    return 0;
 }
 
 int fw_measure_pairs(const struct fw_pair_source *src, const struct fw_capture_plan *plan,
@@ -242,27 +286,12 @@ int fw_measure_pairs(const struct fw_pair_source *src, const struct fw_capture_p
         return fw_errf(-EINVAL, err, err_len, "settings: %s", msg);
     const uint32_t total = pc_measurement_pairs_left(m);
     uint32_t done = 0;
+    steps_done = 0;
+    steps_total = 3u * total;
     progress(plan, 0);
-    for (uint32_t i = 0; i < b->n_exposures; i++) {
-        const uint32_t exposure_us = pc_measurement_exposure_us(m, i);
-        for (uint32_t j = 0; j < b->frames_per_exposure; j++) {
-            if (plan->abort_flag && atomic_load_explicit(plan->abort_flag, memory_order_relaxed))
-                return fw_errf(-ECANCELED, err, err_len, "measurement aborted after %u of %u frames",
-                               done, total);
-            pc_frame f, d;
-            int rc = src->get(src->ctx, exposure_us, j, &f, &d, err, err_len);
-            if (rc) return rc;
-            pc_status st = pc_measurement_add_pair(m, &f, &d, exposure_us);
-            if (st == PC_ERR_NO_BEAM) break;
-            if (st != PC_OK)
-                return fw_errf(-EINVAL, err, err_len, "frame and dark at %u us: %s (%ux%u), expected "
-                               "the size of the first frame and a dark of the same size and format",
-                               exposure_us, pc_status_str(st), f.width, f.height);
-            done++;
-            progress(plan, (int)(90 * done / total));
-        }
-        if (m->failed != PC_OK) break;
-    }
+    int rc = pairs_into(src, plan, b, m, total, &done, err, err_len);
+    steps_total = 0;
+    if (rc) return rc;
     if (plan->stage) plan->stage(plan->progress_ctx, FW_STAGE_PROCESSING);
     const uint32_t shortest_us = pc_measurement_exposure_us(m, b->n_exposures - 1);
     pc_status st = ref_out ? pc_measurement_finish_reference(m, ref_out, out)

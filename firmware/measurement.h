@@ -20,7 +20,10 @@ struct fw_devices {
 };
 
 /* Progress and abort hooks for a caller that keeps serving while a measurement runs (the
- * Modbus server): progress gets 0..100; abort is polled between captures. Both may be NULL. */
+ * Modbus server): progress gets 0..100, raised after each dark, each frame and each pair binned
+ * (0 to FW_PROGRESS_CAPTURED), then FW_PROGRESS_CAPTURED at the stage PROCESSING and 100 once
+ * the pipeline is done; abort is polled between captures. Both may be NULL. */
+#define FW_PROGRESS_CAPTURED 90u
 typedef void (*fw_progress_fn)(void *ctx, int percent);
 /* Stages a measurement announces. PROCESSING: the last frame pair is captured and binned, the
  * inversion has not started (abort is no longer polled). */

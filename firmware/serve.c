@@ -65,6 +65,7 @@ struct serve {
     int ref_front, ref_valid;
     uint32_t duration_ms;
     int reference_used;
+    char fault_text[MB_FAULT_TEXT_CHARS + 1]; /* error_code's message; "" with error_code 0 */
     /* set by the loop (under lock too), polled by the worker between captures without it */
     atomic_int abort_flag;
     /* the loop's own */
@@ -94,6 +95,15 @@ static uint64_t mono_ms(void)
     struct timespec ts;
     clock_gettime(CLOCK_MONOTONIC, &ts);
     return (uint64_t)ts.tv_sec * 1000u + (uint64_t)ts.tv_nsec / 1000000u;
+}
+
+/* Under lock: error_code and its message (fault_text); the message cut to the register's length. */
+static void set_error(struct serve *s, uint16_t code, const char *text)
+{
+    s->error_code = code;
+    size_t n = code != MB_ERR_NONE && text ? strnlen(text, MB_FAULT_TEXT_CHARS) : 0;
+    memcpy(s->fault_text, text ? text : "", n);
+    s->fault_text[n] = '\0';
 }
 
 /* Under lock: the state after ev; -EBUSY and the state unchanged if the table refuses it. */
@@ -140,7 +150,8 @@ static void on_progress(void *ctx, int pct)
 {
     struct serve *s = ctx;
     pthread_mutex_lock(&s->lock);
-    s->progress_pct = (uint16_t)(pct < 0 ? 0 : pct > 100 ? 100 : pct);
+    /* 100 only once published: the result set is still to be written (worker_main) */
+    s->progress_pct = (uint16_t)(pct < 0 ? 0 : pct > 99 ? 99 : pct);
     pthread_mutex_unlock(&s->lock);
 }
 
@@ -220,6 +231,14 @@ static void *worker_main(void *arg)
                 next_seq = written; /* in place (latest or the folder's sync may have failed) */
         }
 
+        /* what the log line and fault_text say */
+        char why[2 * FW_ERR_MAX];
+        if (rc)
+            snprintf(why, sizeof why, "%s%s",
+                     rc == -ECANCELED ? err : fw_session_explain(s->ses, err, sizeof err), light);
+        else
+            snprintf(why, sizeof why, "%s", stored ? set_err : "");
+
         pthread_mutex_lock(&s->lock);
         enum fw_event outcome = !rc ? FW_EV_JOB_SUCCEEDED
                               : rc == -ECANCELED ? FW_EV_JOB_ABORTED : FW_EV_JOB_FAILED;
@@ -236,23 +255,22 @@ static void *worker_main(void *arg)
                 s->ref_front = ref_back;
                 s->ref_valid = 1;
             }
-            s->error_code = stored ? MB_ERR_STORAGE : MB_ERR_NONE;
+            set_error(s, stored ? MB_ERR_STORAGE : MB_ERR_NONE, why);
             s->progress_pct = 100;
         } else if (rc == -ECANCELED) {
-            s->error_code = MB_ERR_ABORTED;
+            set_error(s, MB_ERR_ABORTED, why);
         } else {
-            s->error_code = error_for(rc, job.command, fault);
+            set_error(s, error_for(rc, job.command, fault), why);
         }
         uint64_t seq = s->result_seq;
         uint16_t code = s->error_code;
         pthread_mutex_unlock(&s->lock);
         if (rc)
-            fprintf(s->log, "phasecam serve: %s failed (error_code %u): %s%s\n",
-                    job.command == MB_CMD_MEASURE ? "measure" : "capture_reference", code,
-                    rc == -ECANCELED ? err : fw_session_explain(s->ses, err, sizeof err), light);
+            fprintf(s->log, "phasecam serve: %s failed (error_code %u): %s\n",
+                    job.command == MB_CMD_MEASURE ? "measure" : "capture_reference", code, why);
         else if (job.command == MB_CMD_MEASURE && stored)
             fprintf(s->log, "phasecam serve: result %u published (%llu ms), error_code %u: %s\n",
-                    (unsigned)(uint16_t)seq, (unsigned long long)dt, code, set_err);
+                    (unsigned)(uint16_t)seq, (unsigned long long)dt, code, why);
         else if (job.command == MB_CMD_MEASURE && store_tried)
             fprintf(s->log, "phasecam serve: result %u published (%llu ms), result set %s/%s\n",
                     (unsigned)(uint16_t)seq, (unsigned long long)dt, s->out_dir, set_id);
@@ -345,6 +363,7 @@ static void hook_refresh(void *ctx, struct mb_image *img)
         flags |= MB_STATUS_REFERENCE_VALID;
     if (s->have_result)
         flags |= MB_STATUS_RESULT_VALID;
+    mb_image_set_text(img, MB_R_FAULT_TEXT, s->fault_text);
     if (s->have_result && (!s->encoded || s->encoded_seq != s->result_seq)) {
         /* the worker never writes the front buffer: encoding it under the lock is brief */
         struct mb_result_meta m = {(uint16_t)s->result_seq, s->reference_used, s->duration_ms};
@@ -414,13 +433,13 @@ static void hook_written(void *ctx, struct mb_image *img, const struct mb_reques
         if (step(s, got)) {
             log_refused(s, got);
         } else if (bad) {
-            s->error_code = MB_ERR_SETTINGS;
+            set_error(s, MB_ERR_SETTINGS, err);
             fprintf(s->log, "phasecam serve: %s refused: %s\n", cmd->name, err);
         } else {
             s->job = job;
             s->pending = 1;
             atomic_store_explicit(&s->abort_flag, 0, memory_order_relaxed);
-            s->error_code = MB_ERR_NONE;
+            set_error(s, MB_ERR_NONE, NULL);
             s->progress_pct = 0;
             pthread_cond_signal(&s->wake);
         }
@@ -430,7 +449,7 @@ static void hook_written(void *ctx, struct mb_image *img, const struct mb_reques
     } else if (ev == FW_EV_ABORT) {
         atomic_store_explicit(&s->abort_flag, 1, memory_order_relaxed);
     } else {
-        s->error_code = MB_ERR_NONE;
+        set_error(s, MB_ERR_NONE, NULL);
         s->progress_pct = 0;
     }
     pthread_mutex_unlock(&s->lock);
@@ -547,10 +566,19 @@ int fw_cmd_serve(const struct fw_serve_args *a, FILE *out, FILE *errs)
 
     memset(&sv, 0, sizeof sv);
     memset(refs, 0, sizeof refs);
-    if (a->reference_in) {
-        if ((rc = fw_reference_load(a->reference_in, &refs[0], err, sizeof err)))
+    /* --reference, else the board's reference_file (what the systemd unit runs with) */
+    const char *ref_path = a->reference_in ? a->reference_in
+                         : board.reference_file[0] ? board.reference_file : NULL;
+    if (ref_path) {
+        if ((rc = fw_reference_load(ref_path, &refs[0], err, sizeof err))) {
+            if (!a->reference_in)
+                fprintf(errs, "phasecam serve: %s names reference_file = %s\n", a->board_path,
+                        ref_path);
             return fail(errs, fw_exit_status(rc, FW_ORIGIN_INPUT), err);
+        }
         sv.ref_valid = refs[0].valid;
+        fprintf(errs, "phasecam serve: reference from %s%s\n", ref_path,
+                sv.ref_valid ? "" : " (not valid: measurements run without one)");
     }
     struct fw_backend_env env = {a->board_path, a->scene_path, 0, 0};
     if ((rc = fw_devices_open(&board, &env, &session, err, sizeof err)))

@@ -128,6 +128,24 @@ int mb_image_get_bit(const struct mb_image *img, enum mb_reg_id id, unsigned ind
     return img->discrete[r->address + index];
 }
 
+void mb_image_set_text(struct mb_image *img, enum mb_reg_id id, const char *text)
+{
+    const struct mb_reg *r = &mb_regs[id];
+    uint16_t *w = words(img, id, 0, MB_ASCII);
+    size_t n = text ? strlen(text) : 0;
+    for (unsigned i = 0; i < r->elements; i++) {
+        uint16_t v = 0;
+        for (unsigned k = 0; k < 2; k++) {
+            size_t at = 2u * i + k;
+            unsigned char c = at < n ? (unsigned char)text[at] : 0;
+            if (at < n && (c < 0x20 || c > 0x7E))
+                c = '?';
+            v = (uint16_t)(v << 8 | c);
+        }
+        w[i] = v;
+    }
+}
+
 void mb_image_put_result(struct mb_image *img, const pc_result *r, const struct mb_result_meta *m)
 {
     uint32_t bins = r->bins <= MB_MAX_BINS ? r->bins : MB_MAX_BINS;

@@ -36,6 +36,9 @@ uint16_t mb_image_get_u16(const struct mb_image *img, enum mb_reg_id id, unsigne
 uint32_t mb_image_get_u32(const struct mb_image *img, enum mb_reg_id id, unsigned index);
 float mb_image_get_f32(const struct mb_image *img, enum mb_reg_id id, unsigned index);
 int mb_image_get_bit(const struct mb_image *img, enum mb_reg_id id, unsigned index);
+/* An MB_ASCII entry from text: printable ASCII kept, any other byte (a control character,
+ * UTF-8) sent as '?', cut at the entry's length, the rest NUL. NULL or "": all NUL. */
+void mb_image_set_text(struct mb_image *img, enum mb_reg_id id, const char *text);
 
 /* What a result says beyond pc_result. */
 struct mb_result_meta {

@@ -56,6 +56,10 @@ const struct mb_reg mb_regs[MB_R_COUNT] = {
       "seconds since the server started"),
     R(MB_R_CONNECTIONS, "connections", MB_INPUT, 16, 1, MB_U16, MB_RO, "",
       "Modbus TCP connections open now"),
+    R(MB_R_FAULT_TEXT, "fault_text", MB_INPUT, MB_FAULT_TEXT_ADDR, MB_FAULT_TEXT_REGS, MB_ASCII,
+      MB_RO, "", "why the last command failed, in words (the server log's line): printable ASCII, "
+      "two characters per register, the first in the high byte, NUL-padded, cut at "
+      STR(MB_FAULT_TEXT_CHARS) " characters (the log has it whole); all NUL while error_code is 0"),
 
     R(MB_R_RESULT_SEQ, "result_seq", MB_INPUT, 100, 1, MB_U16, MB_RO, "",
       "raised (mod 65536) each time a new result is published; read it before and after "
@@ -167,8 +171,8 @@ const char *mb_table_name(enum mb_table t)
 
 const char *mb_type_name(enum mb_type t)
 {
-    static const char *const n[] = {"bit", "uint16", "uint32", "float32"};
-    return (unsigned)t <= MB_F32 ? n[t] : "?";
+    static const char *const n[] = {"bit", "uint16", "uint32", "float32", "ascii"};
+    return (unsigned)t <= MB_ASCII ? n[t] : "?";
 }
 
 uint32_t mb_reference(enum mb_table t, uint32_t address)

@@ -20,10 +20,16 @@
 #define MB_IMAGE_DISCRETE (MB_TABLE_VALID_ADDR + MB_MAX_BINS)
 #define MB_IMAGE_INPUT (MB_TABLE_FLAGS_ADDR + MB_MAX_BINS)
 #define MB_IMAGE_HOLDING 33u
+/* fault_text (input 20-83): registers, and the characters they hold */
+#define MB_FAULT_TEXT_ADDR 20u
+#define MB_FAULT_TEXT_REGS 64u
+#define MB_FAULT_TEXT_CHARS 128 /* no suffix: it is printed with STR() */
+_Static_assert(MB_FAULT_TEXT_CHARS == 2 * MB_FAULT_TEXT_REGS, "two characters per register");
 
 enum mb_table { MB_COIL = 0, MB_DISCRETE, MB_INPUT, MB_HOLDING, MB_TABLES };
 /* 32-bit types take two registers, high word first (ABCD); floats are IEEE-754 binary32. */
-enum mb_type { MB_BIT = 0, MB_U16, MB_U32, MB_F32 };
+/* MB_ASCII: text, two characters per register, the first in the high byte, NUL-padded. */
+enum mb_type { MB_BIT = 0, MB_U16, MB_U32, MB_F32, MB_ASCII };
 enum mb_access { MB_RO = 0, MB_RW };
 /* What a write must satisfy beyond its type. */
 enum mb_check {
@@ -46,6 +52,7 @@ enum mb_reg_id {
     MB_R_COMMAND_ACK,
     MB_R_UPTIME_S,
     MB_R_CONNECTIONS,
+    MB_R_FAULT_TEXT,
     /* input registers: result */
     MB_R_RESULT_SEQ,
     MB_R_BINS,
@@ -110,7 +117,7 @@ const struct mb_reg *mb_reg_at(enum mb_table t, uint32_t address);
 uint32_t mb_table_end(enum mb_table t);
 
 const char *mb_table_name(enum mb_table t);   /* coil, discrete, input, holding */
-const char *mb_type_name(enum mb_type t);     /* bit, uint16, uint32, float32 */
+const char *mb_type_name(enum mb_type t);     /* bit, uint16, uint32, float32, ascii */
 /* The 1-based reference integrators know: 000001, 100001, 300001, 400001 + address. */
 uint32_t mb_reference(enum mb_table t, uint32_t address);
 

@@ -295,6 +295,112 @@ static void test_commands(void **state)
     assert_true(mh_log_contains(&srv, "stopped by SIGINT: light off"));
 }
 
+/* fault_text (input 20-83) as a client decodes it: two characters per register, high byte first. */
+static void read_fault_text(int fd, char *text)
+{
+    uint16_t w[MB_FAULT_TEXT_REGS];
+    assert_int_equal(mh_read(fd, 4, MB_FAULT_TEXT_ADDR, MB_FAULT_TEXT_REGS, w), 0);
+    for (unsigned i = 0; i < MB_FAULT_TEXT_REGS; i++) {
+        text[2 * i] = (char)(w[i] >> 8);
+        text[2 * i + 1] = (char)(w[i] & 0xFF);
+    }
+    text[MB_FAULT_TEXT_CHARS] = '\0';
+    for (unsigned i = 0; i < MB_FAULT_TEXT_CHARS; i++) /* NUL-padded: nothing after the first NUL */
+        if (!text[i])
+            for (unsigned k = i; k < MB_FAULT_TEXT_CHARS; k++)
+                assert_int_equal(text[k], 0);
+}
+
+/* progress_pct over one measurement of the board's bracket (4 pairs: 12 steps up to 90 %),
+ * polled as fast as the server answers: never down, only the steps' values, and every value
+ * that lasts a capture (dark captured: the frame's capture follows; pair binned: the next dark's
+ * capture follows) seen; 100 with done. Then fault_text: empty, the settings refusal's reason,
+ * the worker's reason (no reference on milk), empty again after reset. */
+static void test_progress_and_fault_text(void **state)
+{
+    (void)state;
+    START();
+    int fd = mh_connect(srv.port);
+    char text[MB_FAULT_TEXT_CHARS + 1];
+    read_fault_text(fd, text);
+    assert_string_equal(text, "");
+    enum { STEPS = 12 };
+    int seen[101] = {0}, last = 0, polls = 0, st = 0;
+    assert_int_equal(mh_command(fd, MB_CMD_MEASURE, 1), 0);
+    struct mh_deadline end = mh_deadline_ms(60000);
+    uint16_t v[3];
+    while (!mh_expired(&end)) {
+        assert_int_equal(mh_read(fd, 4, 10, 3, v), 0);
+        polls++;
+        st = v[0];
+        if (v[2] < last)
+            fail_msg("progress_pct went down from %d to %u", last, v[2]);
+        assert_true(v[2] <= 100);
+        last = v[2];
+        seen[v[2]] = 1;
+        if (st & (MB_STATUS_DONE | MB_STATUS_FAULT))
+            break;
+        mh_sleep_ms(1);
+    }
+    assert_true(st & MB_STATUS_DONE);
+    assert_int_equal(last, 100);
+    char list[512] = "";
+    int distinct = 0;
+    for (int p = 0; p <= 100; p++) {
+        if (!seen[p])
+            continue;
+        distinct++;
+        size_t n = strlen(list);
+        snprintf(list + n, sizeof list - n, " %d", p);
+        int step_value = p == 99 || p == 100;
+        for (int k = 0; k <= STEPS; k++)
+            step_value |= p == 90 * k / STEPS;
+        if (!step_value)
+            fail_msg("progress_pct %d is no step's value (seen:%s)", p, list);
+    }
+    print_message("  progress_pct seen in %d polls:%s\n", polls, list);
+    for (int pair = 0; pair < STEPS / 3; pair++) {
+        int dark = 90 * (3 * pair + 1) / STEPS, binned = 90 * (3 * pair + 3) / STEPS;
+        if (!seen[dark] || !seen[binned])
+            fail_msg("pair %d: progress_pct %d (dark captured) or %d (binned) never seen (seen:%s)",
+                     pair, dark, binned, list);
+    }
+    assert_true(distinct >= 2 * STEPS / 3 + 1);
+    read_fault_text(fd, text);
+    assert_string_equal(text, "");
+
+    /* refused settings: the reason in words */
+    uint16_t br[5] = {2, 0, 1000, 0, 1000};
+    assert_int_equal(mh_write(fd, 16, 5, br), 0);
+    assert_int_equal(mh_command(fd, MB_CMD_MEASURE, 2), 0);
+    assert_int_equal(mh_read(fd, 4, 11, 1, v), 0);
+    assert_int_equal(v[0], MB_ERR_SETTINGS);
+    read_fault_text(fd, text);
+    if (!strstr(text, "exposures_us[0] and [1] are both 1000 us"))
+        fail_msg("fault_text '%s', expected the equal exposures named", text);
+    assert_int_equal(mh_command(fd, MB_CMD_RESET, 3), 0);
+    read_fault_text(fd, text);
+    assert_string_equal(text, "");
+
+    /* a failure in the worker: the milky scene's spot saturates, no reference */
+    uint16_t board_bracket[9] = {4, 0, 5, 0, 100, 0, 1000, 0, 20000};
+    assert_int_equal(mh_write(fd, 16, 9, board_bracket), 0);
+    assert_int_equal(mh_command(fd, MB_CMD_CAPTURE_REFERENCE, 4), 0);
+    st = mh_wait_status(fd, MB_STATUS_DONE | MB_STATUS_FAULT, 60000);
+    assert_true(st >= 0 && (st & MB_STATUS_FAULT));
+    read_fault_text(fd, text);
+    print_message("  fault_text: '%s'\n", text);
+    if (!strstr(text, "reference: the direct spot saturated even at 5 us"))
+        fail_msg("fault_text '%s', expected the saturated spot named", text);
+    assert_true(mh_log_contains(&srv, text)); /* the log's line, cut to the register's length */
+    /* a new command clears it */
+    assert_int_equal(mh_command(fd, MB_CMD_RESET, 5), 0);
+    read_fault_text(fd, text);
+    assert_string_equal(text, "");
+    close(fd);
+    assert_int_equal(mh_stop(&srv, SIGTERM), 0);
+}
+
 /* The clear-water scene gives a reference (the operator's clear tank). */
 static void test_reference(void **state)
 {
@@ -723,6 +829,7 @@ int main(void)
         cmocka_unit_test_teardown(test_exceptions, teardown),
         cmocka_unit_test_teardown(test_commands, teardown),
         cmocka_unit_test_teardown(test_reference, teardown),
+        cmocka_unit_test_teardown(test_progress_and_fault_text, teardown),
         cmocka_unit_test_teardown(test_read_only, teardown),
         cmocka_unit_test_teardown(test_allowlist, teardown),
         cmocka_unit_test_teardown(test_max_connections, teardown),
