@@ -22,7 +22,7 @@ CXX_FLAGS    = -std=c++17 $(OPT) $(WARN) $(CXXFLAGS)
 LDLIBS    += -lm
 
 # Debian packages the build and the tests need (installed by `make deps` when missing).
-DEB_PACKAGES := gcc make pkg-config libcmocka-dev python3-numpy python3-scipy
+DEB_PACKAGES := gcc make pkg-config libcmocka-dev python3-numpy python3-scipy man-db groff-base
 
 PIPELINE_SRCS :=
 HAL_SRCS      :=
@@ -196,10 +196,22 @@ $(BUILD)/tests/bench_pipeline: $(BUILD)/tests/bench_pipeline.o $(BUILD)/tests/te
 $(BUILD)/tests/bench_knobs: $(BUILD)/tests/bench_knobs.o $(BUILD)/tests/testutil.o $(ALL_LIBS)
 	$(LINK) $(LDFLAGS) -o $@ $< $(BUILD)/tests/testutil.o $(ALL_LIBS) $(LDLIBS)
 
+# A board file already installed is the user's (a calibrated pixel_mm, a reference_file): it is
+# never overwritten; a shipped one that differs goes beside it as NAME.conf.dist.
 install: all
-	install -d $(DESTDIR)$(PREFIX)/bin $(DESTDIR)$(PHASECAM_CONFDIR)
+	install -d $(DESTDIR)$(PREFIX)/bin $(DESTDIR)$(PHASECAM_CONFDIR) $(DESTDIR)$(MANDIR)/man1
 	install -m 755 $(BUILD)/phasecam $(DESTDIR)$(PREFIX)/bin/phasecam
-	install -m 644 board/*.conf $(DESTDIR)$(PHASECAM_CONFDIR)/
+	install -m 644 docs/phasecam.1 $(DESTDIR)$(MANDIR)/man1/phasecam.1
+	@for f in board/*.conf; do t='$(DESTDIR)$(PHASECAM_CONFDIR)'/$${f##*/}; \
+	  if [ ! -e "$$t" ]; then install -m 644 "$$f" "$$t" && echo "install: $$t" || exit 1; \
+	  elif cmp -s "$$f" "$$t"; then echo "install: $$t is the shipped one already"; \
+	  else install -m 644 "$$f" "$$t.dist" && echo "install: $$t kept as it is (yours); the shipped version is $$t.dist" || exit 1; fi; \
+	done
+
+# phasecam(1), from the help texts (docs/gen_man.py); tests/test_hw_install.c checks it is current.
+.PHONY: man
+man: $(BUILD)/phasecam
+	/usr/bin/python3 docs/gen_man.py $(BUILD)/phasecam >docs/phasecam.1.tmp && mv docs/phasecam.1.tmp docs/phasecam.1
 
 clean:
 	rm -rf $(BUILD)

@@ -353,8 +353,11 @@ int fw_cmd_run(const struct fw_run_args *a, FILE *out, FILE *errs)
     const char *ref_path = a->reference_in ? a->reference_in
                          : board.reference_file[0] && !a->reference_scene ? board.reference_file
                          : NULL;
-    if (ref_path && (rc = fw_reference_load(ref_path, &ref, err, sizeof err)))
+    if (ref_path && (rc = fw_reference_load(ref_path, &ref, err, sizeof err))) {
+        if (!a->reference_in)
+            fprintf(errs, "phasecam: %s names reference_file = %s\n", a->board_path, ref_path);
         return fail(errs, fw_exit_status(rc, FW_ORIGIN_INPUT), err);
+    }
     if (a->reference_scene) { /* sim: the clear-water tank first, as an operator would */
         struct fw_backend_env renv = {a->board_path, a->reference_scene, 0, 0};
         struct fw_session rses;

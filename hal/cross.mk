@@ -25,14 +25,23 @@ endif
 
 # Where `make install` puts things: PREFIX/bin/phasecam, the board files in PHASECAM_CONFDIR
 # (/etc/phasecam for PREFIX=/usr, else PREFIX/etc/phasecam), and the systemd unit for
-# `phasecam serve` with the board BOARD names (board/phasecam.service) in UNITDIR.
+# `phasecam serve` with the board BOARD names (board/phasecam.service) in UNITDIR, and
+# phasecam(1) in MANDIR/man1. The unit runs serve unattended, so a board whose camera is the
+# simulator (it needs --scene, BOARD=sim) gets none; UNIT=no installs none for any board.
 UNITDIR ?= $(PREFIX)/lib/systemd/system
+MANDIR ?= $(PREFIX)/share/man
 PHASECAM_CONFDIR ?= $(if $(filter /usr /usr/,$(PREFIX)),/etc,$(PREFIX)/etc)/phasecam
+UNIT ?= auto
+SIM_CAMERA_LINE := ^[[:space:]]*camera[[:space:]]*=[[:space:]]*sim[[:space:]]*(\#.*)?$$
 .PHONY: install-unit
 install: install-unit
 install-unit:
 	@test -f board/$(BOARD).conf || { echo "install: board/$(BOARD).conf does not exist, expected BOARD=<name of a board file>"; exit 1; }
-	install -d $(DESTDIR)$(UNITDIR)
-	sed -e 's|@BINDIR@|$(PREFIX)/bin|g' -e 's|@CONFDIR@|$(PHASECAM_CONFDIR)|g' \
-	    -e 's|@BOARD@|$(BOARD)|g' board/phasecam.service >$(DESTDIR)$(UNITDIR)/phasecam.service
-	chmod 644 $(DESTDIR)$(UNITDIR)/phasecam.service
+	@case '$(UNIT)' in auto|no) ;; *) echo "install: UNIT=$(UNIT), expected auto or no"; exit 1 ;; esac
+	@if [ '$(UNIT)' = no ]; then echo "install: no systemd unit (UNIT=no)"; \
+	elif grep -Eq '$(SIM_CAMERA_LINE)' board/$(BOARD).conf; then \
+	  echo "install: no systemd unit for BOARD=$(BOARD): its camera is the simulator, which serve runs only with --scene (BOARD=rpi5: the Raspberry Pi bench)"; \
+	else install -d '$(DESTDIR)$(UNITDIR)' && \
+	  sed -e 's|@BINDIR@|$(PREFIX)/bin|g' -e 's|@CONFDIR@|$(PHASECAM_CONFDIR)|g' \
+	    -e 's|@BOARD@|$(BOARD)|g' board/phasecam.service >'$(DESTDIR)$(UNITDIR)/phasecam.service' && \
+	  chmod 644 '$(DESTDIR)$(UNITDIR)/phasecam.service' && echo "install: $(DESTDIR)$(UNITDIR)/phasecam.service for board $(BOARD)"; fi

@@ -91,8 +91,12 @@ static void test_install_layout(void **state)
                         "-/usr/bin/phasecam light off --board /etc/phasecam/rpi5.conf");
     assert_string_equal(unit_value(text, "Restart", v, sizeof v), "on-failure");
     assert_string_equal(unit_value(text, "WantedBy", v, sizeof v), "multi-user.target");
+    snprintf(path, sizeof path, "%s/root/usr/share/man/man1/phasecam.1", dest);
+    assert_mode(path, 0644);
+    assert_true(same_file(path, "docs/phasecam.1"));
 
-    /* the default PREFIX, /usr/local: everything under it */
+    /* the default PREFIX, /usr/local: everything under it; the simulator gets no unit (serve
+     * needs --scene there, which a unit cannot give) */
     rc = tu_sh("make -s --no-print-directory install BUILD='%s' DESTDIR='%s/local' BOARD=sim "
             ">'%s' 2>&1", tu_build_dir(), dest, log);
     assert_int_equal(rc, 0);
@@ -100,11 +104,24 @@ static void test_install_layout(void **state)
     assert_mode(path, 0755);
     snprintf(path, sizeof path, "%s/local/usr/local/etc/phasecam/sim.conf", dest);
     assert_mode(path, 0644);
+    snprintf(path, sizeof path, "%s/local/usr/local/share/man/man1/phasecam.1", dest);
+    assert_mode(path, 0644);
     snprintf(path, sizeof path, "%s/local/usr/local/lib/systemd/system/phasecam.service", dest);
-    slurp(path, text, sizeof text);
-    assert_string_equal(unit_value(text, "ExecStart", v, sizeof v),
-                        "/usr/local/bin/phasecam serve --board /usr/local/etc/phasecam/sim.conf "
-                        "--out /var/lib/phasecam");
+    assert_int_not_equal(access(path, F_OK), 0);
+    slurp(log, text, sizeof text);
+    assert_non_null(strstr(text, "install: no systemd unit for BOARD=sim: its camera is the "
+                                 "simulator, which serve runs only with --scene"));
+    /* UNIT=no: none for a real board either; another value refused */
+    rc = tu_sh("make -s --no-print-directory install BUILD='%s' DESTDIR='%s/nounit' BOARD=rpi5 "
+               "UNIT=no >'%s' 2>&1", tu_build_dir(), dest, log);
+    assert_int_equal(rc, 0);
+    snprintf(path, sizeof path, "%s/nounit/usr/local/lib/systemd/system/phasecam.service", dest);
+    assert_int_not_equal(access(path, F_OK), 0);
+    rc = tu_sh("make -s --no-print-directory install BUILD='%s' DESTDIR='%s/nounit' BOARD=rpi5 "
+               "UNIT=yes >'%s' 2>&1", tu_build_dir(), dest, log);
+    assert_int_not_equal(rc, 0);
+    slurp(log, text, sizeof text);
+    assert_non_null(strstr(text, "install: UNIT=yes, expected auto or no"));
 
     /* a board that does not exist: refused, saying what was expected */
     rc = tu_sh("make -s --no-print-directory install BUILD='%s' DESTDIR='%s/bad' BOARD=nosuch "
@@ -113,6 +130,80 @@ static void test_install_layout(void **state)
     slurp(log, text, sizeof text);
     assert_non_null(strstr(text, "install: board/nosuch.conf does not exist, expected "
                                  "BOARD=<name of a board file>"));
+}
+
+/* A second install keeps what the user set: an edited board stays, the shipped one goes beside
+ * it as .dist; a board still as shipped is left alone (no .dist). */
+static void test_install_keeps_user_boards(void **state)
+{
+    (void)state;
+    char log[128], mine[256], dist[256], other[256];
+    snprintf(log, sizeof log, "%s/keep.log", dest);
+    snprintf(mine, sizeof mine, "%s/keep/etc/phasecam/rpi5.conf", dest);
+    snprintf(dist, sizeof dist, "%s/keep/etc/phasecam/rpi5.conf.dist", dest);
+    snprintf(other, sizeof other, "%s/keep/etc/phasecam/sim.conf.dist", dest);
+    const char *make_install = "make -s --no-print-directory install BUILD='%s' "
+                               "DESTDIR='%s/keep' PREFIX=/usr BOARD=rpi5 >'%s' 2>&1";
+    assert_int_equal(tu_sh(make_install, tu_build_dir(), dest, log), 0);
+    assert_true(same_file(mine, "board/rpi5.conf"));
+    /* the user calibrates pixel_mm */
+    assert_int_equal(tu_sh("sed -i 's/^pixel_mm = .*/pixel_mm = 0.0421/' '%s'", mine), 0);
+    assert_false(same_file(mine, "board/rpi5.conf"));
+    assert_int_equal(tu_sh("cp '%s' '%s.mine'", mine, mine), 0);
+    assert_int_equal(tu_sh(make_install, tu_build_dir(), dest, log), 0);
+    char kept[300];
+    snprintf(kept, sizeof kept, "%s.mine", mine);
+    assert_true(same_file(mine, kept));
+    assert_mode(dist, 0644);
+    assert_true(same_file(dist, "board/rpi5.conf"));
+    assert_int_not_equal(access(other, F_OK), 0);
+    slurp(log, text, sizeof text);
+    char want[1024];
+    snprintf(want, sizeof want, "install: %s kept as it is (yours); the shipped version is %s",
+             mine, dist);
+    if (!strstr(text, want))
+        fail_msg("make install said:\n%s\nexpected a line '%s'", text, want);
+    struct fw_board b;
+    char err[FW_ERR_MAX];
+    if (fw_board_load(mine, &b, err, sizeof err))
+        fail_msg("kept board: %s", err);
+    assert_true(b.pixel_mm == 0.0421);
+}
+
+/* phasecam(1): the committed page is what docs/gen_man.py makes of this binary's help, and man
+ * renders it without a warning, every command's synopsis in it. */
+static void test_man_page(void **state)
+{
+    (void)state;
+    char page[128], out[128], warn[128];
+    snprintf(page, sizeof page, "%s/phasecam.1", dest);
+    snprintf(out, sizeof out, "%s/man.txt", dest);
+    snprintf(warn, sizeof warn, "%s/man.warn", dest);
+    assert_int_equal(tu_sh("/usr/bin/python3 docs/gen_man.py '%s' >'%s'", tu_phasecam(), page), 0);
+    if (!same_file(page, "docs/phasecam.1"))
+        fail_msg("docs/phasecam.1 is not what the help text makes now: run make man");
+    if (tu_sh("command -v man >/dev/null && command -v groff >/dev/null") != 0)
+        fail_msg("man or groff missing: make deps installs man-db and groff-base");
+    assert_int_equal(tu_sh("groff -man -Tutf8 -ww -z docs/phasecam.1 2>'%s'", warn), 0);
+    slurp(warn, text, sizeof text);
+    if (text[0])
+        fail_msg("groff warns about docs/phasecam.1:\n%s", text);
+    /* no hyphenation, no justification: the phrases below are searched with the line breaks
+     * the filling put in taken as spaces */
+    assert_int_equal(tu_sh("MANWIDTH=100 man --nh --nj -P cat -l docs/phasecam.1 2>'%s' | col -b | "
+                           "tr -s ' \\n' '  ' >'%s'", warn, out), 0);
+    slurp(warn, text, sizeof text);
+    if (text[0])
+        fail_msg("man -l warns:\n%s", text);
+    slurp(out, text, sizeof text);
+    const char *need[] = {"PHASECAM(1)", "NAME", "SYNOPSIS", "COMMANDS", "EXIT STATUS", "FILES",
+                          "phasecam measure --frame F.pgm[:US]", "phasecam simulate --scene S",
+                          "phasecam run --board B.conf", "phasecam reference --board B.conf",
+                          "phasecam serve --board B.conf", "phasecam light off --board B.conf",
+                          "SIGINT or SIGTERM: light off", "2 bad usage or bad input"};
+    for (size_t i = 0; i < sizeof need / sizeof need[0]; i++)
+        if (!strstr(text, need[i]))
+            fail_msg("man -l docs/phasecam.1 has no '%s':\n%s", need[i], text);
 }
 
 /* systemd's own reading of the unit, where systemd-analyze is installed. */
@@ -183,6 +274,8 @@ int main(void)
 {
     const struct CMUnitTest tests[] = {
         cmocka_unit_test(test_install_layout),
+        cmocka_unit_test(test_install_keeps_user_boards),
+        cmocka_unit_test(test_man_page),
         cmocka_unit_test(test_unit_verifies),
         cmocka_unit_test(test_unit_commands_fail_fast_here),
     };

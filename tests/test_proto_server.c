@@ -426,6 +426,43 @@ static void test_reference(void **state)
     assert_int_equal(mh_stop(&srv, SIGTERM), 0);
 }
 
+/* The board's reference_file: serve starts with it (the systemd unit's way to pass one); a
+ * board naming a missing file stops serve at start with exit status 2, naming the key. */
+static void test_board_reference_file(void **state)
+{
+    (void)state;
+    char dir[64], ref[128], board[128], log[128], text[4096];
+    assert_int_equal(tu_mkdtemp(dir, sizeof dir, "/tmp/phasecam-ref-XXXXXX"), 0);
+    snprintf(ref, sizeof ref, "%s/clear.ref", dir);
+    snprintf(board, sizeof board, "%s/sim_ref.conf", dir);
+    snprintf(log, sizeof log, "%s/log", dir);
+    assert_int_equal(tu_sh("'%s' reference --board %s --scene tests/scenes/bench_clear_water.scene "
+                           "--out '%s' >'%s' 2>&1", tu_phasecam(), MH_BOARD, ref, log), 0);
+    assert_int_equal(tu_sh("{ cat %s; echo 'reference_file = %s'; } >'%s'", MH_BOARD, ref, board), 0);
+    start((const char *const[]){"--board", board, "--scene", MH_SCENE, NULL});
+    int fd = mh_connect(srv.port);
+    uint16_t v[1];
+    assert_int_equal(mh_read(fd, 4, 10, 1, v), 0);
+    assert_true(v[0] & MB_STATUS_REFERENCE_VALID);
+    close(fd);
+    assert_int_equal(mh_stop(&srv, SIGTERM), 0);
+    char want[256];
+    snprintf(want, sizeof want, "phasecam serve: reference from %s\n", ref);
+    assert_true(mh_log_contains(&srv, want));
+
+    assert_int_equal(tu_sh("{ cat %s; echo 'reference_file = %s/nowhere.ref'; } >'%s'", MH_BOARD,
+                           dir, board), 0);
+    int rc = tu_sh("'%s' serve --board '%s' --scene %s --listen 127.0.0.1:0 >'%s' 2>&1",
+                   tu_phasecam(), board, MH_SCENE, log);
+    assert_int_equal(rc, 2);
+    assert_true(tu_slurp(log, text, sizeof text) > 0);
+    snprintf(want, sizeof want, "phasecam serve: %s names reference_file = %s/nowhere.ref\n", board,
+             dir);
+    if (!strstr(text, want) || !strstr(text, "nowhere.ref"))
+        fail_msg("serve said '%s', expected '%s' and the loader's reason", text, want);
+    assert_int_equal(tu_rm_rf(dir), 0);
+}
+
 /* ---- limits ---- */
 static void test_read_only(void **state)
 {
@@ -830,6 +867,7 @@ int main(void)
         cmocka_unit_test_teardown(test_commands, teardown),
         cmocka_unit_test_teardown(test_reference, teardown),
         cmocka_unit_test_teardown(test_progress_and_fault_text, teardown),
+        cmocka_unit_test_teardown(test_board_reference_file, teardown),
         cmocka_unit_test_teardown(test_read_only, teardown),
         cmocka_unit_test_teardown(test_allowlist, teardown),
         cmocka_unit_test_teardown(test_max_connections, teardown),
