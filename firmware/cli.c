@@ -125,6 +125,8 @@ static const struct opt serve_opts[] = {
      "a reference file written by phasecam reference"},
     {"out", O_PATH, offsetof(struct fw_serve_args, out_dir), NO_FLAG, 0, 0, 0,
      "a directory for the result sets"},
+    {"http", O_PATH, offsetof(struct fw_serve_args, http), NO_FLAG, 0, 0, 0,
+     "[ADDR:]PORT for the status page (a port alone: 127.0.0.1)"},
     {"read-only", O_FLAG, offsetof(struct fw_serve_args, read_only), NO_FLAG, 0, 0, 0,
      "no value"},
     {"max-connections", O_U32, offsetof(struct fw_serve_args, max_connections),
@@ -444,12 +446,14 @@ static const char usage_serve[] =
     "               [--rtu-baud N] [--rtu-parity none|even|odd] [--rtu-de MODE]\n"
     "               [--allow CIDR,...] [--read-only] [--max-connections N]\n"
     "               [--idle-timeout-ms MS] [--byte-timeout-ms MS] [--reference REF.txt]\n"
-    "               [--out DIR]\n"
+    "               [--out DIR] [--http [ADDR:]PORT]\n"
     "  Runs the instrument as a Modbus server (proto/REGISTERS.md): TCP on the board's\n"
     "  modbus_tcp or --listen (port 0: any free port, printed), RTU on --rtu (default 19200\n"
     "  8E1; --rtu-de: auto, none, rs485, rts, rts-low, gpio:[CHIP:]LINE). Measurements run\n"
     "  while it keeps answering. --out: each result also written as a result set in DIR (as\n"
-    "  run writes them), and the newest set there reloaded at start. SIGINT or SIGTERM: light\n"
+    "  run writes them), and the newest set there reloaded at start. --http: a read-only\n"
+    "  status page (state, last result, history, register map; a port alone: 127.0.0.1),\n"
+    "  under the same --allow. SIGINT or SIGTERM: light\n"
     "  off, sockets closed, exit 0.\n";
 
 static const char usage_light[] =

@@ -84,6 +84,7 @@ struct fw_serve_args {
     const char *allow;                    /* client allowlist; NULL: any client */
     const char *reference_in;             /* a saved reference to start with */
     const char *out_dir;                  /* result sets go here; NULL: none written */
+    const char *http;                     /* the status page's [ADDR:]PORT; NULL: none */
     int read_only;
     int max_connections_given, idle_timeout_given, byte_timeout_given;
     uint32_t max_connections, idle_timeout_ms, byte_timeout_ms;

@@ -34,6 +34,7 @@
 #include "reference_file.h"
 #include "regmap.h"
 #include "result_set.h"
+#include "status_page.h"
 
 
 /* Longest wait of one loop turn: the loop checks its stop flag at least this often. */
@@ -488,6 +489,48 @@ static void reload_newest(struct serve *s, FILE *log)
             (unsigned)(uint16_t)m.seq);
 }
 
+/* ---- serve --http: the status page (status_page.c) ---- */
+static struct http_server http;
+static struct fw_status_page status_page;
+
+/* The HTTP server's thread: what the page shows, copied under the lock. */
+static void status_snapshot(void *ctx, struct fw_status_view *v, pc_result *r)
+{
+    struct serve *s = ctx;
+    pthread_mutex_lock(&s->lock);
+    v->state = fw_state_to_mb(s->state);
+    v->error_code = s->error_code;
+    v->progress_pct = s->progress_pct;
+    memcpy(v->fault_text, s->fault_text, sizeof v->fault_text);
+    v->reference_valid = s->ref_valid;
+    v->read_only = s->read_only;
+    v->have_result = s->have_result;
+    v->result_seq = s->result_seq;
+    v->duration_ms = s->duration_ms;
+    v->reference_used = s->reference_used;
+    if (s->have_result)
+        memcpy(r, &results[s->front], sizeof *r);
+    pthread_mutex_unlock(&s->lock);
+}
+
+/* --http PORT (on 127.0.0.1) or ADDR:PORT; the Modbus server's allowlist. */
+static int http_config(const char *v, const struct mb_server_config *mb, struct http_server_config *c,
+                       char *err, size_t err_len)
+{
+    http_server_config_default(c);
+    char with_host[96];
+    if (!strchr(v, ':') && strlen(v) < 16) {
+        snprintf(with_host, sizeof with_host, "127.0.0.1:%s", v);
+        v = with_host;
+    }
+    char msg[FW_ERR_MAX];
+    if (mb_parse_host_port(v, 1, c->host, &c->port, msg, sizeof msg))
+        return fw_errf(-EINVAL, err, err_len, "--http: %s (or a port alone: 127.0.0.1)", msg);
+    memcpy(c->allow, mb->allow, sizeof c->allow);
+    c->n_allow = mb->n_allow;
+    return 0;
+}
+
 /* ---- the subcommand ---- */
 static int fail(FILE *errs, int code, const char *msg)
 {
@@ -616,7 +659,23 @@ int fw_cmd_serve(const struct fw_serve_args *a, FILE *out, FILE *errs)
     pthread_t worker;
     pthread_mutex_init(&sv.lock, NULL);
     pthread_cond_init(&sv.wake, NULL);
+    struct http_server_config hcfg;
+    memset(&http, 0, sizeof http);
+    if (a->http) {
+        status_page = (struct fw_status_page){status_snapshot, &sv, board.name, a->board_path,
+                                              a->out_dir};
+        rc = http_config(a->http, &cfg, &hcfg, err, sizeof err);
+        hcfg.log = errs;
+        if (!rc)
+            rc = http_server_start(&http, &hcfg, fw_status_route, &status_page, err, sizeof err);
+        if (rc) {
+            mb_server_close(&server);
+            fw_devices_close(&session);
+            return fail(errs, fw_exit_status(rc, FW_ORIGIN_INPUT), err);
+        }
+    }
     if ((rc = pthread_create(&worker, NULL, worker_main, &sv)) != 0) {
+        http_server_stop(&http);
         mb_server_close(&server);
         fw_devices_close(&session);
         snprintf(err, sizeof err, "cannot start the measurement thread: %s", strerror(rc));
@@ -632,6 +691,10 @@ int fw_cmd_serve(const struct fw_serve_args *a, FILE *out, FILE *errs)
     sigaction(SIGTERM, &sa, NULL);
     signal(SIGPIPE, SIG_IGN);
 
+    if (a->http) /* before the Modbus lines: a client waiting for those has this one too */
+        fprintf(out, "phasecam serve: http status page on http://%s%s%s:%u/\n",
+                strchr(hcfg.host, ':') ? "[" : "", hcfg.host, strchr(hcfg.host, ':') ? "]" : "",
+                (unsigned)http.port);
     if (cfg.tcp)
         fprintf(out, "phasecam serve: modbus tcp on %s%s%s:%u, unit %u%s\n",
                 strchr(cfg.tcp_host, ':') ? "[" : "", cfg.tcp_host,
@@ -659,6 +722,7 @@ int fw_cmd_serve(const struct fw_serve_args *a, FILE *out, FILE *errs)
     pthread_cond_signal(&sv.wake);
     pthread_mutex_unlock(&sv.lock);
     pthread_join(worker, NULL);
+    http_server_stop(&http);
     int off = hal_light_set(&session.dev.light, 0);
     struct mb_server_stats st = server.stats;
     unsigned conns = server.n_conns;
