@@ -452,7 +452,7 @@ MH_FN int mh_wait_status(int fd, uint16_t mask, unsigned timeout_ms)
 {
     struct mh_deadline end = mh_deadline_ms(timeout_ms);
     while (!mh_expired(&end)) {
-        uint16_t st;
+        uint16_t st = 0;
         if (mh_read(fd, 4, 10, 1, &st) != 0)
             return -1;
         if (st & mask)
