@@ -120,12 +120,12 @@ static int set_has(const char *dir, const char *id, const char *file)
 }
 
 /* ---- the page ---- */
-static void put_row(const char *name, const char *unit)
+/* A row of a name/value table, open for its value. */
+static void put_row(const char *name)
 {
     put("<tr><th>");
     put_text(name);
     put("</th><td>");
-    (void)unit;
 }
 
 static void put_result(const struct fw_status_view *v, const pc_result *r)
@@ -138,9 +138,9 @@ static void put_result(const struct fw_status_view *v, const pc_result *r)
     char flags[512];
     fw_flag_list(flags, sizeof flags, r->global_flags, 1);
     put("<table class=\"kv\">\n");
-    put_row("result_seq", "");
+    put_row("result_seq");
     put("%llu</td></tr>\n", (unsigned long long)v->result_seq);
-    put_row("g (HG)", "");
+    put_row("g (HG)");
     if (r->fit.ok) {
         put_num(r->fit.g, "%.4f");
         put(" &plusmn; ");
@@ -151,7 +151,7 @@ static void put_result(const struct fw_status_view *v, const pc_result *r)
         put("the fit failed");
     }
     put("</td></tr>\n");
-    put_row("st (extinction)", "");
+    put_row("st (extinction)");
     if (r->st_measured) {
         put_num(r->st_per_mm, "%.4g");
         put(" &plusmn; ");
@@ -161,7 +161,7 @@ static void put_result(const struct fw_status_view *v, const pc_result *r)
         put("not measured (no reference)");
     }
     put("</td></tr>\n");
-    put_row("ss (scattering)", "");
+    put_row("ss (scattering)");
     if (r->absolute_ok) {
         put_num(r->ss_per_mm, "%.4g");
         put(" &plusmn; ");
@@ -171,7 +171,7 @@ static void put_result(const struct fw_status_view *v, const pc_result *r)
         put("not measured (no unsaturated direct spot against a reference)");
     }
     put("</td></tr>\n");
-    put_row("transmission", "");
+    put_row("transmission");
     if (r->st_measured) {
         put_num(r->transmission, "%.4f");
         put(" &plusmn; ");
@@ -180,13 +180,13 @@ static void put_result(const struct fw_status_view *v, const pc_result *r)
         put("not measured");
     }
     put("</td></tr>\n");
-    put_row("tau_s (ss Z)", "");
+    put_row("tau_s (ss Z)");
     if (r->absolute_ok)
         put_num(r->tau_s, "%.3g");
     else
         put("not measured");
     put("</td></tr>\n");
-    put_row("beam centre", "");
+    put_row("beam centre");
     if (r->center.found) {
         put_num(r->center.x_px, "%.1f");
         put(", ");
@@ -196,12 +196,12 @@ static void put_result(const struct fw_status_view *v, const pc_result *r)
         put("not found");
     }
     put("</td></tr>\n");
-    put_row("bins", "");
+    put_row("bins");
     put("%u valid of %u</td></tr>\n", r->n_valid, r->bins);
-    put_row("flags", "");
+    put_row("flags");
     put_text(flags[0] ? flags : "none");
     put("</td></tr>\n");
-    put_row("duration", "");
+    put_row("duration");
     put("%u ms%s</td></tr>\n</table>\n", v->duration_ms,
         v->reference_used ? ", against the clear-water reference" : ", without a reference");
 }
@@ -300,22 +300,22 @@ static void build_page(const struct fw_status_page *pg)
     if (v.state == MB_STATE_CAPTURING || v.state == MB_STATE_PROCESSING)
         put(", %u %%", v.progress_pct);
     put("</p>\n<table class=\"kv\">\n");
-    put_row("board", "");
+    put_row("board");
     put_text(pg->board_path);
     put("</td></tr>\n");
-    put_row("error_code", "");
+    put_row("error_code");
     put("%u (%s)</td></tr>\n", v.error_code, named(mb_errors, mb_error_count, v.error_code));
     if (v.fault_text[0]) {
-        put_row("fault_text", "");
+        put_row("fault_text");
         put("<span class=\"fault\">");
         put_text(v.fault_text);
         put("</span></td></tr>\n");
     }
-    put_row("reference", "");
+    put_row("reference");
     put("%s</td></tr>\n", v.reference_valid ? "stored" : "none");
-    put_row("Modbus writes", "");
+    put_row("Modbus writes");
     put("%s</td></tr>\n", v.read_only ? "refused (--read-only)" : "taken");
-    put_row("page made", "");
+    put_row("page made");
     put("%s (refreshed every 5 s)</td></tr>\n</table>\n", now);
 
     put_result(&v, &shown);
