@@ -5,13 +5,29 @@ include hal/cross.mk
 HAL_SRCS += $(wildcard hal/*.c) $(wildcard hal/sim/*.c)
 HAL_SRCS += $(wildcard hal/libcamera/*.c) $(wildcard hal/libcamera/*.cpp)
 HAL_SRCS += $(wildcard hal/gpiod/*.c) $(wildcard hal/replay/*.c)
+HAL_SRCS += $(wildcard hal/drm/*.c)
 
 # libcamera 0.0.3 (C++ shim), libgpiod 1.6 (v1 API), libpng 1.6 and LibRaw for recorded frames.
 DEB_PACKAGES += g++ libcamera-dev libgpiod-dev libpng-dev libraw-dev
+# libdrm 2.4.114 for the projector light (hal/drm: KMS modeset, dumb buffers, page flips).
+DEB_PACKAGES += libdrm-dev
 HAL_PC_CFLAGS = $(shell $(PKG_CONFIG) --cflags $(1) 2>/dev/null)
 CXXFLAGS += $(call HAL_PC_CFLAGS,libcamera)
 EXTRA_CFLAGS_hal_replay_ := $(call HAL_PC_CFLAGS,libpng libraw)
+HAL_DRM_CFLAGS := $(or $(call HAL_PC_CFLAGS,libdrm),-I/usr/include/libdrm)
+EXTRA_CFLAGS_hal_drm_ := $(HAL_DRM_CFLAGS)
 LDLIBS += $(shell $(PKG_CONFIG) --libs libcamera 2>/dev/null || echo -lcamera -lcamera-base)
 LDLIBS += $(shell $(PKG_CONFIG) --libs libgpiod 2>/dev/null || echo -lgpiod)
+LDLIBS += $(shell $(PKG_CONFIG) --libs libdrm 2>/dev/null || echo -ldrm)
 LDLIBS += $(shell $(PKG_CONFIG) --libs libpng 2>/dev/null || echo -lpng16)
 LDLIBS += $(shell $(PKG_CONFIG) --libs libraw 2>/dev/null || echo -lraw)
+
+# The fake-DRM suite (tests/test_hw_drm.c) sees libdrm's headers and takes the place of the libdrm
+# calls hal/drm makes, and of mmap on the fake card, at link time (__wrap_*; __real_* reaches
+# libdrm itself on a machine with vkms).
+HAL_DRM_WRAPPED := drmModeGetResources drmModeFreeResources drmModeGetConnector \
+    drmModeFreeConnector drmModeGetEncoder drmModeFreeEncoder drmModeCreateDumbBuffer \
+    drmModeDestroyDumbBuffer drmModeMapDumbBuffer drmModeAddFB drmModeRmFB drmModeSetCrtc \
+    drmModePageFlip drmHandleEvent mmap munmap
+$(BUILD)/tests/test_hw_drm.o: CPPFLAGS += $(HAL_DRM_CFLAGS)
+$(BUILD)/tests/test_hw_drm: LDFLAGS += $(foreach f,$(HAL_DRM_WRAPPED),-Wl,--wrap=$(f))

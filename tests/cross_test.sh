@@ -59,7 +59,7 @@ main() {
         $APT update
         $APT install --no-install-recommends make pkg-config gcc-$TRIPLET g++-$TRIPLET \
             binutils-$TRIPLET qemu-user libc6:arm64 libstdc++6:arm64 libcmocka-dev:arm64 \
-            libmodbus-dev:arm64 libcamera-dev:arm64 libgpiod-dev:arm64 libpng-dev:arm64 \
+            libmodbus-dev:arm64 libcamera-dev:arm64 libgpiod-dev:arm64 libdrm-dev:arm64 libpng-dev:arm64 \
             libraw-dev:arm64 >/dev/null
     fi
     t1=$(date +%s)
