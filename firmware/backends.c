@@ -4,6 +4,7 @@
 
 #include <stdio.h>
 #include <string.h>
+#include "drm/drm_light.h"
 #include "gpiod/gpiod_light.h"
 #include "libcamera/lc_camera.h"
 #include "mb_server.h"
@@ -132,6 +133,17 @@ static int record_light_open(struct hal_light *light, const struct fw_board *b,
     return hal_record_light_init(light, &c, err, err_len);
 }
 
+/* The projector: its board pattern, then the card; the spot is checked against the mode. */
+static int drm_light_open(struct hal_light *light, const struct fw_board *b, struct fw_session *s,
+                          const struct fw_backend_env *env, char *err, size_t err_len)
+{
+    (void)s;
+    (void)env;
+    struct hal_drm_config c = {b->drm_card, b->drm_connector, {{0}, 0, 0, 0, 0}, 0};
+    int rc = fw_board_light_pattern(b, &c.pattern, err, err_len); /* checked at load already */
+    return rc ? rc : hal_drm_light_init(light, &c, err, err_len);
+}
+
 typedef int (*camera_open_fn)(struct hal_camera *, const struct fw_board *, struct fw_session *,
                               const struct fw_backend_env *, char *, size_t);
 typedef int (*light_open_fn)(struct hal_light *, const struct fw_board *, struct fw_session *,
@@ -149,6 +161,7 @@ static const light_open_fn light_backends[FW_LIGHT_KINDS] = {
     [FW_LIGHT_SIM] = sim_light_open,
     [FW_LIGHT_GPIOD] = gpiod_light_open,
     [FW_LIGHT_RECORD] = record_light_open,
+    [FW_LIGHT_DRM] = drm_light_open,
 };
 static const clock_open_fn clock_backends[FW_CLOCK_KINDS] = {
     [FW_CLOCK_SIM] = sim_clock_open,
@@ -211,11 +224,12 @@ int fw_devices_open(const struct fw_board *b, const struct fw_backend_env *env,
 int fw_light_off(const struct fw_board *b, const struct fw_backend_env *env, char *err,
                  size_t err_len)
 {
-    if (b->light != FW_LIGHT_GPIOD)
+    if (b->light != FW_LIGHT_GPIOD && b->light != FW_LIGHT_DRM)
         return 0;
     struct fw_session s;
     memset(&s, 0, sizeof s);
-    int rc = gpiod_light_open(&s.dev.light, b, &s, env, err, err_len);
+    /* gpiod: requested off; drm: opened showing black */
+    int rc = light_backends[b->light](&s.dev.light, b, &s, env, err, err_len);
     if (rc)
         return rc;
     rc = hal_light_set(&s.dev.light, 0);

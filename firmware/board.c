@@ -9,6 +9,7 @@
 #include "fw_config.h"
 #include "pc_config.h"
 #include "pc_limits.h"
+#include "drm/light_pattern.h"
 
 #define XSTR(x) #x
 #define STR(x) XSTR(x)
@@ -17,7 +18,7 @@ _Static_assert(FW_MAX_WIDTH_PX <= PC_SENSOR_PX_MAX && FW_MAX_HEIGHT_PX <= PC_SEN
                "the frame buffers exceed the pipeline's sensor range");
 
 static const char *const camera_names[] = {"sim", "libcamera", "replay", NULL};
-static const char *const light_names[] = {"sim", "gpiod", "record", NULL};
+static const char *const light_names[] = {"sim", "gpiod", "record", "drm", NULL};
 static const char *const clock_names[] = {"sim", "system", NULL};
 
 const char *fw_camera_kind_name(int k) { return k >= 0 && k < FW_CAMERA_KINDS ? camera_names[k] : "?"; }
@@ -43,7 +44,7 @@ static const struct key keys[] = {
     {"name", V_STR, F(name), 0, 0, 0, NULL, 1, "a board name, printable ASCII, under 64 bytes"},
     {"camera", V_ENUM, F(camera), 0, 0, 0, camera_names, 1, "sim, libcamera or replay"},
     {"camera_id", V_STR, F(camera_id), 0, 0, 0, NULL, 0, "a camera identifier, printable ASCII"},
-    {"light", V_ENUM, F(light), 0, 0, 0, light_names, 1, "sim, gpiod or record"},
+    {"light", V_ENUM, F(light), 0, 0, 0, light_names, 1, "sim, gpiod, record or drm"},
     {"clock", V_ENUM, F(clock), 0, 0, 0, clock_names, 1, "sim or system"},
     {"sensor_width_px", V_U32, F(sensor_width_px), PC_SENSOR_PX_MIN, FW_MAX_WIDTH_PX, 0, NULL, 1,
      "pixels"},
@@ -79,6 +80,10 @@ static const struct key keys[] = {
     {"light_settle_us", V_U32, F(light_settle_us), 0, 10000000, 0, NULL, 0, "microseconds"},
     {"output_dir", V_STR, F(output_dir), 0, 0, 0, NULL, 0, "a directory path, printable ASCII"},
     {"light_log", V_STR, F(light_log), 0, 0, 0, NULL, 0, "a file path, printable ASCII"},
+    {"drm_card", V_STR, F(drm_card), 0, 0, 0, NULL, 0, "a DRM card's /dev path (/dev/dri/card1)"},
+    {"drm_connector", V_STR, F(drm_connector), 0, 0, 0, NULL, 0, "a connector name (HDMI-A-1)"},
+    {"light_color", V_STR, F(light_color), 0, 0, 0, NULL, 0, HAL_LIGHT_COLOR_EXPECT},
+    {"light_spot_px", V_STR, F(light_spot_px), 0, 0, 0, NULL, 0, HAL_LIGHT_SPOT_EXPECT},
 };
 #define NKEYS (sizeof keys / sizeof keys[0])
 _Static_assert(NKEYS <= FW_BOARD_KEYS_MAX, "raise FW_BOARD_KEYS_MAX");
@@ -112,6 +117,7 @@ void fw_board_default(struct fw_board *b)
     b->beam_line = b->trigger_line = b->status_led_line = FW_BOARD_NO_LINE;
     b->gain_dn_per_e = 0.0;
     snprintf(b->output_dir, sizeof b->output_dir, "out");
+    snprintf(b->light_color, sizeof b->light_color, "white");
 }
 
 /* One value into its field; msg gets "what was wrong" (the caller adds path, line, expect). */
@@ -335,6 +341,14 @@ static int check_board(const struct fw_board *b, const char *name, char *err, si
     if (b->light == FW_LIGHT_GPIOD && b->beam_line == FW_BOARD_NO_LINE)
         return fw_errf(-EINVAL, err, err_len, "%s:%u: light = gpiod needs beam_line, expected a "
                        "line offset for the beam's switch", name, line_of(b, "light"));
+    /* the projector's pattern (light = drm or sim; the spot is checked against the mode at open) */
+    struct hal_light_pattern pattern;
+    if (fw_board_light_pattern(b, &pattern, err, err_len)) {
+        char why[FW_ERR_MAX];
+        snprintf(why, sizeof why, "%s", err);
+        const char *k = strstr(why, "light_spot_px") == why ? "light_spot_px" : "light_color";
+        return fw_errf(-EINVAL, err, err_len, "%s:%u: %s", name, line_of(b, k), why);
+    }
     const char *ln[3] = {"beam_line", "trigger_line", "status_led_line"};
     int32_t lv[3] = {b->beam_line, b->trigger_line, b->status_led_line};
     for (int i = 0; i < 3; i++)
@@ -355,14 +369,21 @@ static int parse_stream(FILE *fp, const char *name, struct fw_board *b, char *er
     unsigned lineno = 0;
     for (;;) {
         size_t n = 0;
-        int c, comment = 0, any = 0;
+        int c, comment = 0, any = 0, value_start = 0; /* value_start: '=' and blanks only */
         while ((c = getc(fp)) != EOF && c != '\n') {
             any = 1;
             if (c == '\0')
                 return fw_errf(-EINVAL, err, err_len, "%s:%u: NUL byte, expected a text file", name,
                                lineno + 1);
-            if (c == '#')
+            /* '#' starts a comment, except as a value's first character with no blank after it
+             * (light_color = #FF8000) */
+            int next = c == '#' && value_start && !comment ? getc(fp) : EOF;
+            if (next != EOF)
+                ungetc(next, fp);
+            if (c == '#' && !(next != EOF && next != ' ' && next != '\t' && next != '\n' &&
+                              next != '\r'))
                 comment = 1;
+            value_start = !comment && (c == '=' || (value_start && (c == ' ' || c == '\t')));
             if (comment)
                 continue;
             if (n + 1 >= sizeof line)
@@ -423,6 +444,20 @@ int fw_board_parse(const char *text, size_t len, const char *name, struct fw_boa
     int rc = parse_stream(fp, name, b, err, err_len);
     fclose(fp);
     return rc;
+}
+
+int fw_board_light_pattern(const struct fw_board *b, struct hal_light_pattern *p, char *err,
+                           size_t err_len)
+{
+    char msg[200];
+    hal_light_pattern_default(p);
+    if (hal_light_color_parse(b->light_color, p, msg, sizeof msg))
+        return fw_errf(-EINVAL, err, err_len, "light_color: %s, expected " HAL_LIGHT_COLOR_EXPECT,
+                       msg);
+    if (b->light_spot_px[0] && hal_light_spot_parse(b->light_spot_px, p, msg, sizeof msg))
+        return fw_errf(-EINVAL, err, err_len, "light_spot_px: %s, expected " HAL_LIGHT_SPOT_EXPECT,
+                       msg);
+    return 0;
 }
 
 void fw_board_settings(const struct fw_board *b, pc_settings *s)

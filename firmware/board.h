@@ -9,7 +9,7 @@
 #include "pc.h"
 
 enum fw_camera_kind { FW_CAMERA_SIM = 0, FW_CAMERA_LIBCAMERA, FW_CAMERA_REPLAY, FW_CAMERA_KINDS };
-enum fw_light_kind { FW_LIGHT_SIM = 0, FW_LIGHT_GPIOD, FW_LIGHT_RECORD, FW_LIGHT_KINDS };
+enum fw_light_kind { FW_LIGHT_SIM = 0, FW_LIGHT_GPIOD, FW_LIGHT_RECORD, FW_LIGHT_DRM, FW_LIGHT_KINDS };
 enum fw_clock_kind { FW_CLOCK_SIM = 0, FW_CLOCK_SYSTEM, FW_CLOCK_KINDS };
 
 const char *fw_camera_kind_name(int kind);
@@ -17,7 +17,7 @@ const char *fw_light_kind_name(int kind);
 const char *fw_clock_kind_name(int kind);
 
 #define FW_BOARD_NO_LINE (-1) /* a GPIO line that is not wired */
-#define FW_BOARD_KEYS_MAX 32
+#define FW_BOARD_KEYS_MAX 48
 
 struct fw_board {
     char name[64];
@@ -44,6 +44,11 @@ struct fw_board {
     uint32_t light_settle_us;            /* wait after switching the light */
     char output_dir[256];
     char light_log[256];                 /* light = record: log of its calls; "" = none */
+    /* a projector as the light (light = drm; the sim light takes colour and spot too) */
+    char drm_card[64];                   /* "" = the first card with display outputs */
+    char drm_connector[32];              /* "" = the first connected */
+    char light_color[16];                /* white, red, green, blue or #RRGGBB */
+    char light_spot_px[40];              /* "X,Y,R": a lit disc on black; "" = the whole frame */
     uint32_t key_line[FW_BOARD_KEYS_MAX]; /* line each key was set on, 0 = default */
 };
 
@@ -57,6 +62,12 @@ FW_MUST_CHECK int fw_board_parse(const char *text, size_t len, const char *name,
 
 /* The pipeline's settings a board implies (defaults for the rest): the one place they are made. */
 void fw_board_settings(const struct fw_board *b, pc_settings *s);
+
+/* The board's light_color and light_spot_px as a projector pattern. 0, or -EINVAL with
+ * "KEY: what was wrong, expected ..." in err. */
+struct hal_light_pattern;
+FW_MUST_CHECK int fw_board_light_pattern(const struct fw_board *b, struct hal_light_pattern *p,
+                                         char *err, size_t err_len);
 
 /* The key table, for docs and tests. */
 size_t fw_board_key_count(void);

@@ -477,6 +477,10 @@ static int cmd_light(int n, char *const *rest, FILE *out, FILE *errs)
     if (board.light == FW_LIGHT_GPIOD)
         fprintf(out, "light off: %s line %d switched off and released\n", board.gpio_chip,
                 (int)board.beam_line);
+    else if (board.light == FW_LIGHT_DRM)
+        fprintf(out, "light off: the projector on %s %s showed black and was released\n",
+                board.drm_card[0] ? board.drm_card : "the first card",
+                board.drm_connector[0] ? board.drm_connector : "(first connected)");
     else
         fprintf(out, "light off: light = %s has no beam line to switch\n",
                 fw_light_kind_name(board.light));

@@ -198,7 +198,7 @@ static void test_bad_required_values(void **state)
     char text[1024];
     struct { const char *from, *to, *needle; unsigned line; } cases[] = {
         {"camera = sim", "camera = usb", "camera: 'usb' is not a known backend, expected sim, libcamera or replay", 2},
-        {"light = sim", "light = laser", "expected sim, gpiod or record", 3},
+        {"light = sim", "light = laser", "expected sim, gpiod, record or drm", 3},
         {"clock = sim", "clock = rtc", "expected sim or system", 4},
         {"sensor_width_px = 640", "sensor_width_px = 0", "sensor_width_px: '0' is not a whole number from 1 to 4056", 5},
         {"sensor_width_px = 640", "sensor_width_px = 4057", "from 1 to 4056", 5},

@@ -105,10 +105,11 @@ static void unguard_signals(void)
     }
 }
 
-/* Black shown, buffers freed, card closed. Safe when nothing is open. */
+/* Black shown (unless it is), buffers freed, card closed. Safe when nothing is open. */
 static void release_all(void)
 {
-    (void)show_black_now();
+    if (dl.shown != BUF_BLACK || dl.flip_pending)
+        (void)show_black_now();
     if (dl.fd >= 0) {
         for (int i = 0; i < BUFS; i++) {
             if (dl.buf[i].fb_id)
