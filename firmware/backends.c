@@ -45,11 +45,15 @@ static int sim_camera_open(struct hal_camera *cam, const struct fw_board *b, str
 static int sim_light_open(struct hal_light *light, const struct fw_board *b, struct fw_session *s,
                           const struct fw_backend_env *env, char *err, size_t err_len)
 {
-    (void)b;
-    int rc = need_bench(s, env, "light", err, err_len);
+    struct hal_light_pattern pattern; /* the projector's colour (board keys) */
+    int rc = fw_board_light_pattern(b, &pattern, err, err_len);
+    if (!rc)
+        rc = need_bench(s, env, "light", err, err_len);
     if (rc)
         return rc;
     rc = sim_light_init(light, s->bench);
+    if (!rc)
+        rc = sim_light_set_pattern(light, &pattern);
     return rc ? fw_errf(rc, err, err_len, "sim light: init failed: %s", strerror(-rc)) : 0;
 }
 

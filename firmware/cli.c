@@ -1,5 +1,6 @@
 /* Option tables and one parser for all subcommands. */
 #include "cli.h"
+#include "light_latency.h"
 
 #include <errno.h>
 #include <stdint.h>
@@ -468,8 +469,9 @@ static const char usage_tail[] =
 int fw_cli_usage(FILE *fp, const char *command)
 {
     if (!command) {
-        fprintf(fp, "%s\n%s\n%s\n%s\n%s\n%s\n%s%s", usage_head, usage_measure, usage_simulate,
-                usage_run, usage_reference, usage_serve, usage_light, usage_tail);
+        fprintf(fp, "%s\n%s\n%s\n%s\n%s\n%s\n%s\n%s%s", usage_head, usage_measure, usage_simulate,
+                usage_run, usage_reference, usage_serve, usage_light, fw_light_latency_usage,
+                usage_tail);
         return 0;
     }
     if (!strcmp(command, "measure"))
@@ -484,6 +486,8 @@ int fw_cli_usage(FILE *fp, const char *command)
         fputs(usage_serve, fp);
     else if (!strcmp(command, "light"))
         fputs(usage_light, fp);
+    else if (!strcmp(command, "light-latency"))
+        fputs(fw_light_latency_usage, fp);
     else
         return -EINVAL;
     return 0;

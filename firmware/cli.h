@@ -37,7 +37,7 @@ struct fw_measure_args {
 };
 
 /* The commands, as error messages list them. */
-#define FW_COMMANDS "measure, simulate, run, reference, serve, light"
+#define FW_COMMANDS "measure, simulate, run, reference, serve, light, light-latency"
 
 struct fw_simulate_args {
     const char *scene_path, *out_dir;

@@ -9,6 +9,7 @@
 #include "atomic_file.h"
 #include "backends.h"
 #include "board.h"
+#include "light_latency.h"
 #include "fw_config.h"
 #include "measurement.h"
 #include "pgm.h"
@@ -561,6 +562,8 @@ int fw_main(int argc, char *const argv[], FILE *out, FILE *errs)
     }
     if (!strcmp(cmd, "light"))
         return cmd_light(n, rest, out, errs);
+    if (!strcmp(cmd, "light-latency"))
+        return fw_cmd_light_latency(n, rest, out, errs);
     fprintf(errs, "phasecam: unknown command '%.60s', expected one of: " FW_COMMANDS ", help, --version "
                   "(phasecam --help)\n", cmd);
     return FW_EXIT_USAGE;

@@ -1002,6 +1002,7 @@ static struct sim_bench *channel_bench(const struct sim_scene *bayer, int ch)
 {
     struct sim_scene m = *bayer;
     m.effects &= ~FX(BAYER);
+    m.channel_media = 0; /* the main medium alone, not the three primaries' sum */
     m.phase = bayer->chan[ch].phase;
     m.medium_none = bayer->chan[ch].medium_none;
     m.ss_per_mm = bayer->chan[ch].ss_per_mm;

@@ -112,6 +112,10 @@ struct sim_scene {
     double beam_tilt_deg, beam_tilt_azimuth_deg;
     double glass_thickness_mm, glass_index, medium_index;
     double camera_rotation_deg;
+    /* the light as a projector (sim_light_set_pattern): its black's share of the lit power, the
+     * delay from a switch to the frame showing it; channel_media: a per-channel key was given */
+    double projector_black, projector_latency_us;
+    int channel_media;
     /* faults: bit (1u << sim_fault) per fault key given; fault f strikes once, at the first
      * capture (light switch, light read) after fault_after[f] captures */
     uint32_t faults;
@@ -141,6 +145,16 @@ const struct sim_scene *sim_bench_scene(const struct sim_bench *b);
  * frame. */
 int sim_camera_init(struct hal_camera *cam, struct sim_bench *b);
 int sim_light_init(struct hal_light *light, struct sim_bench *b);
+/* The light as a projector showing p when on (hal/drm/light_pattern.h; default white, whole
+ * frame) and the scene's projector_black when off, each switch seen projector_latency_us later
+ * (light_get answers the state switched to at once). Colour: a bayer sensor's channel c sees the
+ * primary c at rgb[c] / 255 through channel c's medium; a mono sensor sees the sum of the
+ * primaries through their channels' media when the scene gives per-channel media (white is
+ * then the three channels' sum), else the main medium at (r + g + b) / 765 of its power. The
+ * spot is checked (X, Y, R) and is otherwise the scene's beam (beam_radius_mm, beam_x/y_px
+ * describe the beam the disc makes). Before the first frame only; -EINVAL otherwise. */
+struct hal_light_pattern;
+int sim_light_set_pattern(struct hal_light *light, const struct hal_light_pattern *p);
 int sim_clock_init(struct hal_clock *clk, struct sim_bench *b); /* virtual time, advanced by exposures */
 
 /* ---- test-only knobs (the emulator's extra API) ---- */

@@ -7,6 +7,7 @@
 #include <string.h>
 #include "pc_limits.h"
 #include "sim_internal.h"
+#include "drm/light_pattern.h"
 
 /* The channel of each cell of the 2x2 mosaic, (col & 1) + 2 (row & 1); R 0, G 1, B 2. */
 static void cfa_of(uint32_t order, uint8_t cfa[4])
@@ -113,9 +114,13 @@ int sim_bench_create(const struct sim_scene *scene, struct sim_bench **out, char
     int bayer = sim_scene_has(s, SIM_FX_BAYER);
     int extra = sim_scene_has(s, SIM_FX_MULTIPLE_SCATTERING) || sim_scene_has(s, SIM_FX_GLARE);
     b->n_ch = bayer ? SIM_CHANNELS : 1;
-    for (uint32_t ch = 0; ch < b->n_ch && rc == 0; ch++) {
+    b->n_opt = bayer || s->channel_media ? SIM_CHANNELS : 1;
+    for (int ch = 0; ch < SIM_CHANNELS; ch++)
+        b->light_w[ch] = 1.0;
+    b->mono_scale = 1.0;
+    for (uint32_t ch = 0; ch < b->n_opt && rc == 0; ch++) {
         struct sim_optics *o = &b->opt[ch];
-        sim_scene_medium(s, bayer ? (int)ch : -1, &o->med);
+        sim_scene_medium(s, b->n_opt > 1 ? (int)ch : -1, &o->med);
         rc = sim_halo_alloc(&o->halo, &o->med, s, &b->gl, r_max_mm);
         if (rc == 0)
             rc = sim_halo_tabulate(&o->halo);
@@ -224,7 +229,7 @@ static void ensure_map(struct sim_bench *b)
     const size_t npx = (size_t)s->width_px * s->height_px;
     const int ss = sim_scene_has(s, SIM_FX_SINGLE_SCATTERING), ms = sim_scene_has(s, SIM_FX_MULTIPLE_SCATTERING);
     const int glare = sim_scene_has(s, SIM_FX_GLARE), spot = sim_scene_has(s, SIM_FX_DIRECT_SPOT);
-    for (uint32_t ch = 0; ch < b->n_ch; ch++) {
+    for (uint32_t ch = 0; ch < b->n_opt; ch++) {
         struct sim_optics *o = &b->opt[ch];
         memset(o->map_e_per_us, 0, npx * sizeof *o->map_e_per_us);
         /* direct power D = P exp(-st L) (docs/PHYSICS.md "Absolute scattering") */
@@ -257,6 +262,15 @@ static void ensure_map(struct sim_bench *b)
                 for (uint32_t i = 0; i < s->width_px; i++)
                     o->map_e_per_us[(size_t)j * s->width_px + i] *= vignetting_gain(s, i, j);
     }
+    if (b->n_ch == 1 && b->n_opt > 1) {
+        /* a mono sensor under the three primaries: the lit mix, and the sum the black shows */
+        double *m0 = b->opt[0].map_e_per_us, *m1 = b->opt[1].map_e_per_us, *m2 = b->opt[2].map_e_per_us;
+        for (size_t i = 0; i < npx; i++) {
+            double sum = m0[i] + m1[i] + m2[i];
+            m0[i] = b->light_w[0] * m0[i] + b->light_w[1] * m1[i] + b->light_w[2] * m2[i];
+            m1[i] = sum;
+        }
+    }
     b->map_ready = 1;
 }
 
@@ -282,7 +296,7 @@ static void count_stages(struct sim_bench *b, uint32_t mask)
  * stages that act only on light. */
 static int optics_on(struct sim_bench *b, int light_on)
 {
-    if (!light_on || !(b->scene.effects & OPTICS_MASK))
+    if ((!light_on && !(b->scene.projector_black > 0.0)) || !(b->scene.effects & OPTICS_MASK))
         return 0;
     ensure_map(b);
     count_stages(b, LIGHT_STAGES);
@@ -294,11 +308,13 @@ static int optics_on(struct sim_bench *b, int light_on)
 struct e_stages {
     int optics, prnu, dark, defects;
     double t_us, dark_e, hot_e;
+    const double *map[SIM_CHANNELS]; /* per sensor channel: the optics' electrons per us */
+    double light[SIM_CHANNELS];      /* and what the light makes of them (colour, black) */
 };
 
 static inline double mean_e(const struct sim_bench *b, const struct e_stages *k, size_t idx, uint32_t ch)
 {
-    double e = k->optics ? k->t_us * b->opt[ch].map_e_per_us[idx] : 0.0;
+    double e = k->optics ? k->t_us * k->light[ch] * k->map[ch][idx] : 0.0;
     if (k->prnu && k->optics)
         e *= b->prnu[idx];
     if (k->dark)
@@ -308,10 +324,34 @@ static inline double mean_e(const struct sim_bench *b, const struct e_stages *k,
     return e;
 }
 
-static void e_stages_of(const struct sim_bench *b, int optics, struct e_stages *k)
+/* The state of the light seen at at_ns: a switch shows projector_latency_us after it. */
+static int light_seen_at(const struct sim_bench *b, uint64_t at_ns)
+{
+    double late_ns = b->scene.projector_latency_us * 1e3;
+    if (b->light_on != b->light_prev && at_ns >= b->light_switch_ns &&
+        (double)(at_ns - b->light_switch_ns) < late_ns)
+        return b->light_prev;
+    return b->light_on;
+}
+static int light_seen(const struct sim_bench *b) { return light_seen_at(b, b->clock_ns); }
+
+static void e_stages_of(const struct sim_bench *b, int optics, int light_on, struct e_stages *k)
 {
     const struct sim_scene *s = &b->scene;
     k->optics = optics;
+    const double black = s->projector_black;
+    for (uint32_t c = 0; c < SIM_CHANNELS; c++) {
+        if (b->n_ch > 1) { /* bayer: channel c sees primary c */
+            k->map[c] = b->opt[c].map_e_per_us;
+            k->light[c] = light_on ? b->light_w[c] : black;
+        } else if (b->n_opt > 1) { /* mono, per-channel media: the mixes ensure_map made */
+            k->map[c] = b->opt[light_on ? 0 : 1].map_e_per_us;
+            k->light[c] = light_on ? 1.0 : black;
+        } else {
+            k->map[c] = b->opt[0].map_e_per_us;
+            k->light[c] = light_on ? b->mono_scale : black;
+        }
+    }
     k->prnu = b->prnu != NULL;
     k->dark = sim_scene_has(s, SIM_FX_DARK_CURRENT);
     k->defects = b->defect != NULL;
@@ -335,7 +375,7 @@ int sim_bench_expected_e(struct sim_bench *b, int light_on, double *out, size_t 
     if (n < npx)
         return -ENOSPC;
     struct e_stages k;
-    e_stages_of(b, optics_on(b, light_on), &k);
+    e_stages_of(b, optics_on(b, light_on), light_on, &k);
     count_stages(b, (1u << SIM_FX_DARK_CURRENT) | (1u << SIM_FX_HOT_PIXELS) | (1u << SIM_FX_DEAD_PIXELS));
     if (!k.optics && !k.dark && !k.defects) {
         memset(out, 0, npx * sizeof *out);
@@ -356,7 +396,9 @@ static void render(struct sim_bench *b, void *buf, hal_pixfmt fmt)
 {
     const struct sim_scene *s = &b->scene;
     const size_t npx = (size_t)s->width_px * s->height_px;
-    const int optics = optics_on(b, b->light_on);
+    /* a frame sees the light as it is at the middle of its exposure */
+    const int seen = light_seen_at(b, b->clock_ns + (uint64_t)b->exposure_us * 500u);
+    const int optics = optics_on(b, seen);
     const int shot = sim_scene_has(s, SIM_FX_SHOT_NOISE), read = sim_scene_has(s, SIM_FX_READ_NOISE);
     const int black = sim_scene_has(s, SIM_FX_BLACK_LEVEL), quant = sim_scene_has(s, SIM_FX_QUANTISATION);
     const int clip = sim_scene_has(s, SIM_FX_CLIPPING);
@@ -365,7 +407,7 @@ static void render(struct sim_bench *b, void *buf, hal_pixfmt fmt)
     const double offset_dn = black ? s->black_level_dn : 0.0;
     const double max_dn = ldexp(1.0, (int)s->bit_depth) - 1.0;
     struct e_stages k;
-    e_stages_of(b, optics, &k);
+    e_stages_of(b, optics, seen, &k);
     const int simple = !k.prnu && !k.dark && !k.defects && b->n_ch == 1;
     const float *fpn = b->fpn_dn;
     const uint32_t planes = fmt == HAL_PIXFMT_RGB16_PLANAR ? 3u : 1u;
@@ -377,7 +419,7 @@ static void render(struct sim_bench *b, void *buf, hal_pixfmt fmt)
                 size_t idx = (size_t)j * s->width_px + i;
                 double e;
                 if (simple)
-                    e = optics ? k.t_us * b->opt[0].map_e_per_us[idx] : 0.0;
+                    e = optics ? k.t_us * k.light[0] * k.map[0][idx] : 0.0;
                 else
                     e = mean_e(b, &k, idx, planes == 3 ? p : mosaic_ch(b, i, j));
                 if (shot)
@@ -572,6 +614,10 @@ static int light_set(const struct hal_light *light, int on)
         return -EINVAL;
     if (fault_strikes(b, SIM_FAULT_LIGHT_SWITCH))
         return -EIO;
+    if ((on != 0) != b->light_on) {
+        b->light_prev = light_seen(b);
+        b->light_switch_ns = b->clock_ns;
+    }
     b->light_on = on != 0;
     return 0;
 }
@@ -589,7 +635,7 @@ static void light_close(const struct hal_light *light)
 {
     struct sim_bench *b = bench_of(light->data);
     if (b)
-        b->light_on = 0;
+        b->light_on = b->light_prev = 0;
 }
 
 static const struct hal_light_api sim_light_api = {.set = light_set, .get = light_get, .close = light_close};
@@ -601,6 +647,17 @@ int sim_light_init(struct hal_light *light, struct sim_bench *b)
     light->name = "sim";
     light->api = &sim_light_api;
     light->data = b;
+    return 0;
+}
+
+int sim_light_set_pattern(struct hal_light *light, const struct hal_light_pattern *p)
+{
+    struct sim_bench *b = light && light->api == &sim_light_api ? bench_of(light->data) : NULL;
+    if (!b || !p || b->map_ready)
+        return -EINVAL;
+    for (int c = 0; c < SIM_CHANNELS; c++)
+        b->light_w[c] = p->rgb[c] / 255.0;
+    b->mono_scale = (b->light_w[0] + b->light_w[1] + b->light_w[2]) / 3.0;
     return 0;
 }
 

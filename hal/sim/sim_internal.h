@@ -195,7 +195,15 @@ struct sim_bench {
     float *fpn_dn, *prnu;    /* per pixel, when listed */
     uint8_t *defect;
     int map_ready;
-    int light_on;
+    int light_on;            /* the state switched to */
+    /* the light as a projector (sim_light_set_pattern): optics built (3 for a mono sensor
+     * with per-channel media: after the first frame opt[0] holds the lit mix, opt[1] the sum
+     * the black shows), the lit colour per primary 0..1, a mono sensor's share of the main
+     * medium's power; the state seen before the last switch, and when it was */
+    uint32_t n_opt;
+    double light_w[SIM_CHANNELS], mono_scale;
+    int light_prev;
+    uint64_t light_switch_ns;
     int configured;
     hal_pixfmt format;
     uint32_t exposure_us;

@@ -139,6 +139,7 @@ enum key_id {
     K_BAYER, K_MED_R, K_MED_G, K_MED_B, K_SS_R, K_SS_G, K_SS_B, K_ST_R, K_ST_G, K_ST_B,
     K_P_R, K_P_G, K_P_B,
     K_TILT, K_TILT_AZ, K_GLASS_T, K_GLASS_N, K_MED_N, K_ROT,
+    K_PROJ_BLACK, K_PROJ_LATENCY,
     K_COUNT
 };
 enum vtype { V_MEDIUM, V_REAL, V_U32, V_U64, V_EFFECTS, V_BAYER, V_FLAT };
@@ -212,6 +213,8 @@ static const struct key_def keys[K_COUNT] = {
     [K_GLASS_N] = {"glass_index", V_REAL, F(glass_index), 1, 3, 0, "a refractive index, medium_index to 3", 0},
     [K_MED_N] = {"medium_index", V_REAL, F(medium_index), 1, 3, 0, "a refractive index, 1 to glass_index", 0},
     [K_ROT] = {"camera_rotation_deg", V_REAL, F(camera_rotation_deg), -360, 360, 0, "an angle in degrees, -360 to 360", 0},
+    [K_PROJ_BLACK] = {"projector_black", V_REAL, F(projector_black), 0, 0.1, 0, "a fraction of the lit power, 0 to 0.1", 0},
+    [K_PROJ_LATENCY] = {"projector_latency_us", V_REAL, F(projector_latency_us), 0, 1e7, 0, "microseconds, 0 to 10000000", 0},
 };
 #undef F
 
@@ -847,6 +850,8 @@ static int check_across(struct sim_scene *s, const unsigned *seen, const char *p
         }
         if (!seen[k_p])
             c->beam_power_e_per_us = s->beam_power_e_per_us;
+        if (seen[k_med] || seen[k_ss] || seen[k_st] || seen[k_p])
+            s->channel_media = 1;
     }
     if (!seen[K_BEAM_X])
         s->beam_x_px = 0.5 * s->width_px;
