@@ -219,6 +219,14 @@ static double vignetting_gain(const struct sim_scene *s, uint32_t i, uint32_t j)
     return g[lo] + (g[hi] - g[lo]) * (r - t[lo]) / (t[hi] - t[lo]);
 }
 
+/* What a projector's primary c gives when lit, as a share of white: its black plus the rest
+ * in proportion to the colour's level; white is 1 whatever the black. */
+static double lit_level(const struct sim_bench *b, int c)
+{
+    double black = b->scene.projector_black;
+    return black + (1.0 - black) * b->light_w[c];
+}
+
 /* Light-on electrons per us per pixel; the optics do not depend on exposure or gain, so this
  * is computed once, at the first frame that needs it (the Monte Carlo runs then). */
 static void ensure_map(struct sim_bench *b)
@@ -267,7 +275,7 @@ static void ensure_map(struct sim_bench *b)
         double *m0 = b->opt[0].map_e_per_us, *m1 = b->opt[1].map_e_per_us, *m2 = b->opt[2].map_e_per_us;
         for (size_t i = 0; i < npx; i++) {
             double sum = m0[i] + m1[i] + m2[i];
-            m0[i] = b->light_w[0] * m0[i] + b->light_w[1] * m1[i] + b->light_w[2] * m2[i];
+            m0[i] = lit_level(b, 0) * m0[i] + lit_level(b, 1) * m1[i] + lit_level(b, 2) * m2[i];
             m1[i] = sum;
         }
     }
@@ -343,13 +351,13 @@ static void e_stages_of(const struct sim_bench *b, int optics, int light_on, str
     for (uint32_t c = 0; c < SIM_CHANNELS; c++) {
         if (b->n_ch > 1) { /* bayer: channel c sees primary c */
             k->map[c] = b->opt[c].map_e_per_us;
-            k->light[c] = light_on ? b->light_w[c] : black;
+            k->light[c] = light_on ? lit_level(b, (int)c) : black;
         } else if (b->n_opt > 1) { /* mono, per-channel media: the mixes ensure_map made */
             k->map[c] = b->opt[light_on ? 0 : 1].map_e_per_us;
             k->light[c] = light_on ? 1.0 : black;
         } else {
             k->map[c] = b->opt[0].map_e_per_us;
-            k->light[c] = light_on ? b->mono_scale : black;
+            k->light[c] = light_on ? black + (1.0 - black) * b->mono_scale : black;
         }
     }
     k->prnu = b->prnu != NULL;

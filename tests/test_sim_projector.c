@@ -1,0 +1,384 @@
+/* The simulated light as a projector (sim_light_set_pattern; tests/scenes/README.md "The light
+ * as a projector"): colour per primary on a bayer and a mono sensor, the projector's black in
+ * the dark, its latency, and `phasecam light-latency` recovering that latency within one frame;
+ * a red light on a mono camera measuring the red channel's medium end to end. */
+#include <stdarg.h>
+#include <stddef.h>
+#include <stdint.h>
+#include <setjmp.h>
+#include <cmocka.h>
+#include <errno.h>
+#include <math.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+#include "commands.h"
+#include "drm/light_pattern.h"
+#include "hal.h"
+#include "sim/sim.h"
+#include "testutil.h"
+
+static char dir[64];
+
+/* A small bench (200 x 150) of the bayer scene's three media; bayer or mono. */
+static void scene_rgb(struct sim_scene *s, int bayer)
+{
+    char err[512];
+    assert_int_equal(sim_scene_load(tu_path("tests/scenes/bayer_rggb_12bit.scene"), s, err,
+                                    sizeof err), 0);
+    s->width_px = 200;
+    s->height_px = 150;
+    s->beam_x_px = 100.3;
+    s->beam_y_px = 75.6;
+    s->effects = (1u << SIM_FX_SINGLE_SCATTERING) | (1u << SIM_FX_DIRECT_SPOT);
+    if (bayer)
+        s->effects |= 1u << SIM_FX_BAYER;
+}
+
+static struct sim_bench *bench(const struct sim_scene *s, const char *color, struct hal_light *l)
+{
+    struct sim_bench *b = NULL;
+    char err[512];
+    assert_int_equal(sim_bench_create(s, &b, err, sizeof err), 0);
+    assert_int_equal(sim_light_init(l, b), 0);
+    struct hal_light_pattern p;
+    hal_light_pattern_default(&p);
+    assert_int_equal(hal_light_color_parse(color, &p, err, sizeof err), 0);
+    assert_int_equal(sim_light_set_pattern(l, &p), 0);
+    return b;
+}
+
+static double *expected(struct sim_bench *b, int on)
+{
+    const struct sim_scene *s = sim_bench_scene(b);
+    size_t n = (size_t)s->width_px * s->height_px;
+    double *e = malloc(n * sizeof *e);
+    assert_non_null(e);
+    assert_int_equal(sim_bench_expected_e(b, on, e, n), 0);
+    return e;
+}
+
+/* Bayer: red lights only the red pixels, each as under white; #FF8000 the green ones at
+ * 128/255 of white's; the blue ones stay dark. */
+static void test_bayer_colour(void **state)
+{
+    (void)state;
+    struct sim_scene s;
+    scene_rgb(&s, 1);
+    struct hal_light lw, lr, lo;
+    struct sim_bench *w = bench(&s, "white", &lw), *r = bench(&s, "red", &lr),
+                     *o = bench(&s, "#FF8000", &lo);
+    double *ew = expected(w, 1), *er = expected(r, 1), *eo = expected(o, 1);
+    size_t lit[3] = {0};
+    for (uint32_t j = 0; j < s.height_px; j++)
+        for (uint32_t i = 0; i < s.width_px; i++) {
+            size_t k = (size_t)j * s.width_px + i;
+            int ch = (i & 1) + (j & 1); /* RGGB: 0 R, 1 G, 2 B */
+            assert_true(ew[k] > 0.0);
+            double want_r = ch == 0 ? ew[k] : 0.0;
+            double want_o = ch == 0 ? ew[k] : ch == 1 ? ew[k] * (128.0 / 255.0) : 0.0;
+            if (er[k] != want_r || fabs(eo[k] - want_o) > 1e-12 * ew[k])
+                fail_msg("pixel %u,%u (channel %d): red %g orange %g, white %g", i, j, ch, er[k],
+                         eo[k], ew[k]);
+            lit[ch] += er[k] > 0.0;
+        }
+    assert_int_equal(lit[0], (size_t)s.width_px * s.height_px / 4);
+    assert_int_equal(lit[1] + lit[2], 0);
+    free(ew), free(er), free(eo);
+    sim_bench_destroy(w), sim_bench_destroy(r), sim_bench_destroy(o);
+}
+
+/* Mono with per-channel media: red is exactly a mono bench whose medium is the red channel's;
+ * white the three channels' sum. Mono without them: the main medium at (r + g + b) / 765. */
+static void test_mono_colour(void **state)
+{
+    (void)state;
+    struct sim_scene s, red_alone;
+    scene_rgb(&s, 0);
+    assert_true(s.channel_media);
+    red_alone = s;
+    red_alone.phase = s.chan[0].phase;
+    red_alone.ss_per_mm = s.chan[0].ss_per_mm;
+    red_alone.st_per_mm = s.chan[0].st_per_mm;
+    red_alone.beam_power_e_per_us = s.chan[0].beam_power_e_per_us;
+    red_alone.channel_media = 0;
+    struct sim_scene green_alone = red_alone, blue_alone = red_alone;
+    green_alone.phase = s.chan[1].phase;
+    green_alone.ss_per_mm = s.chan[1].ss_per_mm;
+    green_alone.st_per_mm = s.chan[1].st_per_mm;
+    green_alone.beam_power_e_per_us = s.chan[1].beam_power_e_per_us;
+    blue_alone.phase = s.chan[2].phase;
+    blue_alone.ss_per_mm = s.chan[2].ss_per_mm;
+    blue_alone.st_per_mm = s.chan[2].st_per_mm;
+    blue_alone.beam_power_e_per_us = s.chan[2].beam_power_e_per_us;
+    struct hal_light l[6];
+    struct sim_bench *r = bench(&s, "red", &l[0]), *w = bench(&s, "white", &l[1]);
+    struct sim_bench *ra = bench(&red_alone, "white", &l[2]), *ga = bench(&green_alone, "white", &l[3]);
+    struct sim_bench *ba = bench(&blue_alone, "white", &l[4]), *half = bench(&red_alone, "#FF8000", &l[5]);
+    double *er = expected(r, 1), *ew = expected(w, 1), *era = expected(ra, 1);
+    double *ega = expected(ga, 1), *eba = expected(ba, 1), *eh = expected(half, 1);
+    size_t n = (size_t)s.width_px * s.height_px;
+    for (size_t k = 0; k < n; k++) {
+        double sum = era[k] + ega[k] + eba[k];
+        if (er[k] != era[k] || fabs(ew[k] - sum) > 1e-12 * sum ||
+            fabs(eh[k] - era[k] * (383.0 / 765.0)) > 1e-12 * era[k])
+            fail_msg("pixel %zu: red %g (alone %g), white %g (sum %g), #FF8000 %g", k, er[k],
+                     era[k], ew[k], sum, eh[k]);
+    }
+    /* the media differ, so a swap would show */
+    assert_true(era[n / 2 + 20] != ega[n / 2 + 20] && ega[n / 2 + 20] != eba[n / 2 + 20]);
+    free(er), free(ew), free(era), free(ega), free(eba), free(eh);
+    sim_bench_destroy(r), sim_bench_destroy(w), sim_bench_destroy(ra), sim_bench_destroy(ga);
+    sim_bench_destroy(ba), sim_bench_destroy(half);
+}
+
+/* The projector's black: the light off shows projector_black of white through the same
+ * optics; 0 (the default) shows nothing. The pattern is fixed before the first frame. */
+static void test_black_level(void **state)
+{
+    (void)state;
+    struct sim_scene s;
+    scene_rgb(&s, 1);
+    s.projector_black = 0.002;
+    struct hal_light l, l0;
+    struct sim_bench *b = bench(&s, "green", &l);
+    double *on = expected(b, 1), *off = expected(b, 0);
+    s.projector_black = 0.0;
+    struct sim_bench *b0 = bench(&s, "white", &l0);
+    double *white = expected(b0, 1), *off0 = expected(b0, 0);
+    size_t n = (size_t)s.width_px * s.height_px;
+    for (size_t k = 0; k < n; k++) {
+        if (fabs(off[k] - 0.002 * white[k]) > 1e-12 * white[k] || off0[k] != 0.0)
+            fail_msg("pixel %zu: off %g, expected 0.002 x %g; without black %g", k, off[k],
+                     white[k], off0[k]);
+        assert_true(on[k] >= off[k]);
+    }
+    struct hal_light_pattern p;
+    hal_light_pattern_default(&p);
+    /* the first frame has been rendered: too late to change the colour */
+    assert_int_equal(sim_light_set_pattern(&l, &p), -EINVAL);
+    free(on), free(off), free(white), free(off0);
+    sim_bench_destroy(b), sim_bench_destroy(b0);
+}
+
+/* A switch shows projector_latency_us later; the light reads back the state switched to at
+ * once. Frames are seen as at their exposure's middle. */
+static void test_latency_in_the_bench(void **state)
+{
+    (void)state;
+    char err[512];
+    struct sim_scene s;
+    assert_int_equal(sim_scene_load(tu_path("tests/scenes/projector_latency.scene"), &s, err,
+                                    sizeof err), 0);
+    assert_true(s.projector_latency_us == 47000.0);
+    struct sim_bench *b = NULL;
+    assert_int_equal(sim_bench_create(&s, &b, err, sizeof err), 0);
+    struct hal_camera cam;
+    struct hal_light light;
+    assert_int_equal(sim_camera_init(&cam, b), 0);
+    assert_int_equal(sim_light_init(&light, b), 0);
+    size_t n = (size_t)s.width_px * s.height_px;
+    uint16_t *f = malloc(n * sizeof *f);
+    assert_int_equal(hal_camera_configure(&cam, s.width_px, s.height_px, HAL_PIXFMT_MONO16), 0);
+    assert_int_equal(hal_camera_set_exposure_us(&cam, 2000), 0);
+    struct hal_frame_info info;
+    assert_int_equal(hal_light_set(&light, 1), 0);
+    int on = 0;
+    assert_int_equal(hal_light_get(&light, &on), 0);
+    assert_int_equal(on, 1);
+    /* frames of 2 ms: the middles at 1, 3, 5, ... ms; the light shows from 47 ms: frame 24
+     * (middle 47 ms) is the first lit */
+    int first_lit = -1;
+    double dark_mean = -1.0;
+    for (int k = 0; k < 30 && first_lit < 0; k++) {
+        assert_int_equal(hal_camera_capture(&cam, f, n * sizeof *f, 0, &info), 0);
+        double sum = 0;
+        for (size_t i = 0; i < n; i++)
+            sum += f[i];
+        if (k == 0)
+            dark_mean = sum / (double)n;
+        else if (sum / (double)n > dark_mean + 100.0)
+            first_lit = k;
+    }
+    assert_int_equal(first_lit, 23); /* 0-based: middle (2 k + 1) ms >= 47 */
+    free(f);
+    sim_bench_destroy(b);
+}
+
+static int run_main(char *const argv[], char *outs, char *errs, size_t n)
+{
+    FILE *out = tmpfile(), *e = tmpfile();
+    assert_non_null(out);
+    assert_non_null(e);
+    int argc = 0;
+    while (argv[argc])
+        argc++;
+    int code = fw_main(argc, argv, out, e);
+    rewind(e);
+    rewind(out);
+    size_t got = fread(errs, 1, n - 1, e);
+    errs[got] = '\0';
+    got = fread(outs, 1, n - 1, out);
+    outs[got] = '\0';
+    fclose(out);
+    fclose(e);
+    return code;
+}
+
+/* phasecam light-latency on the simulated bench recovers the scene's latency within one frame
+ * (the bound it prints is a frame middle, the first at or after the latency). */
+static void test_light_latency_command(void **state)
+{
+    (void)state;
+    const double latency_us[] = {0.0, 9999.0, 47000.0, 73400.0, 250000.0};
+    const uint32_t exposure_us[] = {10000, 10000, 10000, 4000, 20000};
+    for (size_t i = 0; i < sizeof latency_us / sizeof latency_us[0]; i++) {
+        char text[1024], scene[256], board[256], outs[2048], errs[2048], e_arg[32];
+        snprintf(text, sizeof text, "medium = hg 0.9\nss_per_mm = 0.004\nst_per_mm = 0.0045\n"
+                 "depth_mm = 50\npixel_mm = 0.05\nsensor_width_px = 120\nsensor_height_px = 90\n"
+                 "beam_radius_mm = 0.2\nbeam_power_e_per_us = 3.503e+05\nexposure_us = 1000\n"
+                 "gain_dn_per_e = 1\nblack_level_dn = 256\nread_noise_e = 2.5\nbit_depth = 12\n"
+                 "seed = %zu\nprojector_latency_us = %.0f\nprojector_black = 0.001\neffects = "
+                 "single_scattering direct_spot shot_noise read_noise black_level quantisation "
+                 "clipping\n", i + 1, latency_us[i]);
+        snprintf(scene, sizeof scene, "%s", tu_write_file(dir, "l.scene", text, strlen(text)));
+        snprintf(text, sizeof text, "name = sim\ncamera = sim\nlight = sim\nclock = sim\n"
+                 "sensor_width_px = 120\nsensor_height_px = 90\nbit_depth = 12\ndepth_mm = 50\n"
+                 "pixel_mm = 0.05\nexposure_us = 1000\n");
+        snprintf(board, sizeof board, "%s", tu_write_file(dir, "l.conf", text, strlen(text)));
+        snprintf(e_arg, sizeof e_arg, "--exposure-us=%u", exposure_us[i]);
+        char *const argv[] = {"phasecam", "light-latency", "--board", board, "--scene", scene,
+                              e_arg, NULL};
+        assert_int_equal(run_main(argv, outs, errs, sizeof outs), 0);
+        assert_string_equal(errs, "");
+        const char *at = strstr(outs, "light_settle_us = ");
+        assert_non_null(at);
+        double lo_ms = -1, hi_ms = -1;
+        const char *between = strstr(outs, "between ");
+        assert_non_null(between);
+        assert_int_equal(sscanf(between, "between %lf and %lf ms", &lo_ms, &hi_ms), 2);
+        unsigned long settle = strtoul(at + 18, NULL, 10);
+        double frame_us = exposure_us[i];
+        if (!(settle >= latency_us[i] && settle < latency_us[i] + frame_us) ||
+            !(lo_ms * 1e3 < latency_us[i] || latency_us[i] == 0.0) || hi_ms * 1e3 < latency_us[i])
+            fail_msg("latency %.0f us, frames of %u us: settle %lu, between %g and %g ms:\n%s",
+                     latency_us[i], exposure_us[i], settle, lo_ms, hi_ms, outs);
+    }
+    /* a light that never brightens the frame within the frames allowed */
+    char text[512], board[256], scene[256], outs[2048], errs[2048];
+    snprintf(scene, sizeof scene, "%s/l.scene", dir);
+    snprintf(board, sizeof board, "%s/l.conf", dir);
+    snprintf(text, sizeof text, "--frames=3");
+    char *const few[] = {"phasecam", "light-latency", "--board", board, "--scene", scene, text,
+                         NULL};
+    assert_int_equal(run_main(few, outs, errs, sizeof outs), 1);
+    assert_non_null(strstr(errs, "phasecam: light 'sim': no frame brightened past halfway ("));
+    assert_non_null(strstr(errs, "within 3 frames of 1000 us after the switch"));
+    char *const bad[] = {"phasecam", "light-latency", "--board", board, "--frames", "0", NULL};
+    assert_int_equal(run_main(bad, outs, errs, sizeof outs), 2);
+    assert_string_equal(errs, "phasecam light-latency: --frames '0', expected a whole number 1 to "
+                              "100000\n(phasecam light-latency --help for its usage)\n");
+}
+
+/* A red projector on a mono camera measures the red channel's medium: the same result, bin for
+ * bin, as a mono bench whose only medium is the red one (the render is the same map and the
+ * same noise), and its HG g is the red medium's (0.85), not green's (0.9). */
+static int read_p(const char *set_dir, double *p, int cap)
+{
+    char path[512];
+    snprintf(path, sizeof path, "%s/latest/result.csv", set_dir);
+    FILE *f = fopen(path, "r");
+    if (!f)
+        return -1;
+    char line[256];
+    int n = 0;
+    while (fgets(line, sizeof line, f) && n < cap) {
+        double t, v;
+        if (sscanf(line, "%lf,%lf", &t, &v) == 2)
+            p[n++] = v;
+    }
+    fclose(f);
+    return n;
+}
+
+static double json_g(const char *set_dir)
+{
+    char path[512], text[200000];
+    snprintf(path, sizeof path, "%s/latest/result.json", set_dir);
+    if (tu_slurp(path, text, sizeof text) < 0)
+        return NAN;
+    const char *at = strstr(text, "\"g\":");
+    return at ? strtod(at + 4, NULL) : NAN;
+}
+
+static void test_red_light_measures_the_red_medium(void **state)
+{
+    (void)state;
+    char text[2048], scene_rgb_path[256], scene_red[256], board_red[256], board_white[256];
+    const char *common = "depth_mm = 50\npixel_mm = 0.1\nsensor_width_px = 600\n"
+                         "sensor_height_px = 450\nbeam_radius_mm = 0.2\nexposure_us = 1000\n"
+                         "gain_dn_per_e = 1\nblack_level_dn = 256\nread_noise_e = 2.5\n"
+                         "bit_depth = 12\nseed = 5\neffects = single_scattering direct_spot "
+                         "shot_noise read_noise black_level quantisation clipping\n";
+    snprintf(text, sizeof text, "%smedium = hg 0.9\nss_per_mm = 0.004\nst_per_mm = 0.0045\n"
+             "beam_power_e_per_us = 3.503e+05\nmedium_r = hg 0.85\nss_r_per_mm = 0.003\n"
+             "st_r_per_mm = 0.0035\nbeam_power_r_e_per_us = 6.176e+05\n", common);
+    snprintf(scene_rgb_path, sizeof scene_rgb_path, "%s", tu_write_file(dir, "rgb.scene", text, strlen(text)));
+    snprintf(text, sizeof text, "%smedium = hg 0.85\nss_per_mm = 0.003\nst_per_mm = 0.0035\n"
+             "beam_power_e_per_us = 6.176e+05\n", common);
+    snprintf(scene_red, sizeof scene_red, "%s", tu_write_file(dir, "red.scene", text, strlen(text)));
+    const char *board = "name = sim\ncamera = sim\nlight = sim\nclock = sim\nsensor_width_px = 600\n"
+                        "sensor_height_px = 450\nbit_depth = 12\ndepth_mm = 50\npixel_mm = 0.1\n"
+                        "exposure_us = 1000\nbins = 96\n";
+    snprintf(text, sizeof text, "%slight_color = red\n", board);
+    snprintf(board_red, sizeof board_red, "%s", tu_write_file(dir, "red.conf", text, strlen(text)));
+    snprintf(board_white, sizeof board_white, "%s", tu_write_file(dir, "white.conf", board, strlen(board)));
+    char out_a[128], out_b[128], outs[8192], errs[4096];
+    snprintf(out_a, sizeof out_a, "%s/a", dir);
+    snprintf(out_b, sizeof out_b, "%s/b", dir);
+    char *const red_run[] = {"phasecam", "run", "--board", board_red, "--scene", scene_rgb_path,
+                             "--out", out_a, NULL};
+    char *const mono_run[] = {"phasecam", "run", "--board", board_white, "--scene", scene_red,
+                              "--out", out_b, NULL};
+    int code = run_main(red_run, outs, errs, sizeof outs);
+    if (code)
+        fail_msg("red run: %d %s", code, errs);
+    code = run_main(mono_run, outs, errs, sizeof outs);
+    if (code)
+        fail_msg("mono run: %d %s", code, errs);
+    double pa[200], pb[200];
+    int na = read_p(out_a, pa, 200), nb = read_p(out_b, pb, 200);
+    assert_int_equal(na, 96);
+    assert_int_equal(nb, 96);
+    for (int k = 0; k < na; k++)
+        if (pa[k] != pb[k])
+            fail_msg("bin %d: red light %g, red medium alone %g", k, pa[k], pb[k]);
+    double g = json_g(out_a);
+    if (!(fabs(g - 0.85) < 0.01))
+        fail_msg("red light: HG g %g, expected the red medium's 0.85 (green's is 0.9)", g);
+}
+
+static int setup(void **state)
+{
+    (void)state;
+    return tu_mkdtemp(dir, sizeof dir, "/tmp/phasecam-projector-XXXXXX");
+}
+
+static int teardown(void **state)
+{
+    (void)state;
+    return tu_rm_rf(dir);
+}
+
+int main(void)
+{
+    const struct CMUnitTest tests[] = {
+        cmocka_unit_test(test_bayer_colour),
+        cmocka_unit_test(test_mono_colour),
+        cmocka_unit_test(test_black_level),
+        cmocka_unit_test(test_latency_in_the_bench),
+        cmocka_unit_test(test_light_latency_command),
+        cmocka_unit_test(test_red_light_measures_the_red_medium),
+    };
+    return cmocka_run_group_tests_name("sim_projector", tests, setup, teardown);
+}
