@@ -455,8 +455,9 @@ static const char usage_serve[] =
 
 static const char usage_light[] =
     "phasecam light off --board B.conf\n"
-    "  Switches the board's beam off and releases its lines (light = gpiod; other lights have\n"
-    "  nothing to switch): what the systemd unit runs when the service stops.\n";
+    "  Switches the board's beam off and releases its lines (light = gpiod), or shows black on\n"
+    "  the projector and releases the display (light = drm); other lights have nothing to\n"
+    "  switch. What the systemd unit runs when the service stops.\n";
 
 static const char usage_tail[] =
     "\n"

@@ -146,9 +146,9 @@ const struct sim_scene *sim_bench_scene(const struct sim_bench *b);
 int sim_camera_init(struct hal_camera *cam, struct sim_bench *b);
 int sim_light_init(struct hal_light *light, struct sim_bench *b);
 /* The light as a projector showing p when on (hal/drm/light_pattern.h; default white, whole
- * frame) and the scene's projector_black when off, each switch seen projector_latency_us later
- * (light_get answers the state switched to at once). Colour: a bayer sensor's channel c sees the
- * primary c at rgb[c] / 255 through channel c's medium; a mono sensor sees the sum of the
+ * frame) and the scene's projector_black b when off, each switch seen projector_latency_us later
+ * (light_get answers the state switched to at once). Colour: primary c lit at b + (1 - b)
+ * rgb[c] / 255 of white; a bayer sensor's channel c sees primary c through channel c's medium; a mono sensor sees the sum of the
  * primaries through their channels' media when the scene gives per-channel media (white is
  * then the three channels' sum), else the main medium at (r + g + b) / 765 of its power. The
  * spot is checked (X, Y, R) and is otherwise the scene's beam (beam_radius_mm, beam_x/y_px
