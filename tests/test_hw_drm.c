@@ -863,6 +863,78 @@ static void test_runs_leave_the_projector_black(void **state)
     assert_int_equal(held(), 0);
 }
 
+/* serve with the projector: black while serving, released when SIGTERM stops it; a SIGHUP
+ * (which serve leaves at its default) shows black before the process dies of it. */
+static void test_serve_leaves_the_projector_black(void **state)
+{
+    (void)state;
+    unsigned char pgm[16 + 11];
+    memcpy(pgm, "P5 4 4 255\n", 11);
+    for (int i = 0; i < 16; i++)
+        pgm[11 + i] = (unsigned char)i;
+    assert_non_null(tu_write_file(dir, "f.pgm", pgm, sizeof pgm));
+    const char *idx = "f.pgm off 1000\nf.pgm on 1000\n";
+    assert_non_null(tu_write_file(dir, "index.txt", idx, strlen(idx)));
+    const int sigs[] = {SIGTERM, SIGHUP};
+    for (size_t i = 0; i < 2; i++) {
+        reset_fake();
+        make_card();
+        char board[256];
+        snprintf(board, sizeof board, "%s", write_board("s.conf", ""));
+        int shown[2], outp[2];
+        assert_int_equal(pipe(shown), 0);
+        assert_int_equal(pipe(outp), 0);
+        fflush(NULL);
+        pid_t pid = fork();
+        assert_true(pid >= 0);
+        if (pid == 0) {
+            close(shown[0]);
+            close(outp[0]);
+            fk.history_pipe = shown[1];
+            signal(SIGHUP, SIG_DFL);
+            FILE *out = fdopen(outp[1], "w"), *errs = fopen("/dev/null", "w");
+            if (!out || !errs)
+                _exit(97);
+            setvbuf(out, NULL, _IONBF, 0);
+            char *const argv[] = {"phasecam", "serve", "--board", board, "--listen",
+                                  "127.0.0.1:0", NULL};
+            _exit(fw_main(6, argv, out, errs));
+        }
+        close(shown[1]);
+        close(outp[1]);
+        char out[512] = "";
+        size_t got = 0;
+        ssize_t r;
+        while (!strstr(out, "modbus tcp on") &&
+               (r = read(outp[0], out + got, sizeof out - 1 - got)) > 0) {
+            got += (size_t)r;
+            out[got] = '\0';
+        }
+        if (!strstr(out, "modbus tcp on")) {
+            kill(pid, SIGKILL);
+            waitpid(pid, NULL, 0);
+            fail_msg("serve did not start: '%s'", out);
+        }
+        assert_int_equal(kill(pid, sigs[i]), 0);
+        char seen[16] = "";
+        got = 0;
+        while ((r = read(shown[0], seen + got, sizeof seen - 1 - got)) > 0)
+            got += (size_t)r;
+        seen[got] = '\0';
+        int status = 0;
+        assert_int_equal(waitpid(pid, &status, 0), pid);
+        close(shown[0]);
+        close(outp[0]);
+        if (sigs[i] == SIGTERM) {
+            assert_true(WIFEXITED(status) && WEXITSTATUS(status) == 0);
+            assert_string_equal(seen, "B0"); /* black from the start, released at the stop */
+        } else {
+            assert_true(WIFSIGNALED(status) && WTERMSIG(status) == SIGHUP);
+            assert_string_equal(seen, "BB"); /* and black once more from the handler */
+        }
+    }
+}
+
 /* The board keys: messages for bad colours and spots, and light = drm accepted. */
 static void test_board_keys(void **state)
 {
@@ -1001,8 +1073,17 @@ int main(void)
         cmocka_unit_test(test_exit_and_signal_show_black),
         cmocka_unit_test(test_light_off_command),
         cmocka_unit_test(test_runs_leave_the_projector_black),
+        cmocka_unit_test(test_serve_leaves_the_projector_black),
         cmocka_unit_test(test_board_keys),
         cmocka_unit_test(test_vkms),
     };
-    return cmocka_run_group_tests_name("hw_drm", tests, setup, teardown);
+    /* qemu-user 7.2 aborts a forked child that starts a thread, and serve starts its worker
+     * (tests/cross_test.sh sets PHASECAM_EMULATION); natively it always runs */
+    if (getenv("PHASECAM_EMULATION")) {
+        fprintf(stderr, "test_hw_drm: under %s, test_serve_leaves_the_projector_black is not run "
+                        "(a forked child that starts a thread aborts in qemu-user)\n",
+                getenv("PHASECAM_EMULATION"));
+        cmocka_set_skip_filter("test_serve_leaves_the_projector_black");
+    }
+        return cmocka_run_group_tests_name("hw_drm", tests, setup, teardown);
 }
