@@ -9,6 +9,7 @@
 #include "atomic_file.h"
 #include "backends.h"
 #include "board.h"
+#include "light_latency.h"
 #include "fw_config.h"
 #include "measurement.h"
 #include "pgm.h"
@@ -574,6 +575,10 @@ static int cmd_light(int n, char *const *rest, FILE *out, FILE *errs)
     if (board.light == FW_LIGHT_GPIOD)
         fprintf(out, "light off: %s line %d switched off and released\n", board.gpio_chip,
                 (int)board.beam_line);
+    else if (board.light == FW_LIGHT_DRM)
+        fprintf(out, "light off: the projector on %s %s showed black and was released\n",
+                board.drm_card[0] ? board.drm_card : "the first card",
+                board.drm_connector[0] ? board.drm_connector : "(first connected)");
     else
         fprintf(out, "light off: light = %s has no beam line to switch\n",
                 fw_light_kind_name(board.light));
@@ -654,6 +659,8 @@ int fw_main(int argc, char *const argv[], FILE *out, FILE *errs)
     }
     if (!strcmp(cmd, "light"))
         return cmd_light(n, rest, out, errs);
+    if (!strcmp(cmd, "light-latency"))
+        return fw_cmd_light_latency(n, rest, out, errs);
     fprintf(errs, "phasecam: unknown command '%.60s', expected one of: " FW_COMMANDS ", help, --version "
                   "(phasecam --help)\n", cmd);
     return FW_EXIT_USAGE;
