@@ -9,7 +9,7 @@
 
 static const char *const bin_flag_names[] = {"in_spot",      "beyond_frame", "low_snr",
                                              "few_pixels",   "not_positive", "saturated",
-                                             "edge_of_fit"};
+                                             "edge_of_fit",  "unresolved"};
 static const char *const global_flag_names[] = {"no_beam",   "center_outside", "all_saturated",
                                                 "no_halo",   "fit_failed",     "too_few_radii",
                                                 "too_clear", "too_turbid",     "ms_thick",
@@ -17,7 +17,7 @@ static const char *const global_flag_names[] = {"no_beam",   "center_outside", "
                                                 "fit_poor", "dark_above_frame", "slant_uncorrected"};
 #define N_BIN_FLAGS (sizeof bin_flag_names / sizeof bin_flag_names[0])
 #define N_GLOBAL_FLAGS (sizeof global_flag_names / sizeof global_flag_names[0])
-_Static_assert(PC_FLAG_EDGE_OF_FIT == 1u << (N_BIN_FLAGS - 1), "bin flag names out of step with pc.h");
+_Static_assert(PC_FLAG_UNRESOLVED == 1u << (N_BIN_FLAGS - 1), "bin flag names out of step with pc.h");
 _Static_assert(PC_GFLAG_SLANT_UNCORRECTED == 1u << (N_GLOBAL_FLAGS - 1),
                "global flag names out of step with pc.h");
 
@@ -334,6 +334,7 @@ int fw_report_write_json(FILE *fp, const pc_result *r, const pc_settings *s,
     kv_num(fp, II, "snr_min", s->snr_min, 0);
     kv_uint(fp, II, "deriv_half_width", s->deriv_half_width, 0);
     kv_num(fp, II, "deriv_rel_err", s->deriv_rel_err, 0);
+    kv_num(fp, II, "deriv_bias_sigma", s->deriv_bias_sigma, 0);
     kv_uint(fp, II, "exact_geometry", s->exact_geometry ? 1 : 0, 0);
     kv_uint(fp, II, "slant_iterations", s->slant_iterations > 0 ? (unsigned)s->slant_iterations : 0,
             0);

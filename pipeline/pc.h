@@ -53,6 +53,9 @@ typedef struct {
     uint32_t deriv_half_width;  /* smallest half-width, in bins, of the derivative's local fit */
     double deriv_rel_err;       /* the window widens until dPhi/dr's relative error is below */
     double deriv_max_rel_width; /* ... but its half-width stays below this fraction of r */
+    double deriv_bias_sigma;    /* ... and only while its estimated smoothing bias stays below
+                                   this many times its noise (a bias-variance rule; the bias goes
+                                   into p_err); 0: the noise target alone, no PC_FLAG_UNRESOLVED */
     int exact_geometry;         /* 1: atan mapping and cos^3 (default); 0: the paper's Eq. 9 */
     int slant_iterations;       /* iterations removing c(r) when st is known (docs/PHYSICS.md "Exact geometry") */
     int refine_center;          /* 1: refine the spot centroid on the halo's symmetry */

@@ -55,6 +55,12 @@
 #define PC_SENSOR_PX_MIN 1
 #define PC_SENSOR_PX_MAX PC_MAX_FRAME_SIDE
 
+/* The derivative window's bias limit, in units of its noise (docs/PHYSICS.md "Profile and
+ * derivative"): 0 turns it off (the window widens on the noise target alone); beyond 10 it
+ * hardly ever stops a window. */
+#define PC_DERIV_BIAS_SIGMA_DEFAULT 1
+#define PC_DERIV_BIAS_SIGMA_MAX 10
+
 /* Bits per sample: 8 is the coarsest sensor output; 16 the uint16 frames. */
 #define PC_BIT_DEPTH_MIN 8
 #define PC_BIT_DEPTH_MAX 16

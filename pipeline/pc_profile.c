@@ -1,6 +1,7 @@
 /* From the annuli to p: mean profile Psi with its uncertainty, Phi = 2 pi r Psi, the radial
  * derivative by local weighted quadratic regression (Savitzky-Golay-like) whose window widens
- * until the derivative's relative error meets a target, the exact-geometry inversion with the
+ * while the derivatives of successive widths agree within their errors and the noise is above a
+ * target (docs/PHYSICS.md "Profile and derivative"), the exact-geometry inversion with the
  * slant correction (docs/PHYSICS.md "Exact geometry"), flags, and the HG fit that fixes the scale. */
 #include <math.h>
 #include <string.h>
@@ -29,7 +30,7 @@ static void bin_profile(const pc_annuli *a, uint32_t k, double r_c, double *psi,
 
 /* Weighted quadratic fit of y over [lo, hi] about x0: value c0, slope c1, and the inverse of the
  * normal matrix (symmetric: v00 v01 v02 / v11 v12), which makes c0, c1 linear maps of y. */
-typedef struct { double c0, c1, v00, v11, v01, v02, v12; } quad_fit;
+typedef struct { double c0, c1, c2, v00, v11, v01, v02, v12; } quad_fit;
 
 static int local_quadratic(const double *x, const double *y, const double *ey, uint32_t lo,
                            uint32_t hi, double x0, quad_fit *q)
@@ -51,6 +52,7 @@ static int local_quadratic(const double *x, const double *y, const double *ey, u
     if (!(fabs(det) > 0) || !isfinite(det)) return -1;
     q->c0 = (c00 * t[0] + c01 * t[1] + c02 * t[2]) / det;
     q->c1 = (c01 * t[0] + c11 * t[1] + c12 * t[2]) / det;
+    q->c2 = (c02 * t[0] + c12 * t[1] + (s[0] * s[2] - s[1] * s[1]) * t[2]) / det;
     q->v00 = c00 / det;
     q->v11 = c11 / det;
     q->v01 = c01 / det;
@@ -65,7 +67,7 @@ static int local_quadratic(const double *x, const double *y, const double *ey, u
  * dPhi/dr = u' + u a / r at r_k. */
 /* The derivative as a linear map: d = -sum_j w_j m_j (P0 + P1 u + P2 u^2) Phi_j, u = r_j - r_k,
  * m_j = (r_j / r_k)^-a, w_j = 1 / (Phi_err_j m_j)^2. */
-typedef struct { double a, poly[3]; } window_map;
+typedef struct { double a, poly[3], chi2; } window_map;
 
 static int window_derivative(const double *r, const double *phi, const double *phi_err,
                              double *uy, double *ue, uint32_t lo, uint32_t hi, uint32_t k,
@@ -90,7 +92,12 @@ static int window_derivative(const double *r, const double *phi, const double *p
     }
     quad_fit q;
     if (local_quadratic(r, uy, ue, lo, hi, r[k], &q) != 0) return -1;
-    double b = a / r[k];
+    double b = a / r[k], chi2 = 0;
+    for (uint32_t j = lo; j <= hi; j++) { /* the window's misfit: residuals against their noise */
+        double u = r[j] - r[k], e = (uy[j] - q.c0 - u * (q.c1 + u * q.c2)) / ue[j];
+        chi2 += e * e;
+    }
+    map->chi2 = chi2;
     *d = -(q.c1 + q.c0 * b);
     map->a = a;
     map->poly[0] = q.v01 + b * q.v00;
@@ -123,6 +130,124 @@ static int pick_window(const uint16_t *flags, uint32_t n, uint32_t k, uint32_t h
         }
     }
     return -1;
+}
+
+/* The chi-square a window's residuals stay below unless its quadratic does not follow the data:
+ * the 0.1 % upper quantile for dof degrees of freedom (Wilson-Hilferty, within 2 % for dof >= 2). */
+static double chi2_limit(uint32_t dof)
+{
+    if (dof < 1) return INFINITY;
+    double v = (double)dof, c = 2.0 / (9.0 * v), z = 3.09; /* z: the normal 0.1 % quantile */
+    double t = 1.0 - c + z * sqrt(c);
+    return v * t * t * t;
+}
+
+typedef struct { uint32_t lo, hi; double d, d_err; window_map map; } derivative_window;
+
+/* Widths a bin's window may take: deriv_half_width, then one bin more up to 24, then 1/8 more. */
+#define MAX_WIDTHS 64
+/* The h^2 law holds while the wider window H is narrow against the structure; once H spans a
+ * lobe its bias saturates and (d_h - d_H) / ((H/h)^2 - 1) falls short of b_h. The bias enters
+ * p_err times this factor: on the Mie scene (tests/test_mie.c) 1 leaves 86 % of the bins within
+ * 2 sigma, 1.5 gives 93 %, 2 gives 96 %; on bench_milk_hg09 the pulls' std is 0.93, 0.89, 0.86. */
+#define BIAS_SHORTFALL 1.5
+static uint32_t next_width(uint32_t h) { return h < 24 ? h + 1 : h + h / 8; }
+
+typedef struct {
+    derivative_window w[MAX_WIDTHS];
+    double h[MAX_WIDTHS];
+    uint32_t count, next, h_cap;
+    int done;
+} width_ladder;
+
+/* The next width's derivative onto the ladder; 0 once there is none (window or fit impossible). */
+static int ladder_grow(width_ladder *l, pc_result *o, const double *phi, const double *phi_err,
+                       uint32_t n, uint32_t k)
+{
+    if (l->done || l->count >= MAX_WIDTHS || l->next > l->h_cap) return l->done = 1, 0;
+    derivative_window *w = &l->w[l->count];
+    if (pick_window(o->flags, n, k, l->next, &w->lo, &w->hi) != 0 ||
+        window_derivative(o->r_px, phi, phi_err, o->p, o->p_err, w->lo, w->hi, k, &w->d, &w->d_err,
+                          &w->map) != 0)
+        return l->done = 1, 0;
+    l->h[l->count++] = (double)l->next;
+    l->next = next_width(l->next);
+    return 1;
+}
+
+static int centred(const derivative_window *w, uint32_t k)
+{
+    long off = (long)w->lo + (long)w->hi - 2 * (long)k;
+    return off >= -2 && off <= 2;
+}
+
+/* The window of bin k (docs/PHYSICS.md "Profile and derivative"). A window of half-width h
+ * smooths p: its derivative's bias grows as h^2 (the quadratic misses Phi's third derivative,
+ * the curvature of p), its noise falls as h^-3/2. So the bias of width h shows against a width
+ * H >= 2h: d_h - d_H = b_h (1 - (H/h)^2) + noise, which estimates b_h with the noise of that
+ * difference, (sigma_h^2 - sigma_H^2) / ((H/h)^2 - 1)^2 for nested least-squares fits; its
+ * square less that noise estimates b_h^2. The window widens from deriv_half_width until the
+ * relative error meets deriv_rel_err, unless first the estimated |b_h| exceeds deriv_bias_sigma
+ * sigma_h by more than twice its own noise (a margin that keeps noise alone from stopping a
+ * window early, where its error would be large); then it stays at the width before. The bin's
+ * error holds sigma_h and the estimated bias in quadrature (times BIAS_SHORTFALL).
+ * o->p, o->p_err are scratch here. */
+static int choose_window(pc_result *o, const double *phi, const double *phi_err, uint32_t n,
+                         uint32_t k, uint32_t h_max, const pc_settings *s, derivative_window *out)
+{
+    const double ratio = s->deriv_bias_sigma;
+    static const double partner = 2.0, partner_min = 1.25; /* H / h wanted; the least usable */
+    width_ladder l;
+    l.count = 0;
+    l.next = s->deriv_half_width;
+    l.h_cap = ratio > 0 ? 2 * h_max : h_max;
+    l.done = 0;
+    int chosen = -1;
+    double chosen_b2 = 0, last_b2 = 0, last_h = 0;
+    int last_seen = 0;
+    for (uint32_t i = 0;; i++) {
+        while (l.count <= i && ladder_grow(&l, o, phi, phi_err, n, k)) {}
+        if (i >= l.count || l.h[i] > (double)h_max) break;
+        const derivative_window *w = &l.w[i];
+        double var = w->d_err * w->d_err, b2 = 0;
+        if (ratio > 0) {
+            while (l.h[l.count - 1] < partner * l.h[i] && ladder_grow(&l, o, phi, phi_err, n, k)) {}
+            /* the partner: the narrowest width >= 2h, else the widest from 1.25h, centred on
+             * k (one shifted off centre at the frame's edge extrapolates: its bias is not the
+             * h^2 of a centred window) */
+            uint32_t j = l.count - 1;
+            while (j > i + 1 && l.h[j - 1] >= partner * l.h[i]) j--;
+            while (j > i && !centred(&l.w[j], k)) j--;
+            int stop = 0, seen = 0;
+            if (l.h[j] >= partner_min * l.h[i]) {
+                double f = (l.h[j] / l.h[i]) * (l.h[j] / l.h[i]) - 1.0, b = (w->d - l.w[j].d) / f;
+                double noise = fabs(var - l.w[j].d_err * l.w[j].d_err) / (f * f);
+                b2 = b * b > noise ? b * b - noise : 0;
+                /* stop where the bias is above the limit by more than twice its own noise */
+                stop = fabs(b) > ratio * sqrt(var) + 2.0 * sqrt(noise);
+                seen = fabs(b) > 2.0 * sqrt(noise);
+            } else if (last_h > 0) {
+                /* no centred wider window (the frame's edge): nothing to test against. Where
+                 * the last test saw structure the window stops; where it saw none the noise
+                 * target decides, and that test's bias estimate is carried */
+                b2 = last_b2;
+                stop = last_seen;
+            }
+            if (chosen >= 0 && stop) break;
+            if (l.h[j] >= partner_min * l.h[i]) {
+                last_b2 = b2;
+                last_h = l.h[i];
+                last_seen = seen;
+            }
+        }
+        chosen = (int)i;
+        chosen_b2 = b2;
+        if (s->deriv_rel_err <= 0 || w->d_err <= s->deriv_rel_err * fabs(w->d)) break;
+    }
+    if (chosen < 0) return -1;
+    *out = l.w[chosen];
+    out->d_err = sqrt(out->d_err * out->d_err + BIAS_SHORTFALL * BIAS_SHORTFALL * chosen_b2);
+    return 0;
 }
 
 /* Int_{th0}^{pi/2} p cos tan(th/2) exp(-st r tan(th/2)) dth: measured p (trapezoid over valid
@@ -324,7 +449,9 @@ pc_status pc_invert(const pc_profile *pr, const pc_settings *s, const pc_center 
         o->flags[k] = f;
     }
 
-    /* derivative: widen the window until the relative error meets the target */
+    /* derivative: the window widens while its estimated bias stays below its noise and the
+     * relative error is above the target (docs/PHYSICS.md "Profile and derivative");
+     * deriv_bias_sigma 0 leaves the noise target alone */
     for (uint32_t k = 0; k < n; k++) {
         double h_lim = s->deriv_max_rel_width * ((double)k + 0.5);
         uint32_t h_max = h_lim < (double)PC_MAX_DERIV_HALF_WIDTH ? (uint32_t)h_lim : PC_MAX_DERIV_HALF_WIDTH;
@@ -333,30 +460,20 @@ pc_status pc_invert(const pc_profile *pr, const pc_settings *s, const pc_center 
         o->dphi_err[k] = 0;
         o->resolution_deg[k] = 0;
         if (o->flags[k] & BIN_UNUSABLE) continue;
-        int got = 0;
-        uint32_t used_lo = k, used_hi = k;
-        for (uint32_t h = s->deriv_half_width; h <= h_max; h = h < 24 ? h + 1 : h + h / 8) {
-            uint32_t lo, hi;
-            double d, d_err;
-            if (pick_window(o->flags, n, k, h, &lo, &hi) != 0) break;
-            window_map map;
-            if (window_derivative(o->r_px, phi, phi_err, o->p, o->p_err, lo, hi, k, &d,
-                                  &d_err, &map) != 0)
-                break;
-            ws->win_lo[k] = (uint16_t)lo;
-            ws->win_hi[k] = (uint16_t)hi;
-            ws->win_a[k] = map.a;
-            memcpy(ws->win_poly[k], map.poly, sizeof map.poly);
-            o->dphi[k] = d;
-            o->dphi_err[k] = d_err;
-            used_lo = lo;
-            used_hi = hi;
-            got = 1;
-            if (s->deriv_rel_err <= 0 || d_err <= s->deriv_rel_err * fabs(d)) break;
+        derivative_window w;
+        if (choose_window(o, phi, phi_err, n, k, h_max, s, &w) != 0) {
+            o->flags[k] |= PC_FLAG_EDGE_OF_FIT;
+            continue;
         }
-        if (!got) o->flags[k] |= PC_FLAG_EDGE_OF_FIT;
-        else o->resolution_deg[k] = theta_deg_at(s, dr * (double)(used_hi + 1)) -
-                                    theta_deg_at(s, dr * (double)used_lo);
+        ws->win_lo[k] = (uint16_t)w.lo;
+        ws->win_hi[k] = (uint16_t)w.hi;
+        ws->win_a[k] = w.map.a;
+        memcpy(ws->win_poly[k], w.map.poly, sizeof w.map.poly);
+        o->dphi[k] = w.d;
+        o->dphi_err[k] = w.d_err;
+        if (s->deriv_bias_sigma > 0 && w.map.chi2 > chi2_limit(w.hi - w.lo + 1 - 3))
+            o->flags[k] |= PC_FLAG_UNRESOLVED;
+        o->resolution_deg[k] = theta_deg_at(s, dr * (double)(w.hi + 1)) - theta_deg_at(s, dr * (double)w.lo);
     }
 
     /* inversion: p ~ -dPhi/dr exp(st Z (1/cos - 1)) / cos^3 (raw scale) */

@@ -14,7 +14,9 @@ enum {
     PC_FLAG_FEW_PIXELS = 1u << 3,   /* too few usable pixels for a mean and a spread */
     PC_FLAG_NOT_POSITIVE = 1u << 4, /* p <= 0 (noise or a bad dark) */
     PC_FLAG_SATURATED = 1u << 5,    /* more than a few of its pixels saturated */
-    PC_FLAG_EDGE_OF_FIT = 1u << 6   /* derivative window reaches an unusable bin */
+    PC_FLAG_EDGE_OF_FIT = 1u << 6,  /* derivative window reaches an unusable bin */
+    PC_FLAG_UNRESOLVED = 1u << 7    /* even the narrowest window's quadratic misses the data
+                                       beyond the noise: structure finer than it, p not measured */
 };
 
 /* ---- global flags ---- */

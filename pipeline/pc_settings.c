@@ -36,6 +36,7 @@ void pc_settings_default(pc_settings *s)
     s->deriv_half_width = 2;
     s->deriv_rel_err = 0.01;
     s->deriv_max_rel_width = 0.25;
+    s->deriv_bias_sigma = PC_DERIV_BIAS_SIGMA_DEFAULT;
     s->exact_geometry = 1;
     s->slant_iterations = 3;
     s->refine_center = 1;
@@ -89,6 +90,10 @@ pc_status pc_settings_check(const pc_settings *s, char *msg, size_t msg_len)
     CHECK(isfinite(s->deriv_max_rel_width) && s->deriv_max_rel_width >= 0.0 &&
               s->deriv_max_rel_width <= 1.0,
           "deriv_max_rel_width is %g, expected 0 to 1", s->deriv_max_rel_width);
+    CHECK(isfinite(s->deriv_bias_sigma) && s->deriv_bias_sigma >= 0.0 &&
+              s->deriv_bias_sigma <= PC_DERIV_BIAS_SIGMA_MAX,
+          "deriv_bias_sigma is %g, expected 0 (noise target alone) to " STR(PC_DERIV_BIAS_SIGMA_MAX),
+          s->deriv_bias_sigma);
     CHECK(s->slant_iterations >= 0 && s->slant_iterations <= 20,
           "slant_iterations is %d, expected 0 to 20", s->slant_iterations);
     CHECK(isfinite(s->spot_margin_px) && s->spot_margin_px >= 0.0 && s->spot_margin_px <= 1000.0,

@@ -97,7 +97,7 @@ const struct mb_reg mb_regs[MB_R_COUNT] = {
       "(the same sign in every bin) in quadrature; NaN past bins"),
     R(MB_R_FLAGS, "flags", MB_INPUT, TABLE_FLAGS, MB_MAX_BINS, MB_U16, MB_RO, "",
       "per-bin flags (PC_FLAG_*: 1 in spot, 2 beyond frame, 4 low SNR, 8 few pixels, "
-      "16 not positive, 32 saturated, 64 edge of fit); 0 past bins"),
+      "16 not positive, 32 saturated, 64 edge of fit, 128 unresolved); 0 past bins"),
 
     R(MB_R_BUSY, "busy", MB_DISCRETE, 0, 1, MB_BIT, MB_RO, "", "a command is running (status bit 4)"),
     R(MB_R_DONE, "done", MB_DISCRETE, 1, 1, MB_BIT, MB_RO, "", "state is done (status bit 5)"),
