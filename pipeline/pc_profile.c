@@ -228,10 +228,11 @@ static int choose_window(pc_result *o, const double *phi, const double *phi_err,
                 seen = fabs(b) > 2.0 * sqrt(noise);
             } else if (last_h > 0) {
                 /* no centred wider window (the frame's edge): nothing to test against. Where
-                 * the last test saw structure the window stops; where it saw none the noise
-                 * target decides, and that test's bias estimate is carried */
+                 * the last test saw structure, or this window's quadratic misses its data
+                 * beyond the noise, the window stops; else the noise target decides, and the
+                 * last test's bias estimate is carried */
                 b2 = last_b2;
-                stop = last_seen;
+                stop = last_seen || w->map.chi2 > chi2_limit(w->hi - w->lo + 1 - 3);
             }
             if (chosen >= 0 && stop) break;
             if (l.h[j] >= partner_min * l.h[i]) {
@@ -471,8 +472,14 @@ pc_status pc_invert(const pc_profile *pr, const pc_settings *s, const pc_center 
         memcpy(ws->win_poly[k], w.map.poly, sizeof w.map.poly);
         o->dphi[k] = w.d;
         o->dphi_err[k] = w.d_err;
-        if (s->deriv_bias_sigma > 0 && w.map.chi2 > chi2_limit(w.hi - w.lo + 1 - 3))
-            o->flags[k] |= PC_FLAG_UNRESOLVED;
+        /* a quadratic that misses its window's data beyond the noise: the misfit goes into the
+         * error (times sqrt(chi2 / dof)); where that alone leaves p below snr_min errors, the bin
+         * is unresolved (structure finer than the window), not merely faint */
+        uint32_t dof = w.hi - w.lo + 1 - 3;
+        if (s->deriv_bias_sigma > 0 && w.map.chi2 > chi2_limit(dof)) {
+            o->dphi_err[k] *= sqrt(w.map.chi2 / (double)dof);
+            if (fabs(w.d) < s->snr_min * o->dphi_err[k]) o->flags[k] |= PC_FLAG_UNRESOLVED;
+        }
         o->resolution_deg[k] = theta_deg_at(s, dr * (double)(w.hi + 1)) - theta_deg_at(s, dr * (double)w.lo);
     }
 

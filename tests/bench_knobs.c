@@ -63,7 +63,8 @@ static void defects(struct sim_scene *s)
 /* A point on the log-log plot needs a positive, finite time and error. */
 static int plottable(double t, double e) { return t > 0 && isfinite(t) && e > 0 && isfinite(e); }
 
-int main(void)
+/* bench_knobs [TEXT]: only the knobs whose name holds TEXT (make bench runs them all) */
+int main(int argc, char **argv)
 {
     const char *s97 = "tests/scenes/hg097_12bit.scene", *milk = "tests/scenes/bench_milk_hg09.scene";
     tu_run *t;
@@ -80,6 +81,17 @@ int main(void)
     const double rel[] = {0, 0.03, 0.01, 0.003};
     const char *rel_s[] = {"fixed +-2 bins", "widen to 3 %", "widen to 1 %", "widen to 0.3 %"};
     for (int i = 0; i < 4; i++) (t = add("derivative regulariser", rel_s[i], s97, rel[i] == 0.01))->settings.deriv_rel_err = rel[i];
+    /* the window rule (issue 10): the noise target alone against the bias-variance rule, on a
+     * smooth medium and on Mie lobes (tests/test_mie.c), with the scene's own exposure */
+    const char *mie = "tests/scenes/mie_ps5um_12bit.scene";
+    for (int m = 0; m < 2; m++) {
+        const char *knob = m ? "window rule, Mie lobes (7.5-35 deg)" : "window rule, smooth HG";
+        const char *sc = m ? mie : milk;
+        (t = add(knob, "noise target alone (bias sigma 0)", sc, 0))->settings.deriv_bias_sigma = 0;
+        if (m) t->lo_deg = 7.5;
+        t = add(knob, "bias-variance (bias sigma 1)", sc, 1);
+        if (m) t->lo_deg = 7.5;
+    }
     (t = add("geometry", "small-angle (paper Eq. 9)", "tests/scenes/hg09_ideal.scene", 0))->settings.exact_geometry = 0;
     t->float_frames = 1;
     (t = add("geometry", "exact", "tests/scenes/hg09_ideal.scene", 1))->float_frames = 1;
@@ -121,6 +133,12 @@ int main(void)
         }
     }
 
+    if (argc > 1) { /* keep the rows of the knobs asked for */
+        int kept = 0;
+        for (int i = 0; i < nrows; i++)
+            if (strstr(rows[i].knob, argv[1])) rows[kept++] = rows[i];
+        nrows = kept;
+    }
     printf("accuracy against time: RMS of log p over 1.5-35 deg (scale removed) on scenes with known truth,\n"
            "means over seeds 1-3; 'within 3 %% from': the innermost angle from which every valid bin out to\n"
            "10 deg is within 3 %% (or 3 sigma) of the truth\n");

@@ -12,7 +12,6 @@
 #include <cmocka.h>
 #include <math.h>
 #include <stdio.h>
-#include <stdlib.h>
 #include <string.h>
 #include "pc.h"
 #include "sim/sim.h"
@@ -54,21 +53,10 @@ static int truth_extrema(extremum *e, int cap)
     return n;
 }
 
-/* the kappa to run with: the default, or TEST_MIE_KAPPA while tuning */
-static void settings_for(pc_settings *s)
-{
-    pc_settings_default(s);
-    const char *k = getenv("TEST_MIE_KAPPA");
-    if (k) s->deriv_bias_sigma = atof(k);
-    const char *rl = getenv("TEST_MIE_REL");
-    if (rl) s->deriv_rel_err = atof(rl);
-    const char *hw = getenv("TEST_MIE_HW");
-    if (hw) s->deriv_half_width = (uint32_t)atoi(hw);
-}
 
 typedef struct {
     double within2, rms, pull_sd;
-    long bins;
+    long bins, in_range, unresolved;
     double pos_err_max, depth_ratio_min, depth_ratio_max;
     int extrema_found, extrema_total;
 } mie_stats;
@@ -80,9 +68,6 @@ typedef struct {
 static double truth_hg09(double theta_deg) { return pc_hg(0.9, cos(theta_deg * M_PI / 180.0)); }
 static const char *scene_now = "tests/scenes/mie_ps5um_12bit.scene";
 static double (*truth_now)(double) = truth_p;
-static long flagcount[3];
-static double bandw[8], bandz[8];
-static double band2[8], bandres[8]; static long bandn[8];
 static void run_mie(const pc_settings *s, mie_stats *st)
 {
     memset(st, 0, sizeof *st);
@@ -105,9 +90,8 @@ static void run_mie(const pc_settings *s, mie_stats *st)
         for (uint32_t k = 0; k < res.bins; k++) {
             double th = res.theta_deg[k];
             if (th < LO_DEG || th > HI_DEG) continue;
-            flagcount[0] += (res.flags[k] & PC_FLAG_UNRESOLVED) != 0;
-            flagcount[1] += (res.flags[k] & PC_FLAG_LOW_SNR) != 0;
-            flagcount[2] += (res.flags[k] & ~(PC_FLAG_UNRESOLVED | PC_FLAG_LOW_SNR)) != 0;
+            st->in_range++;
+            st->unresolved += (res.flags[k] & PC_FLAG_UNRESOLVED) != 0;
         }
         /* the common scale: weighted mean of log(p / truth) */
         double sw = 0, swl = 0;
@@ -127,7 +111,6 @@ static void run_mie(const pc_settings *s, mie_stats *st)
             if (!res.valid[k] || th < LO_DEG || th > HI_DEG) continue;
             double z = (res.p[k] / scale - truth_now(th)) / (res.p_err[k] / scale);
             within += fabs(z) < 2.0;
-            bandw[(int)(th / 5)] += fabs(z) < 2.0; bandz[(int)(th / 5)] += z;
             z1 += z;
             z2 += z * z;
             st->bins++;
@@ -140,7 +123,6 @@ static void run_mie(const pc_settings *s, mie_stats *st)
             if (!res.valid[k] || th < LO_DEG || th > HI_DEG) continue;
             double d = log(res.p[k] / truth_now(th)) - ml;
             rms2 += d * d;
-            band2[(int)(th / 5)] += d * d; bandn[(int)(th / 5)]++; bandres[(int)(th / 5)] += res.resolution_deg[k];
             nr++;
         }
         /* each extremum: the measured extreme among valid bins within 1.2 degrees (a quarter
@@ -177,18 +159,15 @@ static void run_mie(const pc_settings *s, mie_stats *st)
     double m = z1 / (double)st->bins;
     st->pull_sd = sqrt(z2 / (double)st->bins - m * m);
     st->rms = sqrt(rms2 / (double)nr);
-    print_message("   flags: unresolved %ld low_snr %ld other %ld\n", flagcount[0], flagcount[1], flagcount[2]);
-    memset(flagcount, 0, sizeof flagcount);
-    for (int b = 1; b < 8; b++) if (bandn[b]) print_message("   band %d-%d deg: rms %.2f %% res %.2f deg n %ld within %.2f zmean %.2f\n", 5 * b, 5 * b + 5, 100 * sqrt(band2[b] / bandn[b]), bandres[b] / bandn[b], bandn[b], bandw[b] / bandn[b], bandz[b] / bandn[b]);
-    memset(band2, 0, sizeof band2); memset(bandn, 0, sizeof bandn); memset(bandres, 0, sizeof bandres); memset(bandw, 0, sizeof bandw); memset(bandz, 0, sizeof bandz);
 }
 
 static void show(const char *what, const pc_settings *s, const mie_stats *st)
 {
-    print_message("  %s (deriv_bias_sigma %g), %d seeds, %.1f-%.1f deg: %ld valid bins, %.1f %% within 2 sigma, "
-                  "pull std %.2f, RMS of log p %.2f %%; extrema found %d of %d, position error at most "
-                  "%.2f deg, lobe depth measured / true %.2f to %.2f\n",
-                  what, s->deriv_bias_sigma, SEEDS, LO_DEG, HI_DEG, st->bins, 100 * st->within2,
+    print_message("  %s (deriv_bias_sigma %g), %d seeds, %.1f-%.1f deg: %ld valid bins of %ld (%ld unresolved), "
+                  "%.1f %% within 2 sigma, pull std %.2f, RMS of log p %.2f %%; extrema found %d of %d, "
+                  "position error at most %.2f deg, lobe depth measured / true %.2f to %.2f\n",
+                  what, s->deriv_bias_sigma, SEEDS, LO_DEG, HI_DEG, st->bins, st->in_range, st->unresolved,
+                  100 * st->within2,
                   st->pull_sd, 100 * st->rms, st->extrema_found, st->extrema_total, st->pos_err_max,
                   st->depth_ratio_min, st->depth_ratio_max);
 }
@@ -201,44 +180,66 @@ static int setup(void **state)
     return table_n == TABLE_ROWS ? 0 : -1;
 }
 
+/* The new rule on the Mie scene. 20 seeds (4200 bins): measured 91.1 % within 2 sigma (pull
+ * std 1.26), every extremum within 0.46 degrees of the truth (bins are 0.13 to 0.17 degrees
+ * wide), lobe depths 0.78 to 1.12 of the true ones, RMS of log p 4.4 %, every bin valid. Bounds:
+ * the issue's 90 %; positions within 0.6 degrees (an eighth of the 5-degree period); depths
+ * within 0.7 to 1.3; at most 10 % of the bins flagged unresolved, 80 % valid. */
 static void test_mie_lobes_recovered(void **state)
 {
     (void)state;
     pc_settings s;
-    settings_for(&s);
+    pc_settings_default(&s);
     mie_stats st;
     run_mie(&s, &st);
     show("bias-variance window", &s, &st);
     assert_true(st.extrema_total >= 10 * SEEDS);
+    assert_int_equal(st.extrema_found, st.extrema_total);
     assert_true(st.within2 >= 0.90);
+    assert_true(st.pos_err_max <= 0.6);
+    assert_true(st.depth_ratio_min >= 0.7 && st.depth_ratio_max <= 1.3);
+    assert_true(st.unresolved <= st.in_range / 10);
+    assert_true(st.bins >= st.in_range * 8 / 10);
 }
 
-static void test_hg_smooth(void **state)
-{
-    (void)state;
-    pc_settings s;
-    settings_for(&s);
-    scene_now = "tests/scenes/bench_milk_hg09.scene";
-    truth_now = truth_hg09;
-    mie_stats st;
-    run_mie(&s, &st);
-    show("HG smooth", &s, &st);
-    s.deriv_bias_sigma = 0;
-    run_mie(&s, &st);
-    show("HG smooth", &s, &st);
-    scene_now = "tests/scenes/mie_ps5um_12bit.scene";
-    truth_now = truth_p;
-}
-
+/* The same seeds with the old noise-only window (deriv_bias_sigma 0): measured 8.6 % within
+ * 2 sigma (pull std 16), minima filled in (depths 0.50 to 0.93 of the truth), RMS 15 %. The
+ * test above would fail on it; this one says so, so that the Mie scene keeps telling them apart. */
 static void test_mie_old_window_fails(void **state)
 {
     (void)state;
     pc_settings s;
-    settings_for(&s);
+    pc_settings_default(&s);
     s.deriv_bias_sigma = 0;
     mie_stats st;
     run_mie(&s, &st);
     show("noise-only window", &s, &st);
+    assert_true(st.within2 < 0.5);
+    assert_true(st.depth_ratio_min < 0.7);
+}
+
+/* A smooth medium is still smoothed: bench_milk_hg09 (HG 0.9, one exposure), the same 20 seeds
+ * with both rules. Measured: RMS 1.31 % (new) against 1.18 % (old), 97.5 % and 94.9 % within
+ * 2 sigma, pull std 0.88 and 1.00, 4194 and 4220 valid bins. Bounds: the RMS within 1.25 times
+ * the old one's, >= 90 % within 2 sigma, and at most 2 % of the bins lost. */
+static void test_hg_still_smoothed(void **state)
+{
+    (void)state;
+    pc_settings s;
+    pc_settings_default(&s);
+    scene_now = "tests/scenes/bench_milk_hg09.scene";
+    truth_now = truth_hg09;
+    mie_stats now, old;
+    run_mie(&s, &now);
+    show("HG 0.9, bias-variance window", &s, &now);
+    s.deriv_bias_sigma = 0;
+    run_mie(&s, &old);
+    show("HG 0.9, noise-only window", &s, &old);
+    scene_now = "tests/scenes/mie_ps5um_12bit.scene";
+    truth_now = truth_p;
+    assert_true(now.rms < 1.25 * old.rms);
+    assert_true(now.within2 >= 0.90);
+    assert_true(now.bins >= old.bins * 98 / 100);
 }
 
 int main(void)
@@ -246,7 +247,7 @@ int main(void)
     const struct CMUnitTest tests[] = {
         cmocka_unit_test(test_mie_lobes_recovered),
         cmocka_unit_test(test_mie_old_window_fails),
-        cmocka_unit_test(test_hg_smooth),
+        cmocka_unit_test(test_hg_still_smoothed),
     };
     return cmocka_run_group_tests(tests, setup, NULL);
 }
