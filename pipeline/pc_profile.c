@@ -148,8 +148,9 @@ typedef struct { uint32_t lo, hi; double d, d_err; window_map map; } derivative_
 #define MAX_WIDTHS 64
 /* The h^2 law holds while the wider window H is narrow against the structure; once H spans a
  * lobe its bias saturates and (d_h - d_H) / ((H/h)^2 - 1) falls short of b_h. The bias enters
- * p_err times this factor: on the Mie scene (tests/test_mie.c) 1 leaves 86 % of the bins within
- * 2 sigma, 1.5 gives 93 %, 2 gives 96 %; on bench_milk_hg09 the pulls' std is 0.93, 0.89, 0.86. */
+ * p_err times this factor, set on the Mie scene (tests/test_mie.c: 91 % of the bins within
+ * 2 sigma with 1.5; with 1 an earlier variant of this rule left 86 %, 2 gave 96 %); on
+ * bench_milk_hg09 the pulls' std is then 0.88 (1.00 with the noise target alone). */
 #define BIAS_SHORTFALL 1.5
 static uint32_t next_width(uint32_t h) { return h < 24 ? h + 1 : h + h / 8; }
 
@@ -203,7 +204,7 @@ static int choose_window(pc_result *o, const double *phi, const double *phi_err,
     l.h_cap = ratio > 0 ? 2 * h_max : h_max;
     l.done = 0;
     int chosen = -1;
-    double chosen_b2 = 0, last_b2 = 0, last_h = 0;
+    double chosen_b2 = 0, last_h = 0;
     int last_seen = 0;
     for (uint32_t i = 0;; i++) {
         while (l.count <= i && ladder_grow(&l, o, phi, phi_err, n, k)) {}
@@ -229,14 +230,12 @@ static int choose_window(pc_result *o, const double *phi, const double *phi_err,
             } else if (last_h > 0) {
                 /* no centred wider window (the frame's edge): nothing to test against. Where
                  * the last test saw structure, or this window's quadratic misses its data
-                 * beyond the noise, the window stops; else the noise target decides, and the
-                 * last test's bias estimate is carried */
-                b2 = last_b2;
+                 * beyond the noise, the window stops; else the noise target decides (an
+                 * estimate that saw no bias is noise: it is not carried into the error) */
                 stop = last_seen || w->map.chi2 > chi2_limit(w->hi - w->lo + 1 - 3);
             }
             if (chosen >= 0 && stop) break;
             if (l.h[j] >= partner_min * l.h[i]) {
-                last_b2 = b2;
                 last_h = l.h[i];
                 last_seen = seen;
             }
