@@ -1,7 +1,8 @@
 /* From the annuli to p: mean profile Psi with its uncertainty, Phi = 2 pi r Psi, the radial
  * derivative by local weighted quadratic regression (Savitzky-Golay-like) whose window widens
- * while the derivatives of successive widths agree within their errors and the noise is above a
- * target (docs/PHYSICS.md "Profile and derivative"), the exact-geometry inversion with the
+ * until the derivative's relative error meets a target or, with deriv_bias_sigma set, until its
+ * bias measured against a wider window exceeds its noise (docs/PHYSICS.md "Profile and
+ * derivative"), the exact-geometry inversion with the
  * slant correction (docs/PHYSICS.md "Exact geometry"), flags, and the HG fit that fixes the scale. */
 #include <math.h>
 #include <string.h>
@@ -204,7 +205,7 @@ static int choose_window(pc_result *o, const double *phi, const double *phi_err,
     l.h_cap = ratio > 0 ? 2 * h_max : h_max;
     l.done = 0;
     int chosen = -1;
-    double chosen_b2 = 0, last_h = 0;
+    double chosen_b2 = 0, last_b2 = 0, last_h = 0;
     int last_seen = 0;
     for (uint32_t i = 0;; i++) {
         while (l.count <= i && ladder_grow(&l, o, phi, phi_err, n, k)) {}
@@ -230,12 +231,14 @@ static int choose_window(pc_result *o, const double *phi, const double *phi_err,
             } else if (last_h > 0) {
                 /* no centred wider window (the frame's edge): nothing to test against. Where
                  * the last test saw structure, or this window's quadratic misses its data
-                 * beyond the noise, the window stops; else the noise target decides (an
-                 * estimate that saw no bias is noise: it is not carried into the error) */
+                 * beyond the noise, the window stops; else the noise target decides, and the
+                 * last test's bias estimate is carried */
+                b2 = last_b2;
                 stop = last_seen || w->map.chi2 > chi2_limit(w->hi - w->lo + 1 - 3);
             }
             if (chosen >= 0 && stop) break;
             if (l.h[j] >= partner_min * l.h[i]) {
+                last_b2 = b2;
                 last_h = l.h[i];
                 last_seen = seen;
             }

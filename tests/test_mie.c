@@ -14,6 +14,7 @@
 #include <stdio.h>
 #include <string.h>
 #include "pc.h"
+#include "pc_limits.h"
 #include "sim/sim.h"
 #include "testutil.h"
 
@@ -190,6 +191,7 @@ static void test_mie_lobes_recovered(void **state)
     (void)state;
     pc_settings s;
     pc_settings_default(&s);
+    s.deriv_bias_sigma = PC_DERIV_BIAS_SIGMA_ON;
     mie_stats st;
     run_mie(&s, &st);
     show("bias-variance window", &s, &st);
@@ -227,6 +229,7 @@ static void test_hg_still_smoothed(void **state)
     (void)state;
     pc_settings s;
     pc_settings_default(&s);
+    s.deriv_bias_sigma = PC_DERIV_BIAS_SIGMA_ON;
     scene_now = "tests/scenes/bench_milk_hg09.scene";
     truth_now = truth_hg09;
     mie_stats now, old;
