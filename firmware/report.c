@@ -12,7 +12,7 @@
 /* by bit; a bit no flag uses yet is NULL */
 static const char *const bin_flag_names[] = {"in_spot",      "beyond_frame", "low_snr",
                                              "few_pixels",   "not_positive", "saturated",
-                                             "edge_of_fit",  NULL,           NULL,
+                                             "edge_of_fit",  "unresolved",   NULL,
                                              "ms_dominated"};
 static const char *const global_flag_names[] = {"no_beam",   "center_outside", "all_saturated",
                                                 "no_halo",   "fit_failed",     "too_few_radii",
@@ -432,6 +432,7 @@ int fw_report_write_json(FILE *fp, const pc_result *r, const pc_settings *s,
     kv_num(fp, II, "snr_min", s->snr_min, 0);
     kv_uint(fp, II, "deriv_half_width", s->deriv_half_width, 0);
     kv_num(fp, II, "deriv_rel_err", s->deriv_rel_err, 0);
+    kv_num(fp, II, "deriv_bias_sigma", s->deriv_bias_sigma, 0);
     kv_uint(fp, II, "exact_geometry", s->exact_geometry ? 1 : 0, 0);
     kv_uint(fp, II, "slant_iterations", s->slant_iterations > 0 ? (unsigned)s->slant_iterations : 0,
             0);

@@ -15,6 +15,8 @@ enum {
     PC_FLAG_NOT_POSITIVE = 1u << 4, /* p <= 0 (noise or a bad dark) */
     PC_FLAG_SATURATED = 1u << 5,    /* more than a few of its pixels saturated */
     PC_FLAG_EDGE_OF_FIT = 1u << 6,  /* derivative window reaches an unusable bin */
+    PC_FLAG_UNRESOLVED = 1u << 7,   /* even the narrowest window's quadratic misses the data
+                                       beyond the noise: structure finer than it, p not measured */
     PC_FLAG_MS_DOMINATED = 1u << 9  /* the multiple-scattering correction moved p by more than
                                        PC_MS_BIN_MAX of it: its model error is not bounded there */
 };

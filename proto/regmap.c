@@ -101,7 +101,7 @@ const struct mb_reg mb_regs[MB_R_COUNT] = {
       "(the same sign in every bin) in quadrature; NaN past bins"),
     R(MB_R_FLAGS, "flags", MB_INPUT, TABLE_FLAGS, MB_MAX_BINS, MB_U16, MB_RO, "",
       "per-bin flags (PC_FLAG_*): 1 in_spot, 2 beyond_frame, 4 low_snr, 8 few_pixels, "
-      "16 not_positive, 32 saturated, 64 edge_of_fit, 512 ms_dominated; 0 past bins"),
+      "16 not_positive, 32 saturated, 64 edge_of_fit, 128 unresolved, 512 ms_dominated; 0 past bins"),
 
     R(MB_R_BUSY, "busy", MB_DISCRETE, 0, 1, MB_BIT, MB_RO, "", "a command is running (status bit 4)"),
     R(MB_R_DONE, "done", MB_DISCRETE, 1, 1, MB_BIT, MB_RO, "", "state is done (status bit 5)"),

@@ -791,7 +791,7 @@ static void test_docs_list_every_flag(void **state)
         n_bin += !global;
     }
     assert_int_equal(n_global, 16);
-    assert_int_equal(n_bin, 8);
+    assert_int_equal(n_bin, 9);
     /* and the report names no flag the header lacks */
     for (uint32_t i = 0; i < 32; i++) {
         const char *g = fw_global_flag_name(1u << i), *b = fw_bin_flag_name(1u << i);
