@@ -188,9 +188,10 @@ typedef struct { uint32_t lo, hi; double d, d_err; window_map map; } derivative_
 /* The h^2 law holds while the wider window H is narrow against the structure; once H spans a
  * lobe its bias saturates and (d_h - d_H) / ((H/h)^2 - 1) falls short of b_h. The bias enters
  * p_err times this factor, set on the Mie scene (tests/test_mie.c: 91 % of the bins within
- * 2 sigma with 1.5; with 1 an earlier variant of this rule left 86 %, 2 gave 96 %); on
- * bench_milk_hg09 the pulls' std is then 0.88 (1.00 with the noise target alone). */
-#define BIAS_SHORTFALL 1.5
+ * 2 sigma with 1.5 before the window's weights took Phi's log-curvature, 89.6 % after, 91.7 %
+ * with 1.75; with 1 an earlier variant of this rule left 86 %, 2 gave 96 %); on the HG 0.9
+ * bench the pulls' std is then 0.82 (0.95 with the noise target alone). */
+#define BIAS_SHORTFALL 1.75
 static uint32_t next_width(uint32_t h) { return h < 24 ? h + 1 : h + h / 8; }
 
 typedef struct {
