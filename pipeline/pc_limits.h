@@ -57,10 +57,11 @@
 
 /* The derivative window's bias limit, in units of its noise (docs/PHYSICS.md "Profile and
  * derivative"): 0 turns it off (the window widens on the noise target alone); beyond 10 it
- * hardly ever stops a window. Off by default for now: on the multiple-scattering-corrected bench
- * (tests/test_knobs.c test_ms_correction) the rule at 1 gave RMS 6.3 % where the noise target
- * gives 1.4 %, and on hg097_12bit it left 3 bins low_snr (tests/test_recovery.c wants all valid);
- * tests/test_mie.c and make bench run it at 1. */
+ * hardly ever stops a window. Off by default for now. With the forward-end corrections the
+ * multiple-scattering bench no longer suffers from it (test_knobs passes at 1), but at 1 it leaves
+ * 5 and 1 bins low_snr on hg097_12bit and tthg_12bit (tests/test_recovery.c wants all valid) and
+ * the two-term w's pulls a mean of -1.75 over 20 seeds (tests/test_honesty.c allows 1.5; -1.32
+ * with it off). tests/test_mie.c and make bench run it at 1. */
 #define PC_DERIV_BIAS_SIGMA_DEFAULT 0
 #define PC_DERIV_BIAS_SIGMA_ON 1
 #define PC_DERIV_BIAS_SIGMA_MAX 10
