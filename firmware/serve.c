@@ -561,10 +561,10 @@ int fw_cmd_serve(const struct fw_serve_args *a, FILE *out, FILE *errs)
         code = fail(errs, FW_EXIT_FAIL, err);
     }
     fprintf(errs, "phasecam serve: stopped%s%s: light off, %u connection%s closed; %llu requests, "
-            "%llu exceptions, %llu connections accepted, %llu refused\n",
+            "%llu exceptions, %llu connections accepted, %llu refused, %llu evicted\n",
             stop_signal ? " by " : "", stop_signal == SIGINT ? "SIGINT" : stop_signal ? "SIGTERM" : "",
             conns, conns == 1 ? "" : "s", (unsigned long long)st.requests,
             (unsigned long long)st.exceptions, (unsigned long long)st.accepted,
-            (unsigned long long)st.refused);
+            (unsigned long long)st.refused, (unsigned long long)st.evicted);
     return code;
 }

@@ -542,18 +542,22 @@ static int peer_allowed(const struct mb_server *s, const struct sockaddr_storage
     return 0;
 }
 
-/* The connection that yields to a new client: one with no request half in, first among those
- * that never sent a request (a flood of empty connections evicts itself, not a working
- * client), then the one idle longest. */
-static struct mb_conn *oldest_idle(struct mb_server *s)
+/* The connection that yields to a new client when every slot is taken: the one that has gone
+ * longest without an answered request (its accept counts as its last), whatever it is doing
+ * now: a half-open connection that never asks, a slow sender with a request half in, a client
+ * gone quiet. A connection with a request answered within the idle timeout works and is never
+ * evicted: with every slot working, NULL (the newcomer is refused). */
+static struct mb_conn *eviction_victim(struct mb_server *s, uint64_t now)
 {
     struct mb_conn *best = NULL;
     for (unsigned i = 0; i < MB_MAX_CONNECTIONS; i++) {
         struct mb_conn *c = &s->conns[i];
-        if (c->fd < 0 || c->have != 0)
+        if (c->fd < 0)
             continue;
-        if (!best || (c->requests == 0 && best->requests != 0) ||
-            ((c->requests == 0) == (best->requests == 0) && c->recency < best->recency))
+        if (c->requests > 0 && now - c->last_request_ms <= s->cfg.idle_timeout_ms)
+            continue; /* working */
+        if (!best || c->last_request_ms < best->last_request_ms ||
+            (c->last_request_ms == best->last_request_ms && c->recency < best->recency))
             best = c;
     }
     return best;
@@ -591,14 +595,20 @@ static void accept_some(struct mb_server *s, uint64_t now)
             continue;
         }
         if (s->n_conns >= s->cfg.max_connections) {
-            struct mb_conn *victim = oldest_idle(s);
+            struct mb_conn *victim = eviction_victim(s, now);
             if (!victim) {
-                logf_(s, "tcp %s: refused: %u connections, all mid-request", peer, s->n_conns);
+                logf_(s, "tcp %s: refused: all %u connections answered a request within the idle "
+                      "timeout (%u ms); working clients are never evicted", peer, s->n_conns,
+                      s->cfg.idle_timeout_ms);
                 close(fd);
                 s->stats.refused++;
                 continue;
             }
-            conn_close(s, victim, "yields to a new client (connection limit reached)");
+            s->stats.evicted++;
+            conn_close(s, victim, victim->requests ? "evicted for a new client (connection limit "
+                       "reached; no request answered for the longest time)"
+                       : "evicted for a new client (connection limit reached; no request "
+                       "answered since it connected)");
         }
         struct mb_conn *c = NULL;
         for (unsigned i = 0; i < MB_MAX_CONNECTIONS && !c; i++)

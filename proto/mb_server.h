@@ -90,7 +90,8 @@ struct mb_conn {
     int fd;                           /* -1: free slot */
     uint8_t buf[MB_TCP_ADU_MAX];
     size_t have, need;                /* need 0: the MBAP header is not in yet */
-    uint64_t frame_start_ms, last_request_ms;
+    uint64_t frame_start_ms;
+    uint64_t last_request_ms;         /* its last answered request, or its accept */
     uint64_t requests;                /* answered on this connection */
     uint64_t recency;                 /* the server's event count at its last request/accept */
     char peer[64];
@@ -114,7 +115,7 @@ struct mb_rtu_link {
 };
 
 struct mb_server_stats {
-    uint64_t requests, exceptions, accepted, refused, closed_timeout, closed_protocol;
+    uint64_t requests, exceptions, accepted, refused, evicted, closed_timeout, closed_protocol;
 };
 
 struct mb_server {

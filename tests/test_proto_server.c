@@ -355,39 +355,89 @@ static void test_allowlist(void **state)
     assert_int_equal(mh_stop(&srv, SIGTERM), 0);
 }
 
+/* Is fd still served? (one read answered) */
+static int served(int fd)
+{
+    uint16_t v;
+    return mh_read(fd, 4, 2, 1, &v) == 0;
+}
+
 static void test_max_connections(void **state)
 {
     (void)state;
-    START("--max-connections", "2",);
+    START("--max-connections", "3",);
     uint16_t v;
-    int a = mh_connect(srv.port), b = mh_connect(srv.port);
-    assert_int_equal(mh_read(a, 4, 2, 1, &v), 0);
+    int a = mh_connect(srv.port);
+    assert_true(served(a));
+    /* a half-open connection (never asks) and a slow sender (half a request in) fill the slots */
+    int h = mh_connect(srv.port), slow = mh_connect(srv.port);
+    assert_int_equal(send(slow, "\0\1\0", 3, MSG_NOSIGNAL), 3);
     mh_sleep_ms(20);
-    assert_int_equal(mh_read(b, 4, 2, 1, &v), 0);
     assert_int_equal(mh_read(a, 4, 16, 1, &v), 0);
-    assert_int_equal(v, 2); /* the connections register */
-    mh_sleep_ms(20);
-    /* a third client: b has been idle longest (a just asked), so b yields */
+    assert_int_equal(v, 3); /* the connections register */
+    /* a fourth client: h has gone longest without an answered request, so h yields, not a
+     * (which asked first but works), nor the slow sender (connected after h) */
     int c = mh_connect(srv.port);
-    assert_int_equal(mh_read(c, 4, 2, 1, &v), 0);
-    assert_true(closed_within(b, 2000));
-    assert_int_equal(mh_read(a, 4, 2, 1, &v), 0);
-    /* d takes c's place (c asked before a did); then empty connections evict each other,
-     * never a, which works */
+    assert_true(closed_within(h, 2000));
+    assert_true(served(c));
+    assert_true(served(a));
+    /* the slow sender is next: a and c work */
     int d = mh_connect(srv.port);
-    assert_true(closed_within(c, 2000));
-    int e = mh_connect(srv.port);
-    assert_true(closed_within(d, 2000));
-    int f = mh_connect(srv.port);
-    assert_true(closed_within(e, 2000));
-    assert_int_equal(mh_read(a, 4, 2, 1, &v), 0);
-    assert_true(mh_log_contains(&srv, "yields to a new client"));
+    assert_true(closed_within(slow, 2000));
+    assert_true(served(d));
+    /* every slot works now: a newcomer is refused, nobody is evicted */
+    for (int k = 0; k < 5; k++) {
+        int e = mh_connect(srv.port);
+        assert_true(closed_within(e, 2000));
+        close(e);
+    }
+    assert_true(served(a));
+    assert_true(served(c));
+    assert_true(served(d));
+    assert_true(mh_log_contains(&srv, "evicted for a new client"));
+    assert_true(mh_log_contains(&srv, "working clients are never evicted"));
     close(a);
-    close(b);
+    close(h);
+    close(slow);
     close(c);
     close(d);
-    close(e);
-    close(f);
+    assert_int_equal(mh_stop(&srv, SIGTERM), 0);
+    assert_true(mh_log_contains(&srv, "2 evicted"));
+}
+
+/* Working clients outlast idle ones: with the slots full of idle connections, a flood of new ones
+ * evicts only those, oldest first, and each other. */
+static void test_eviction_keeps_working_clients(void **state)
+{
+    (void)state;
+    START("--max-connections", "4",);
+    int w1 = mh_connect(srv.port), w2 = mh_connect(srv.port);
+    assert_true(served(w1));
+    assert_true(served(w2));
+    int idle1 = mh_connect(srv.port), idle2 = mh_connect(srv.port);
+    mh_sleep_ms(20);
+    int fl[50];
+    for (int i = 0; i < 50; i++) {
+        fl[i] = mh_connect(srv.port);
+        assert_true(fl[i] >= 0);
+        if (i % 5 == 0) {
+            assert_true(served(w1));
+            assert_true(served(w2));
+        }
+    }
+    assert_true(closed_within(idle1, 2000));
+    assert_true(closed_within(idle2, 2000));
+    /* the last two of the flood hold the idle slots; the rest were evicted */
+    for (int i = 0; i < 48; i++)
+        assert_true(closed_within(fl[i], 2000));
+    assert_true(served(w1));
+    assert_true(served(w2));
+    for (int i = 0; i < 50; i++)
+        close(fl[i]);
+    close(w1);
+    close(w2);
+    close(idle1);
+    close(idle2);
     assert_int_equal(mh_stop(&srv, SIGTERM), 0);
 }
 
@@ -726,6 +776,7 @@ int main(void)
         cmocka_unit_test_teardown(test_read_only, teardown),
         cmocka_unit_test_teardown(test_allowlist, teardown),
         cmocka_unit_test_teardown(test_max_connections, teardown),
+        cmocka_unit_test_teardown(test_eviction_keeps_working_clients, teardown),
         cmocka_unit_test_teardown(test_idle_and_byte_timeouts, teardown),
         cmocka_unit_test_teardown(test_fd_setsize, teardown),
         cmocka_unit_test_teardown(test_good_client_among_bad, teardown),
