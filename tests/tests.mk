@@ -20,7 +20,7 @@ test-build: all check-nomalloc $(TEST_SUITES:%=$(BUILD)/tests/%)
 # 0.2 ms, max 0.6 to 3.6 s, measured; max 7 ms beside CPU or syscall hogs). The RTU tests of the
 # others frame by silence through ptys (20 to 30 ms gaps, answers awaited 0.3 to 2 s), so they fail
 # beside it; test_proto_clients also loads loopback TCP itself.
-TEST_APART ?= test_proto_server test_proto_clients test_proto_inproc test_hw_gpiod_lines
+TEST_APART ?= test_proto_server test_proto_soak test_proto_clients test_proto_inproc test_hw_gpiod_lines
 
 # The allocation counter wraps the allocator at link time.
 $(BUILD)/tests/test_alloc: LDFLAGS += -Wl,--wrap=malloc,--wrap=calloc,--wrap=realloc

@@ -349,7 +349,8 @@ MH_FN int mh_recv_answer(int fd, uint16_t *tid, uint8_t *unit, uint8_t *rsp, siz
     return (int)(len - 1);
 }
 
-static uint16_t mh_tid;
+/* per thread: suites run clients in threads */
+static _Thread_local uint16_t mh_tid;
 
 /* Sends a PDU to unit, returns the answer's PDU length (in rsp) or -1. */
 MH_FN int mh_xfer(int fd, uint8_t unit, const uint8_t *pdu, size_t n, uint8_t *rsp, size_t cap)
