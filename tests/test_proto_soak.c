@@ -386,9 +386,10 @@ static void test_soak(void **state)
     assert_int_equal(trig_finished, trig_accepted);
     assert_true(evicted > 100);          /* the slots were fought over */
     assert_true(bursts == 2);
-    /* flat: the descriptors never past the listener's + 8 slots, all back at the end; RSS within
-     * 256 kB of its value after warm-up (the server allocates nothing while serving) */
-    assert_true(fds_max <= fds_idle + 8);
+    /* flat: the descriptors never past those at the start + 8 slots + the newcomer accepted
+     * before its victim is closed, all back at the end; RSS within 256 kB of its value after
+     * warm-up (the server allocates nothing while serving) */
+    assert_true(fds_max <= fds_idle + 8 + 1);
     assert_int_equal(fds_end, fds_idle);
     assert_true(rss_warm > 0 && rss_max - rss_warm <= 256 && rss_end - rss_warm <= 256);
     assert_true(all[n * 99 / 100] < P99_LIMIT_US);
