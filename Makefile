@@ -3,6 +3,8 @@ CC      ?= gcc
 CXX     ?= g++
 AR      ?= ar
 NM      ?= nm
+# make SANITIZE=address|thread|fuzzer: sanitizer builds in their own folders (tests/sanitize.mk)
+include tests/sanitize.mk
 BUILD   ?= build
 PREFIX  ?= /usr/local
 DESTDIR ?=
@@ -64,6 +66,8 @@ layer_inc = $(or $(INC_$(firstword $(subst /, ,$(1)))),$(error $(1): no include 
 
 include tests/tests.mk
 -include tests/bench.mk
+# make fuzz: the libFuzzer harnesses (tests/fuzz/fuzz.mk)
+include tests/fuzz/fuzz.mk
 
 .PHONY: all deps test check-all run bench clean install check-nomalloc check-includes
 BENCH_PROGRAMS += $(BUILD)/tests/bench_pipeline $(BUILD)/tests/bench_knobs

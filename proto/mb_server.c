@@ -449,18 +449,15 @@ static size_t identity_pdu(const struct mb_server *s, const struct mb_request *r
     return n;
 }
 
-static int reply_exception(struct mb_server *s, const struct link *l, const uint8_t *adu, int ex)
+/* An exception answer, built here: libmodbus's modbus_reply_exception adds 0x80 to the function
+ * byte, which turns a request's function 0x80-0xFF into 0x00-0x7F (found by
+ * tests/fuzz/fuzz_modbus_tcp.c); the exception's function is the request's with bit 7 set. */
+static int reply_exception(struct mb_server *s, const struct link *l, const uint8_t *adu,
+                           uint8_t unit, uint8_t function, int ex)
 {
     s->stats.exceptions++;
-    modbus_t *ctx = l->conn ? s->tcp_ctx : s->rtu.ctx;
-    if (l->conn)
-        modbus_set_socket(ctx, l->conn->fd);
-    else
-        de_begin(s);
-    int w = modbus_reply_exception(ctx, adu, (unsigned)ex);
-    if (!l->conn)
-        de_sent(&s->rtu, w);
-    return w < 0 ? -EIO : 0;
+    const uint8_t pdu[2] = {(uint8_t)(function | 0x80u), (uint8_t)ex};
+    return send_own(s, l, adu, unit, pdu, sizeof pdu);
 }
 
 /* One whole request: adu as received (MBAP or address first, CRC included on RTU). Returns
@@ -472,14 +469,14 @@ static int handle(struct mb_server *s, const struct link *l, const uint8_t *adu,
     int broadcast = !l->conn && unit == 0;
     if (unit != s->cfg.unit_id && !broadcast && !(l->conn && unit == 0xFF)) {
         /* RTU: another device on the bus is asked; TCP: we are no gateway */
-        return l->conn ? reply_exception(s, l, adu, MB_EX_GATEWAY_TARGET) : 0;
+        return l->conn ? reply_exception(s, l, adu, unit, pdu[0], MB_EX_GATEWAY_TARGET) : 0;
     }
     struct mb_request rq;
     int ex = mb_check_request(pdu, pdu_len, s->cfg.read_only, &rq);
     if (broadcast && (ex || !rq.write))
         return 0; /* a broadcast is never answered; only valid writes act */
     if (ex)
-        return reply_exception(s, l, adu, ex);
+        return reply_exception(s, l, adu, unit, pdu[0], ex);
 
     uint64_t now = now_ms();
     mb_image_set_u16(&s->image, MB_R_CONNECTIONS, 0, (uint16_t)s->n_conns);
@@ -488,7 +485,7 @@ static int handle(struct mb_server *s, const struct link *l, const uint8_t *adu,
     if (rq.write && s->hooks.check_write) {
         ex = s->hooks.check_write(s->hooks.ctx, &s->image, &rq);
         if (ex)
-            return broadcast ? 0 : reply_exception(s, l, adu, ex);
+            return broadcast ? 0 : reply_exception(s, l, adu, unit, pdu[0], ex);
     }
     int rc = 0;
     if (rq.function == MB_FC_REPORT_SERVER_ID || rq.function == MB_FC_MEI) {

@@ -129,6 +129,15 @@ static void test_exceptions(void **state)
     assert_int_equal(EXC(fd, 0x07), 1);           /* libmodbus would not answer at all */
     assert_int_equal(EXC(fd, 0x16, 0, 14, 0, 0, 0, 8), 1);
     assert_int_equal(EXC(fd, 0x41, 1, 2, 3), 1);
+    /* a function with bit 7 set (an exception's code) is answered with that same byte: libmodbus
+     * would add 0x80 and answer 0x01 (tests/fuzz/regressions/modbus_tcp) */
+    {
+        uint8_t r[16];
+        assert_int_equal(mh_xfer(fd, 1, (const uint8_t[]){0x80, 0, 0, 0, 1}, 5, r, sizeof r), 2);
+        assert_true(r[0] == 0x80 && r[1] == 1);
+        assert_int_equal(mh_xfer(fd, 1, (const uint8_t[]){0xC4}, 1, r, sizeof r), 2);
+        assert_true(r[0] == 0xC4 && r[1] == 1);
+    }
     /* 02 */
     assert_int_equal(EXC(fd, 0x04, 0, 6, 0, 1), 2);
     assert_int_equal(EXC(fd, 0x04, 0, 100, 0, 125), 2); /* header runs into the gap */
