@@ -19,8 +19,9 @@ for t in "$@"; do
     mkdir -p "$work"
     seeds=(tests/fuzz/corpus/"$t")
     [ -d tests/fuzz/regressions/"$t" ] && seeds+=(tests/fuzz/regressions/"$t")
-    # the harnesses write their files under TMPDIR; each run gets its own
-    tmp=$(mktemp -d); rc=0
+    # the harnesses write their files under TMPDIR; each run its own, in memory where there is
+    # /dev/shm (30 times the executions of a disk-backed /tmp here)
+    tmp=$(mktemp -d -p /dev/shm 2>/dev/null || mktemp -d); rc=0
     TMPDIR=$tmp ASAN_OPTIONS=${ASAN_OPTIONS:-detect_leaks=1} "$bin" -max_total_time="$secs" \
         -timeout=10 -rss_limit_mb=2048 -max_len=65536 -print_final_stats=1 \
         -artifact_prefix="$build/crashes/$t-" "$work" "${seeds[@]}" >"$log" 2>&1 || rc=$?
