@@ -32,13 +32,17 @@
 #include "mb_server.h"
 #include "testutil.h"
 
-/* ---- the counting allocator ---- */
+/* ---- the counting allocator ----
+ * Not under a sanitizer (SANITIZE=address or thread, tests/sanitize.mk): the sanitizer owns
+ * malloc and free, and these would hand the C library's blocks to it; the count is then not
+ * taken and its test says so (skipped). */
+static volatile int counting;
+static volatile unsigned long allocations;
+#ifndef PHASECAM_SANITIZED
 extern void *__libc_malloc(size_t n);
 extern void *__libc_calloc(size_t n, size_t m);
 extern void *__libc_realloc(void *p, size_t n);
 extern void __libc_free(void *p);
-static volatile int counting;
-static volatile unsigned long allocations;
 
 void *malloc(size_t n)
 {
@@ -59,6 +63,7 @@ void *realloc(void *p, size_t n)
     return __libc_realloc(p, n);
 }
 void free(void *p) { __libc_free(p); }
+#endif
 
 /* ---- recording driver-enable ops: each switch, its time, the answer bytes written by then ---- */
 static uint64_t mono_us(void)
@@ -213,6 +218,11 @@ static void open_rtu_master(void)
 static void test_no_allocation_while_serving(void **state)
 {
     (void)state;
+#ifdef PHASECAM_SANITIZED
+    print_message("  not run in a sanitizer build: the sanitizer replaces the allocator this test "
+                  "counts (the ordinary build runs it)\n");
+    skip();
+#endif
     open_rtu_master();
 
     struct mb_server_config cfg;
