@@ -15,6 +15,7 @@
  * cannot collide. Latencies are printed, not asserted beyond liveness bounds. */
 #include <math.h>
 #include <pthread.h>
+#include <stdatomic.h>
 #include <setjmp.h>
 #include <stdarg.h>
 #include <stddef.h>
@@ -856,7 +857,7 @@ static void test_rtu_frames(void **state)
 }
 
 /* A raw RTU master in a thread (no cmocka asserts here): reads input 4000+125 until told. */
-static volatile int rtu_load_stop;
+static atomic_int rtu_load_stop; /* the clients' threads read it */
 static unsigned long rtu_load_answers, rtu_load_errors;
 
 static void *rtu_loader(void *arg)
@@ -866,7 +867,7 @@ static void *rtu_loader(void *arg)
     uint16_t c = tu_crc16(q, 6);
     q[6] = (uint8_t)(c & 0xFF);
     q[7] = (uint8_t)(c >> 8);
-    while (!rtu_load_stop) {
+    while (!atomic_load(&rtu_load_stop)) {
         if (write(rtu_fd, q, 8) != 8) {
             rtu_load_errors++;
             break;
@@ -955,7 +956,7 @@ static void test_rtu_driver_enable(void **state)
      * TCP client asks for the status: libmodbus's RTS path would sleep through each 255-byte
      * answer (133 ms at 19200 baud) inside the loop; ours switches RTS from the loop's timer */
     rtu_open_cli();
-    rtu_load_stop = 0;
+    atomic_store(&rtu_load_stop, 0);
     rtu_load_answers = rtu_load_errors = 0;
     pthread_t th;
     assert_int_equal(pthread_create(&th, NULL, rtu_loader, NULL), 0);
@@ -970,7 +971,7 @@ static void test_rtu_driver_enable(void **state)
         assert_int_equal(mh_read(fd, 4, 10, 1, &st), 0);
         us[nus++] = (long)(mh_now_us() - t0);
     }
-    rtu_load_stop = 1;
+    atomic_store(&rtu_load_stop, 1);
     pthread_join(th, NULL);
     close(fd);
     close(rtu_fd);

@@ -7,6 +7,7 @@
  * the latency figures are printed, not asserted. */
 #include <math.h>
 #include <pthread.h>
+#include <stdatomic.h>
 #include <setjmp.h>
 #include <stdarg.h>
 #include <stddef.h>
@@ -654,7 +655,7 @@ static int cmp_long(const void *a, const void *b)
 
 /* Other clients meanwhile: each reads the p table, 125 registers a request, as fast as it can. */
 #define LOADERS 3
-static volatile int load_stop;
+static atomic_int load_stop; /* the clients' threads read it */
 static unsigned long load_requests[LOADERS];
 
 static void *loader(void *arg)
@@ -663,7 +664,7 @@ static void *loader(void *arg)
     int fd = mh_connect(srv.port);
     uint16_t w[125];
     unsigned off = 0;
-    while (fd >= 0 && !load_stop) {
+    while (fd >= 0 && !atomic_load(&load_stop)) {
         if (mh_read(fd, 4, (uint16_t)(MB_TABLE_P_ADDR + off), 125, w) != 0)
             break;
         off = (off + 125) % 1875;
@@ -706,7 +707,7 @@ static void test_latency_under_load(void **state)
     }
     report("idle", lat[MB_STATE_IDLE], n[MB_STATE_IDLE]);
     n[MB_STATE_IDLE] = 0;
-    load_stop = 0;
+    atomic_store(&load_stop, 0);
     pthread_t th[LOADERS];
     for (unsigned k = 0; k < LOADERS; k++) {
         load_requests[k] = 0;
@@ -731,7 +732,7 @@ static void test_latency_under_load(void **state)
                 lat[st][n[st]++] = us;
         }
     }
-    load_stop = 1;
+    atomic_store(&load_stop, 1);
     unsigned long loaded = 0;
     for (unsigned k = 0; k < LOADERS; k++) {
         pthread_join(th[k], NULL);

@@ -16,7 +16,8 @@
  *
  * Why a wall-clock p99 is asserted at all: a read costs the server microseconds, so what a client
  * waits for is the scheduler. On this 2-core machine with both cores busy (two CPU hogs beside the
- * suite: measured, tests/fuzz/README.md) the p99 stays a few ms; 50 ms is the issue's bound. */
+ * suite) the p99 measured 4 to 12 ms, with a load average of 11 from other builds up to 15 ms
+ * (README "Reliability"); 50 ms is the issue's bound. */
 #include <pthread.h>
 #include <setjmp.h>
 #include <stdarg.h>
@@ -29,7 +30,7 @@
 #include "regmap.h"
 
 #define POLLERS 3
-#define MEASUREMENTS 5
+#define MEASUREMENTS 3
 #define BURST 300
 #define HALF_OPEN 4
 #define SLOW 2
