@@ -264,6 +264,7 @@ static void test_no_allocation_while_serving(void **state)
     mb_server_close(&srv);
     fclose(log);
     close(rtu_master);
+    rtu_master = -1;
 }
 
 /* ---- RTU framing under noise: random bytes and random well-formed frames on the line; after
@@ -349,6 +350,7 @@ static void test_rtu_noise(void **state)
                   "after the silence answered exactly\n", rounds, framed);
     mb_server_close(&srv);
     close(rtu_master);
+    rtu_master = -1;
 }
 
 /* A server on rtu_master's pseudo-terminal (and TCP) with GPIO driver enable through de_record. */
@@ -470,6 +472,7 @@ static void test_rtu_gpio_driver_enable(void **state)
     mb_server_close(&srv);
     assert_int_equal(de_events[n_de_events - 1].value, 0);
     close(rtu_master);
+    rtu_master = -1;
 }
 
 /* No answer, no switch; a switch that fails is said once and the answers still go out; closed
@@ -525,6 +528,7 @@ static void test_rtu_gpio_driver_enable_edges(void **state)
     assert_int_equal(n_de_events, before + 2);
     assert_int_equal(de_events[before + 1].value, 0);
     close(rtu_master);
+    rtu_master = -1;
     fclose(log);
 
     /* GPIO driver enable without ops: refused, nothing opened */
@@ -540,15 +544,28 @@ static void test_rtu_gpio_driver_enable_edges(void **state)
     assert_string_equal(err, "internal: driver enable gpio:gpiochip0:5 has no line to switch, "
                              "expected the caller's rtu_de_ops");
     close(rtu_master);
+    rtu_master = -1;
+}
+
+/* After each test, also one that failed half way: the server closed (mb_server_close is safe
+ * twice; the next test's mb_server_open would drop what it holds), the pseudo-terminal too. */
+static int close_all(void **state)
+{
+    (void)state;
+    mb_server_close(&srv);
+    if (rtu_master >= 0)
+        close(rtu_master);
+    rtu_master = -1;
+    return 0;
 }
 
 int main(void)
 {
     const struct CMUnitTest tests[] = {
-        cmocka_unit_test(test_no_allocation_while_serving),
-        cmocka_unit_test(test_rtu_noise),
-        cmocka_unit_test(test_rtu_gpio_driver_enable),
-        cmocka_unit_test(test_rtu_gpio_driver_enable_edges),
+        cmocka_unit_test_teardown(test_no_allocation_while_serving, close_all),
+        cmocka_unit_test_teardown(test_rtu_noise, close_all),
+        cmocka_unit_test_teardown(test_rtu_gpio_driver_enable, close_all),
+        cmocka_unit_test_teardown(test_rtu_gpio_driver_enable_edges, close_all),
     };
     return cmocka_run_group_tests(tests, NULL, NULL);
 }
