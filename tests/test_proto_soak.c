@@ -30,7 +30,13 @@
 #include "regmap.h"
 
 #define POLLERS 3
+/* under a sanitizer (tests/sanitize.mk) a measurement costs 10 times the CPU: one is enough to
+ * race the worker against the loop */
+#ifdef PHASECAM_SANITIZED
+#define MEASUREMENTS 1
+#else
 #define MEASUREMENTS 3
+#endif
 #define BURST 300
 #define HALF_OPEN 4
 #define SLOW 2
