@@ -48,6 +48,10 @@
 static struct mh_server srv;
 static atomic_int stop_clients;
 static atomic_int warmed_up;    /* the first measurement finished */
+/* Well-behaved clients whose first request was answered. The bad ones start only then: until a
+ * client has been answered once it is a newcomer like any other, which a flood may evict
+ * (proto/SECURITY.md "Limits"). */
+static atomic_int clients_working;
 
 struct lat_log {
     long us[LAT_CAP];
@@ -97,6 +101,8 @@ static void *poller(void *arg)
             break;
         }
         note(l, t0);
+        if (k == 1)
+            atomic_fetch_add(&clients_working, 1);
         mh_sleep_ms(20);
     }
     close(fd);
@@ -129,6 +135,7 @@ static void *trigger(void *arg)
         fail_once(&trig_lat, "setup");
         goto out;
     }
+    atomic_fetch_add(&clients_working, 1);
     for (unsigned i = 0; i < MEASUREMENTS && !atomic_load(&stop_clients); i++) {
         uint16_t seq = (uint16_t)(200 + i), before;
         if (trig_read(fd, 100, 1, &before))
@@ -254,10 +261,21 @@ static void test_soak(void **state)
         fail_msg("server did not start");
     int fds_idle = server_fds();
     atomic_store(&stop_clients, 0);
+    atomic_store(&clients_working, 0);
     pthread_t th[POLLERS + 1];
     for (unsigned k = 0; k < POLLERS; k++)
         assert_int_equal(pthread_create(&th[k], NULL, poller, &poll_lat[k]), 0);
     assert_int_equal(pthread_create(&th[POLLERS], NULL, trigger, NULL), 0);
+    struct mh_deadline ready = mh_deadline_ms(10000);
+    while (atomic_load(&clients_working) < POLLERS + 1 && !mh_expired(&ready))
+        mh_sleep_ms(5);
+    if (atomic_load(&clients_working) < POLLERS + 1) {
+        atomic_store(&stop_clients, 1);
+        for (unsigned k = 0; k <= POLLERS; k++)
+            pthread_join(th[k], NULL);
+        fail_msg("only %d of the %d well-behaved clients were answered once, with no bad client "
+                 "yet", atomic_load(&clients_working), POLLERS + 1);
+    }
 
     int half[HALF_OPEN], slow[SLOW], noisy[NOISY];
     unsigned slow_at[SLOW] = {0};
