@@ -1,5 +1,6 @@
 /* Option tables and one parser for all subcommands. */
 #include "cli.h"
+#include "light_latency.h"
 
 #include <errno.h>
 #include <stdint.h>
@@ -8,6 +9,7 @@
 #include "mb_server.h"
 #include "pc_config.h"
 #include "pc_limits.h"
+#include "report.h"
 
 enum opt_type { O_PATH, O_POS_DOUBLE, O_NONNEG_DOUBLE, O_U32, O_U64, O_POINT, O_INPUTS, O_FLAG };
 
@@ -25,11 +27,12 @@ struct opt {
 #define XSTR(x) #x
 #define STR(x) XSTR(x)
 #define BINS_EXPECT "a whole number of annular bins, " STR(PC_BINS_MIN) " to " STR(PC_BINS_MAX)
-#define MAX_OPTS 16
+#define MAX_OPTS 20
 
+#define LABEL_EXPECT "the sample's name, 1 to " STR(FW_LABEL_MAX) " bytes of printable UTF-8"
 #define EXPOSURE_RANGE PC_EXPOSURE_US_MIN, PC_EXPOSURE_US_MAX
 #define INPUT_EXPECT(what)                                                                         \
-    what ": FILE or FILE:EXPOSURE_US (a binary PGM; exposure " STR(PC_EXPOSURE_US_MIN) " to "      \
+    what ": FILE or FILE:EXPOSURE_US (a binary PGM, 16-bit PNG or DNG; exposure " STR(PC_EXPOSURE_US_MIN) " to "      \
          STR(PC_EXPOSURE_US_MAX) " us), repeatable"
 static const struct opt measure_opts[] = {
     {"frame", O_INPUTS, offsetof(struct fw_measure_args, frames), NO_FLAG, 1, EXPOSURE_RANGE,
@@ -66,6 +69,7 @@ static const struct opt measure_opts[] = {
     {"st-per-mm", O_NONNEG_DOUBLE, offsetof(struct fw_measure_args, st_per_mm),
      offsetof(struct fw_measure_args, st_given), 0, PC_ST_PER_MM_MIN, PC_ST_PER_MM_MAX,
      "the medium's extinction per mm, " STR(PC_ST_PER_MM_MIN) " to " STR(PC_ST_PER_MM_MAX)},
+    {"label", O_PATH, offsetof(struct fw_measure_args, label), NO_FLAG, 0, 0, 0, LABEL_EXPECT},
 };
 
 static const struct opt simulate_opts[] = {
@@ -93,6 +97,7 @@ static const struct opt run_opts[] = {
      "a reference file written by phasecam reference"},
     {"reference-scene", O_PATH, offsetof(struct fw_run_args, reference_scene), NO_FLAG, 0, 0, 0,
      "a clear-water scene for the sim backends, captured as the reference first"},
+    {"label", O_PATH, offsetof(struct fw_run_args, label), NO_FLAG, 0, 0, 0, LABEL_EXPECT},
 };
 
 static const struct opt reference_opts[] = {
@@ -123,6 +128,10 @@ static const struct opt serve_opts[] = {
      "client addresses or CIDR blocks, comma-separated"},
     {"reference", O_PATH, offsetof(struct fw_serve_args, reference_in), NO_FLAG, 0, 0, 0,
      "a reference file written by phasecam reference"},
+    {"out", O_PATH, offsetof(struct fw_serve_args, out_dir), NO_FLAG, 0, 0, 0,
+     "a directory for the result sets"},
+    {"http", O_PATH, offsetof(struct fw_serve_args, http), NO_FLAG, 0, 0, 0,
+     "[ADDR:]PORT for the status page (a port alone: 127.0.0.1)"},
     {"read-only", O_FLAG, offsetof(struct fw_serve_args, read_only), NO_FLAG, 0, 0, 0,
      "no value"},
     {"max-connections", O_U32, offsetof(struct fw_serve_args, max_connections),
@@ -321,6 +330,16 @@ static int parse(int argc, char *const argv[], const char *cmd, const struct opt
     return 0;
 }
 
+/* --label: text for the plot and the JSON, refused with its reason */
+static int check_label(const char *cmd, const char *label, char *err, size_t err_len)
+{
+    char why[160], sv[256];
+    if (label && fw_label_check(label, why, sizeof why))
+        return fw_errf(-EINVAL, err, err_len, "phasecam %s: --label '%s': %s", cmd,
+                       shown(sv, sizeof sv, label), why);
+    return 0;
+}
+
 int fw_cli_parse_measure(int argc, char *const argv[], struct fw_measure_args *a, char *err,
                          size_t err_len)
 {
@@ -328,6 +347,7 @@ int fw_cli_parse_measure(int argc, char *const argv[], struct fw_measure_args *a
     int rc = parse(argc, argv, "measure", measure_opts, NOPTS(measure_opts), (char *)a, &a->help,
                    err, err_len);
     if (rc || a->help) return rc;
+    if ((rc = check_label("measure", a->label, err, err_len))) return rc;
     a->frame_path = a->frames.item[0].path;
     a->dark_path = a->darks.item[0].path;
     if (a->reference_out && a->references.n == 0)
@@ -394,7 +414,10 @@ int fw_cli_parse_simulate(int argc, char *const argv[], struct fw_simulate_args 
 int fw_cli_parse_run(int argc, char *const argv[], struct fw_run_args *a, char *err, size_t err_len)
 {
     memset(a, 0, sizeof *a);
-    return parse(argc, argv, "run", run_opts, NOPTS(run_opts), (char *)a, &a->help, err, err_len);
+    int rc = parse(argc, argv, "run", run_opts, NOPTS(run_opts), (char *)a, &a->help, err, err_len);
+    if (rc || a->help)
+        return rc;
+    return check_label("run", a->label, err, err_len);
 }
 
 static const char usage_head[] =
@@ -407,13 +430,15 @@ static const char usage_measure[] =
     "                 [--center X,Y] [--bins N] [--csv OUT] [--json OUT] [--svg OUT]\n"
     "                 [--st-per-mm S] [--reference W.pgm[:US]]... [--reference-in REF.txt]\n"
     "                 [--reference-out REF.txt] [--tabphase OUT.xml] [--beta-csv OUT]\n"
-    "  Measures p(theta) from frames (light on) and darks (light off), binary PGM files of the\n"
-    "  same size and maxval. A sample at maxval counts as saturated. Without --center the beam is\n"
-    "  found in the frame. --frame may repeat: FILE:EXPOSURE_US makes a bracket (each bin takes\n"
+    "                 [--label TEXT]\n"
+    "  Measures p(theta) from frames (light on) and darks (light off) of the same size: binary\n"
+    "  PGM, 8- or 16-bit greyscale PNG or camera raw (DNG; JPEG is not linear and is refused).\n"
+    "  A sample at maxval (PNG: 2^sBIT - 1; raw: the white level) counts as saturated.\n"
+    "  Without --center the beam is found in the frame. --frame may repeat: FILE:EXPOSURE_US makes a bracket (each bin takes\n"
     "  the longest exposure where it is unsaturated), the same exposure twice is averaged; each\n"
     "  exposure needs a --dark FILE:US (or one dark without exposure for all). --reference gives\n"
-    "  clear-water frames (extinction, glare, absolute scattering). Prints a table; writes the\n"
-    "  files asked for.\n";
+    "  clear-water frames (extinction, glare, absolute scattering). --label names the sample in\n"
+    "  the plot and the JSON. Prints a table; writes the files asked for.\n";
 
 static const char usage_simulate[] =
     "phasecam simulate --scene S --out DIR [--seed N] [--exposure-us US]\n"
@@ -423,12 +448,13 @@ static const char usage_simulate[] =
 
 static const char usage_run[] =
     "phasecam run --board B.conf [--scene S] [--out DIR] [--bins N] [--reference REF.txt]\n"
-    "             [--reference-scene CLEAR.scene]\n"
+    "             [--reference-scene CLEAR.scene] [--label TEXT]\n"
     "  The whole measurement through the board's devices (board/README.md), with the board's\n"
     "  exposure bracket and frames averaged. --scene is needed by the sim backends;\n"
-    "  --reference-scene captures a clear-water reference first (sim). Writes DIR/result.csv,\n"
-    "  result.json, result.svg, result.tabphase.xml and, with absolute scattering,\n"
-    "  result_beta.csv (default DIR: the board's output_dir).\n";
+    "  --reference-scene captures a clear-water reference first (sim). Writes a result set,\n"
+    "  DIR/<UTC time>-<seq>/ with result.csv, result.json, result.svg, result.tabphase.xml,\n"
+    "  result_beta.csv (with absolute scattering) and result.state, whole or not at all;\n"
+    "  DIR/latest points at the newest (default DIR: the board's output_dir).\n";
 
 static const char usage_reference[] =
     "phasecam reference --board B.conf [--scene CLEAR.scene] --out REF.txt\n"
@@ -441,15 +467,21 @@ static const char usage_serve[] =
     "               [--rtu-baud N] [--rtu-parity none|even|odd] [--rtu-de MODE]\n"
     "               [--allow CIDR,...] [--read-only] [--max-connections N]\n"
     "               [--idle-timeout-ms MS] [--byte-timeout-ms MS] [--reference REF.txt]\n"
+    "               [--out DIR] [--http [ADDR:]PORT]\n"
     "  Runs the instrument as a Modbus server (proto/REGISTERS.md): TCP on the board's\n"
     "  modbus_tcp or --listen (port 0: any free port, printed), RTU on --rtu (default 19200\n"
     "  8E1; --rtu-de: auto, none, rs485, rts, rts-low, gpio:[CHIP:]LINE). Measurements run\n"
-    "  while it keeps answering. SIGINT or SIGTERM: light off, sockets closed, exit 0.\n";
+    "  while it keeps answering. --out: each result also written as a result set in DIR (as\n"
+    "  run writes them), and the newest set there reloaded at start. --http: a read-only\n"
+    "  status page (state, last result, history, register map; a port alone: 127.0.0.1),\n"
+    "  under the same --allow. SIGINT or SIGTERM: light\n"
+    "  off, sockets closed, exit 0.\n";
 
 static const char usage_light[] =
     "phasecam light off --board B.conf\n"
-    "  Switches the board's beam off and releases its lines (light = gpiod; other lights have\n"
-    "  nothing to switch): what the systemd unit runs when the service stops.\n";
+    "  Switches the board's beam off and releases its lines (light = gpiod), or shows black on\n"
+    "  the projector and releases the display (light = drm); other lights have nothing to\n"
+    "  switch. What the systemd unit runs when the service stops.\n";
 
 static const char usage_tail[] =
     "\n"
@@ -462,8 +494,9 @@ static const char usage_tail[] =
 int fw_cli_usage(FILE *fp, const char *command)
 {
     if (!command) {
-        fprintf(fp, "%s\n%s\n%s\n%s\n%s\n%s\n%s%s", usage_head, usage_measure, usage_simulate,
-                usage_run, usage_reference, usage_serve, usage_light, usage_tail);
+        fprintf(fp, "%s\n%s\n%s\n%s\n%s\n%s\n%s\n%s%s", usage_head, usage_measure, usage_simulate,
+                usage_run, usage_reference, usage_serve, usage_light, fw_light_latency_usage,
+                usage_tail);
         return 0;
     }
     if (!strcmp(command, "measure"))
@@ -478,6 +511,8 @@ int fw_cli_usage(FILE *fp, const char *command)
         fputs(usage_serve, fp);
     else if (!strcmp(command, "light"))
         fputs(usage_light, fp);
+    else if (!strcmp(command, "light-latency"))
+        fputs(fw_light_latency_usage, fp);
     else
         return -EINVAL;
     return 0;

@@ -33,11 +33,12 @@ struct fw_measure_args {
     const char *csv_path, *json_path, *svg_path; /* NULL: not written */
     int st_given;
     double st_per_mm;
+    const char *label;       /* the sample's name; NULL: none */
     int help;                /* --help seen: print usage, nothing else parsed */
 };
 
 /* The commands, as error messages list them. */
-#define FW_COMMANDS "measure, simulate, run, reference, serve, light"
+#define FW_COMMANDS "measure, simulate, run, reference, serve, light, light-latency"
 
 struct fw_simulate_args {
     const char *scene_path, *out_dir;
@@ -54,6 +55,7 @@ struct fw_run_args {
     const char *reference_scene;  /* sim: capture the reference from this clear-water scene first */
     int bins_given;
     uint32_t bins;
+    const char *label;            /* the sample's name; NULL: none */
     int help;
 };
 
@@ -83,6 +85,8 @@ struct fw_serve_args {
     const char *rtu_baud, *rtu_parity, *rtu_de; /* NULL: 19200, even, auto */
     const char *allow;                    /* client allowlist; NULL: any client */
     const char *reference_in;             /* a saved reference to start with */
+    const char *out_dir;                  /* result sets go here; NULL: none written */
+    const char *http;                     /* the status page's [ADDR:]PORT; NULL: none */
     int read_only;
     int max_connections_given, idle_timeout_given, byte_timeout_given;
     uint32_t max_connections, idle_timeout_ms, byte_timeout_ms;

@@ -5,14 +5,19 @@
 #include <errno.h>
 #include <math.h>
 #include <string.h>
+#include <time.h>
 #include "atomic_file.h"
 #include "backends.h"
 #include "board.h"
+#include "light_latency.h"
 #include "fw_config.h"
 #include "measurement.h"
 #include "pgm.h"
+#include "progress.h"
 #include "reference_file.h"
+#include "replay/replay.h"
 #include "report.h"
+#include "result_set.h"
 #include "serve.h"
 #include "sim/sim.h"
 
@@ -38,7 +43,7 @@ static int write_results(FILE *out, FILE *errs, const pc_result *r, const pc_set
         else if (i == 1)
             rc = fw_report_json(paths[i], r, s, meta, err, sizeof err);
         else
-            rc = fw_report_svg(paths[i], r, err, sizeof err);
+            rc = fw_report_svg(paths[i], r, meta, err, sizeof err);
         if (rc) {
             fail(errs, fw_exit_status(rc, FW_ORIGIN_INPUT), err);
             if (code == FW_EXIT_OK || fw_exit_status(rc, FW_ORIGIN_INPUT) == FW_EXIT_FAIL)
@@ -73,6 +78,35 @@ static int write_extras(FILE *out, FILE *errs, const pc_result *r, const char *t
     return code;
 }
 
+/* ---- provenance: every input file with its SHA-256 ---- */
+static struct fw_report_file input_files[3 * FW_MAX_INPUTS + 4];
+static uint32_t n_input_files;
+
+static int add_input_file(const char *role, const char *path, uint32_t exposure_us, char *err,
+                          size_t err_len)
+{
+    if (!path)
+        return 0;
+    if (n_input_files >= sizeof input_files / sizeof input_files[0])
+        return fw_errf(-EINVAL, err, err_len, "more than %zu input files",
+                       sizeof input_files / sizeof input_files[0]);
+    struct fw_report_file *f = &input_files[n_input_files];
+    *f = (struct fw_report_file){role, path, exposure_us, ""};
+    int rc = fw_sha256_file(path, f->sha256, err, err_len);
+    if (!rc)
+        n_input_files++;
+    return rc;
+}
+
+static int add_input_list(const char *role, const struct fw_input_list *l, char *err,
+                          size_t err_len)
+{
+    int rc = 0;
+    for (uint32_t i = 0; i < l->n && !rc; i++)
+        rc = add_input_file(role, l->item[i].path, l->item[i].exposure_us, err, err_len);
+    return rc;
+}
+
 /* ---- measure from files: the measurement loop with PGM files as its pair source ---- */
 struct file_source {
     const struct fw_input_list *frames, *darks;
@@ -83,11 +117,30 @@ struct file_source {
 
 static uint32_t nominal_exposure(const struct fw_input *in) { return in->exposure_us ? in->exposure_us : 1; }
 
+/* An input image: PGM through pgm.c, PNG and camera raw through the replay backend's readers;
+ * info->maxval is the saturation level (a PNG's sBIT or a raw file's white level). */
+static int read_image(const char *path, uint16_t *buf, struct fw_pgm_info *info, char *err,
+                      size_t err_len)
+{
+    enum hal_image_format f;
+    int rc = hal_image_sniff(path, &f, err, err_len);
+    if (rc) return rc;
+    if (f == HAL_IMAGE_PGM)
+        return fw_pgm_read(path, buf, FW_FRAME_MAX_SAMPLES, info, err, err_len);
+    struct hal_image_info hi;
+    if ((rc = hal_image_read(path, buf, FW_FRAME_MAX_SAMPLES, &hi, err, err_len))) return rc;
+    if (!(hi.saturation_dn >= 1 && hi.saturation_dn <= 65535))
+        return fw_errf(-EINVAL, err, err_len, "%s: saturation level %g, expected 1 to 65535", path,
+                       hi.saturation_dn);
+    *info = (struct fw_pgm_info){hi.width, hi.height, (uint32_t)hi.saturation_dn, 2, 0};
+    return 0;
+}
+
 static int read_checked(struct file_source *fs, const char *path, uint16_t *buf, char *err,
                         size_t err_len)
 {
     struct fw_pgm_info info;
-    int rc = fw_pgm_read(path, buf, FW_FRAME_MAX_SAMPLES, &info, err, err_len);
+    int rc = read_image(path, buf, &info, err, err_len);
     if (rc) return rc;
     if (!fs->have_shape) {
         fs->shape = info;
@@ -167,7 +220,7 @@ int fw_cmd_measure(const struct fw_measure_args *a, FILE *out, FILE *errs)
 {
     char err[FW_ERR_MAX];
     struct fw_pgm_info fi;
-    int rc = fw_pgm_read(a->frame_path, fw_frame_buffer(), FW_FRAME_MAX_SAMPLES, &fi, err, sizeof err);
+    int rc = read_image(a->frame_path, fw_frame_buffer(), &fi, err, sizeof err);
     if (rc)
         return fail(errs, fw_exit_status(rc, FW_ORIGIN_INPUT), err);
     if (a->center_given && (a->center_px[0] > fi.width || a->center_px[1] > fi.height)) {
@@ -218,9 +271,18 @@ int fw_cmd_measure(const struct fw_measure_args *a, FILE *out, FILE *errs)
     rc = fw_measure_pairs(&src, &no_hooks, &b, &s, ref.valid ? &ref : NULL, NULL, r, err, sizeof err);
     if (rc) /* from files, a frame without beam or data is bad input */
         return fail(errs, fw_exit_status(rc, FW_ORIGIN_INPUT), err);
+    char when[32];
+    fw_report_utc_now(when, sizeof when);
+    n_input_files = 0;
+    if ((rc = add_input_list("frame", &a->frames, err, sizeof err)) ||
+        (rc = add_input_list("dark", &a->darks, err, sizeof err)) ||
+        (rc = add_input_list("reference", &a->references, err, sizeof err)) ||
+        (rc = add_input_file("reference_file", a->reference_in, 0, err, sizeof err)))
+        return fail(errs, fw_exit_status(rc, FW_ORIGIN_INPUT), err);
     fw_report_table(out, r, FW_TABLE_MAX_ROWS);
     struct fw_report_meta meta = {"measure", a->frame_path, a->dark_path, NULL, NULL,
-                                  fs.shape.width, fs.shape.height, (double)fs.shape.maxval};
+                                  fs.shape.width, fs.shape.height, (double)fs.shape.maxval, NULL,
+                                  a->label, when, input_files, n_input_files, NULL};
     int code = write_results(out, errs, r, &s, &meta, a->csv_path, a->json_path, a->svg_path);
     int code2 = write_extras(out, errs, r, a->tabphase_path, a->beta_path);
     return code ? code : code2;
@@ -265,8 +327,13 @@ int fw_cmd_simulate(const struct fw_simulate_args *a, FILE *out, FILE *errs)
         .light_settle_us = 0,
     };
     struct fw_capture cap;
+    struct fw_tty_progress tty;
+    fw_tty_progress_start(&tty, errs, "simulate", NULL);
+    sim_set_photon_progress(fw_tty_progress_photons, &tty);
     /* capture first: a failed capture leaves no empty directory behind */
     rc = fw_capture_pair(&ses.dev, &plan, &cap, err, sizeof err);
+    sim_set_photon_progress(NULL, NULL);
+    fw_tty_progress_end(&tty);
     if (!rc)
         rc = fw_mkdir_p(a->out_dir, err, sizeof err);
     if (rc) {
@@ -334,25 +401,40 @@ int fw_cmd_run(const struct fw_run_args *a, FILE *out, FILE *errs)
         return fail(errs, FW_EXIT_USAGE, err);
     }
 
+    /* what interrupted runs left goes first (fw_set_write cleans again, under its lock) */
     const char *dir = a->out_dir ? a->out_dir : board.output_dir;
-    char csv[PATH_MAX], json[PATH_MAX], svg[PATH_MAX];
-    if (fw_path_join(csv, sizeof csv, dir, "result.csv") ||
-        fw_path_join(json, sizeof json, dir, "result.json") ||
-        fw_path_join(svg, sizeof svg, dir, "result.svg"))
-        return fail(errs, FW_EXIT_USAGE, "output directory name too long");
+    unsigned removed = 0;
+    if ((rc = fw_sets_clean(dir, &removed, err, sizeof err)))
+        fprintf(errs, "phasecam: warning: %s\n", err);
+    else if (removed)
+        fprintf(errs, "phasecam: removed %u leftover%s of interrupted writes in %s\n", removed,
+                removed == 1 ? "" : "s", dir);
 
     static pc_reference ref;
     memset(&ref, 0, sizeof ref);
     struct fw_capture_plan plan;
     fw_capture_plan_from_board(&board, &plan);
-    if (a->reference_in && (rc = fw_reference_load(a->reference_in, &ref, err, sizeof err)))
+    /* --reference, else the board's reference_file */
+    const char *ref_path = a->reference_in ? a->reference_in
+                         : board.reference_file[0] && !a->reference_scene ? board.reference_file
+                         : NULL;
+    if (ref_path && (rc = fw_reference_load(ref_path, &ref, err, sizeof err))) {
+        if (!a->reference_in)
+            fprintf(errs, "phasecam: %s names reference_file = %s\n", a->board_path, ref_path);
         return fail(errs, fw_exit_status(rc, FW_ORIGIN_INPUT), err);
+    }
     if (a->reference_scene) { /* sim: the clear-water tank first, as an operator would */
         struct fw_backend_env renv = {a->board_path, a->reference_scene, 0, 0};
         struct fw_session rses;
         if ((rc = fw_devices_open(&board, &renv, &rses, err, sizeof err)))
             return fail(errs, fw_exit_status(rc, FW_ORIGIN_INPUT), err);
-        rc = fw_reference_devices(&rses.dev, &plan, &s, &ref, err, sizeof err);
+        struct fw_capture_plan rplan = plan;
+        struct fw_tty_progress rtty;
+        fw_tty_progress_start(&rtty, errs, "reference", &rplan);
+        sim_set_photon_progress(fw_tty_progress_photons, &rtty);
+        rc = fw_reference_devices(&rses.dev, &rplan, &s, &ref, err, sizeof err);
+        sim_set_photon_progress(NULL, NULL);
+        fw_tty_progress_end(&rtty);
         fw_devices_close(&rses);
         if (rc)
             return fail(errs, fw_exit_status(rc, FW_ORIGIN_DEVICE),
@@ -367,30 +449,66 @@ int fw_cmd_run(const struct fw_run_args *a, FILE *out, FILE *errs)
         return fail(errs, fw_exit_status(rc, FW_ORIGIN_INPUT), err);
     warn_scene_mismatch(errs, &board, a->board_path, fw_session_scene(&ses));
     pc_result *r = fw_result();
+    enum fw_fault fault = FW_FAULT_NONE;
+    plan.fault = &fault;
+    struct timespec t0, t1;
+    struct fw_tty_progress tty;
+    fw_tty_progress_start(&tty, errs, "run", &plan);
+    sim_set_photon_progress(fw_tty_progress_photons, &tty);
+    clock_gettime(CLOCK_MONOTONIC, &t0);
     rc = fw_measure_devices(&ses.dev, &plan, &s, ref.valid ? &ref : NULL, r, err, sizeof err);
+    clock_gettime(CLOCK_MONOTONIC, &t1);
+    sim_set_photon_progress(NULL, NULL);
+    fw_tty_progress_end(&tty);
+    if (rc) {
+        /* a device fault: say which, and that the beam is off, before the devices close */
+        char light[FW_ERR_MAX];
+        if (fault == FW_FAULT_DEVICE) /* unnamed: the message says it all */
+            fault = FW_FAULT_NONE;
+        int off = fault != FW_FAULT_NONE ? fw_light_confirm_off(&ses.dev, light, sizeof light) : 0;
+        fw_devices_close(&ses);
+        int code = fail(errs, fw_exit_status(rc, FW_ORIGIN_DEVICE),
+                        fw_session_explain(&ses, err, sizeof err));
+        if (fault != FW_FAULT_NONE && !off)
+            fprintf(errs, "phasecam: fault %s: light '%s' off (read back); no result set written\n",
+                    fw_fault_name(fault), ses.dev.light.name ? ses.dev.light.name : "?");
+        else if (fault != FW_FAULT_NONE)
+            fprintf(errs, "phasecam: fault %s: %s; no result set written\n", fw_fault_name(fault),
+                    light);
+        return code;
+    }
     fw_devices_close(&ses);
-    if (rc)
-        return fail(errs, fw_exit_status(rc, FW_ORIGIN_DEVICE),
-                    fw_session_explain(&ses, err, sizeof err));
-    rc = fw_mkdir_p(dir, err, sizeof err);
-    if (rc)
+    double ms = (double)(t1.tv_sec - t0.tv_sec) * 1e3 + (double)(t1.tv_nsec - t0.tv_nsec) / 1e6;
+    char when[32], board_hash[FW_SHA256_HEX_LEN];
+    fw_report_utc_now(when, sizeof when);
+    n_input_files = 0;
+    if ((rc = fw_sha256_file(a->board_path, board_hash, err, sizeof err)) ||
+        (rc = add_input_file("scene", a->scene_path, 0, err, sizeof err)) ||
+        (rc = add_input_file("reference_scene", a->reference_scene, 0, err, sizeof err)) ||
+        (rc = add_input_file("reference_file", a->reference_in, 0, err, sizeof err)))
         return fail(errs, fw_exit_status(rc, FW_ORIGIN_INPUT), err);
-
     fw_report_table(out, r, FW_TABLE_MAX_ROWS);
-    struct fw_report_meta meta = {"run", NULL, NULL, a->board_path, a->scene_path,
-                                  plan.width_px, plan.height_px,
-                                  (double)((1u << plan.bit_depth) - 1u)};
-    char tab[PATH_MAX], beta[PATH_MAX];
-    if (fw_path_join(tab, sizeof tab, dir, "result.tabphase.xml") ||
-        fw_path_join(beta, sizeof beta, dir, "result_beta.csv"))
-        return fail(errs, FW_EXIT_USAGE, "output directory name too long");
-    int code = write_results(out, errs, r, &s, &meta, csv, json, svg);
-    /* a flagged result is still a result: the exports that need a fit or D are left out, said so */
+    struct fw_set_content set = {
+        .r = r, .s = &s,
+        .report = {"run", NULL, NULL, a->board_path, a->scene_path, plan.width_px, plan.height_px,
+                   (double)((1u << plan.bit_depth) - 1u), NULL,
+                   a->label ? a->label : board.label[0] ? board.label : NULL, when, input_files,
+                   n_input_files, board_hash},
+        .reference_used = ref.valid, .duration_ms = ms > 0 && ms < 4e9 ? (uint32_t)ms : 0,
+        /* a flagged result is still a result: the exports that need a fit or D are left out */
+        .tabphase = r->fit.ok, .beta = r->absolute_ok,
+    };
     if (!r->fit.ok)
-        fprintf(errs, "phasecam: note: no %s: the HG fit failed (fit_failed), and the renderer "
-                "export needs it outside the valid bins\n", tab);
-    int code2 = write_extras(out, errs, r, r->fit.ok ? tab : NULL, r->absolute_ok ? beta : NULL);
-    return code ? code : code2;
+        fprintf(errs, "phasecam: note: no result.tabphase.xml: the HG fit failed (fit_failed), and "
+                "the renderer export needs it outside the valid bins\n");
+    char id[FW_SET_ID_MAX];
+    uint64_t seq;
+    if ((rc = fw_set_write(dir, 0, &set, id, sizeof id, &seq, err, sizeof err)))
+        return fail(errs, fw_exit_status(rc, FW_ORIGIN_INPUT), err);
+    fprintf(out, "wrote result set %s/%s: result.csv, result.json, result.svg%s%s, %s; %s/%s -> %s\n",
+            dir, id, set.tabphase ? ", result.tabphase.xml" : "", set.beta ? ", result_beta.csv" : "",
+            FW_SET_STATE_FILE, dir, FW_SET_LATEST, id);
+    return FW_EXIT_OK;
 }
 
 int fw_cmd_reference(const struct fw_reference_args *a, FILE *out, FILE *errs)
@@ -409,7 +527,12 @@ int fw_cmd_reference(const struct fw_reference_args *a, FILE *out, FILE *errs)
     struct fw_capture_plan plan;
     fw_capture_plan_from_board(&board, &plan);
     static pc_reference ref;
+    struct fw_tty_progress tty;
+    fw_tty_progress_start(&tty, errs, "reference", &plan);
+    sim_set_photon_progress(fw_tty_progress_photons, &tty);
     rc = fw_reference_devices(&ses.dev, &plan, &s, &ref, err, sizeof err);
+    sim_set_photon_progress(NULL, NULL);
+    fw_tty_progress_end(&tty);
     fw_devices_close(&ses);
     if (rc)
         return fail(errs, fw_exit_status(rc, FW_ORIGIN_DEVICE),
@@ -452,6 +575,10 @@ static int cmd_light(int n, char *const *rest, FILE *out, FILE *errs)
     if (board.light == FW_LIGHT_GPIOD)
         fprintf(out, "light off: %s line %d switched off and released\n", board.gpio_chip,
                 (int)board.beam_line);
+    else if (board.light == FW_LIGHT_DRM)
+        fprintf(out, "light off: the projector on %s %s showed black and was released\n",
+                board.drm_card[0] ? board.drm_card : "the first card",
+                board.drm_connector[0] ? board.drm_connector : "(first connected)");
     else
         fprintf(out, "light off: light = %s has no beam line to switch\n",
                 fw_light_kind_name(board.light));
@@ -532,6 +659,8 @@ int fw_main(int argc, char *const argv[], FILE *out, FILE *errs)
     }
     if (!strcmp(cmd, "light"))
         return cmd_light(n, rest, out, errs);
+    if (!strcmp(cmd, "light-latency"))
+        return fw_cmd_light_latency(n, rest, out, errs);
     fprintf(errs, "phasecam: unknown command '%.60s', expected one of: " FW_COMMANDS ", help, --version "
                   "(phasecam --help)\n", cmd);
     return FW_EXIT_USAGE;

@@ -33,12 +33,18 @@
 #include "measurement.h"
 #include "reference_file.h"
 #include "regmap.h"
+#include "result_set.h"
+#include "sd_notify.h"
+#include "status_page.h"
 
 
 /* Longest wait of one loop turn: the loop checks its stop flag at least this often. */
 #define TURN_MS 100
 /* The worker's nice value: the pipeline's computation yields the CPU to the Modbus loop. */
 #define WORKER_NICE 10
+/* A capture phase with no progress for twice a pair's longest (two captures' timeouts and light
+ * settles) plus this has hung: the watchdog pings stop (sd_notify.h). */
+#define STALL_MARGIN_MS 10000u
 
 _Static_assert(MB_MAX_EXPOSURES == FW_MAX_EXPOSURES, "the map's bracket is the firmware's");
 _Static_assert(MB_MAX_FRAMES_AVERAGED == FW_MAX_FRAMES_PER_EXPOSURE,
@@ -59,20 +65,26 @@ struct serve {
     int pending;                     /* a job waits for the worker */
     int quit;
     struct job job;
-    uint16_t result_seq;             /* of results[front] */
+    uint64_t result_seq;             /* of results[front]: its set's number (register: mod 65536) */
     int front, have_result;
     int ref_front, ref_valid;
     uint32_t duration_ms;
     int reference_used;
+    char fault_text[MB_FAULT_TEXT_CHARS + 1]; /* error_code's message; "" with error_code 0 */
     /* set by the loop (under lock too), polled by the worker between captures without it */
     atomic_int abort_flag;
+    /* the worker's last progress while it captures (0: not capturing), and how long a pair may
+     * take; read by the loop for the watchdog */
+    atomic_ullong capture_beat_ms;
+    atomic_ullong capture_stall_ms;
     /* the loop's own */
-    uint16_t encoded_seq;
+    uint64_t encoded_seq;
     int encoded;
     uint16_t command_ack;
     int read_only;
     const struct fw_board *board;
     const char *board_path;
+    const char *out_dir;             /* result sets; NULL: none */
     struct fw_session *ses;
     FILE *log;
 };
@@ -94,6 +106,15 @@ static uint64_t mono_ms(void)
     return (uint64_t)ts.tv_sec * 1000u + (uint64_t)ts.tv_nsec / 1000000u;
 }
 
+/* Under lock: error_code and its message (fault_text); the message cut to the register's length. */
+static void set_error(struct serve *s, uint16_t code, const char *text)
+{
+    s->error_code = code;
+    size_t n = code != MB_ERR_NONE && text ? strnlen(text, MB_FAULT_TEXT_CHARS) : 0;
+    memcpy(s->fault_text, text ? text : "", n);
+    s->fault_text[n] = '\0';
+}
+
 /* Under lock: the state after ev; -EBUSY and the state unchanged if the table refuses it. */
 static int step(struct serve *s, enum fw_event ev)
 {
@@ -108,8 +129,18 @@ static void log_refused(const struct serve *s, enum fw_event ev)
             "table to allow it\n", fw_event_name(ev), fw_state_name(s->state));
 }
 
-static uint16_t error_for(int rc, int command)
+static uint16_t error_for(int rc, int command, enum fw_fault fault)
 {
+    switch (fault) {
+    case FW_FAULT_CAMERA_TIMEOUT: return MB_ERR_TIMEOUT;
+    case FW_FAULT_SHORT_FRAME: return MB_ERR_SHORT_FRAME;
+    case FW_FAULT_CORRUPT_FRAME: return MB_ERR_CORRUPT_FRAME;
+    case FW_FAULT_CAMERA_GONE: return MB_ERR_CAMERA_GONE;
+    case FW_FAULT_LIGHT_SWITCH: return MB_ERR_LIGHT_SWITCH;
+    case FW_FAULT_LIGHT_READBACK: return MB_ERR_LIGHT_READBACK;
+    case FW_FAULT_DEVICE: return rc == -ECANCELED ? MB_ERR_ABORTED : MB_ERR_DEVICE;
+    case FW_FAULT_NONE: break;
+    }
     switch (-rc) {
     case 0: return MB_ERR_NONE;
     case EINVAL: return MB_ERR_SETTINGS;
@@ -127,8 +158,11 @@ static uint16_t error_for(int rc, int command)
 static void on_progress(void *ctx, int pct)
 {
     struct serve *s = ctx;
+    if (atomic_load(&s->capture_beat_ms))
+        atomic_store(&s->capture_beat_ms, mono_ms());
     pthread_mutex_lock(&s->lock);
-    s->progress_pct = (uint16_t)(pct < 0 ? 0 : pct > 100 ? 100 : pct);
+    /* 100 only once published: the result set is still to be written (worker_main) */
+    s->progress_pct = (uint16_t)(pct < 0 ? 0 : pct > 99 ? 99 : pct);
     pthread_mutex_unlock(&s->lock);
 }
 
@@ -137,6 +171,7 @@ static void on_stage(void *ctx, enum fw_measure_stage stage)
     struct serve *s = ctx;
     if (stage != FW_STAGE_PROCESSING)
         return;
+    atomic_store(&s->capture_beat_ms, 0); /* computing: no device to hang */
     pthread_mutex_lock(&s->lock);
     if (step(s, FW_EV_CAPTURES_DONE))
         log_refused(s, FW_EV_CAPTURES_DONE);
@@ -158,12 +193,19 @@ static void *worker_main(void *arg)
         if (s->quit)
             break;
         struct job job = s->job;
+        enum fw_fault fault = FW_FAULT_NONE;
+        job.plan.fault = &fault;
+        uint64_t next_seq = s->result_seq + 1;
         int back = 1 - s->front, ref_back = 1 - s->ref_front;
         const pc_reference *ref = s->ref_valid ? &refs[s->ref_front] : NULL;
         s->pending = 0;
         pthread_mutex_unlock(&s->lock);
 
         uint64_t t0 = mono_ms();
+        atomic_store(&s->capture_stall_ms, 2u * ((uint64_t)job.plan.timeout_ms +
+                                                 job.plan.light_settle_us / 1000u) +
+                                               STALL_MARGIN_MS);
+        atomic_store(&s->capture_beat_ms, t0);
         int rc;
         err[0] = '\0';
         if (job.command == MB_CMD_MEASURE) {
@@ -177,6 +219,42 @@ static void *worker_main(void *arg)
                 rc = fw_errf(-ENODATA, err, sizeof err, "the reference capture gave no reference");
         }
         uint64_t dt = mono_ms() - t0;
+        uint32_t dt_ms = dt > UINT32_MAX ? UINT32_MAX : (uint32_t)dt;
+        /* a device fault: the beam must be off; said in the failure's log line */
+        char light[FW_ERR_MAX] = "";
+        if (rc && fault != FW_FAULT_NONE && fault != FW_FAULT_DEVICE) {
+            char why[FW_ERR_MAX / 2];
+            int off = fw_light_confirm_off(&s->ses->dev, why, sizeof why);
+            snprintf(light, sizeof light, "; fault %s, %s", fw_fault_name(fault),
+                     off ? why : "light off (read back)");
+        }
+        /* the result set on disk first (no lock held): the registers then show what is on disk */
+        char set_id[FW_SET_ID_MAX] = "", set_err[FW_ERR_MAX] = "";
+        int stored = 0, store_tried = 0;
+        if (!rc && job.command == MB_CMD_MEASURE && s->out_dir) {
+            struct fw_set_content c = {
+                .r = &results[back], .s = &job.settings,
+                .report = {"serve", NULL, NULL, s->board_path, NULL, job.plan.width_px,
+                           job.plan.height_px, (double)((1u << job.plan.bit_depth) - 1u), NULL},
+                .reference_used = ref != NULL, .duration_ms = dt_ms,
+                .tabphase = results[back].fit.ok, .beta = results[back].absolute_ok,
+            };
+            uint64_t written;
+            store_tried = 1;
+            stored = fw_set_write(s->out_dir, next_seq, &c, set_id, sizeof set_id, &written,
+                                  set_err, sizeof set_err);
+            if (set_id[0])
+                next_seq = written; /* in place (latest or the folder's sync may have failed) */
+        }
+        atomic_store(&s->capture_beat_ms, 0);
+
+        /* what the log line and fault_text say */
+        char why[2 * FW_ERR_MAX];
+        if (rc)
+            snprintf(why, sizeof why, "%s%s",
+                     rc == -ECANCELED ? err : fw_session_explain(s->ses, err, sizeof err), light);
+        else
+            snprintf(why, sizeof why, "%s", stored ? set_err : "");
 
         pthread_mutex_lock(&s->lock);
         enum fw_event outcome = !rc ? FW_EV_JOB_SUCCEEDED
@@ -186,30 +264,36 @@ static void *worker_main(void *arg)
         if (!rc) {
             if (job.command == MB_CMD_MEASURE) {
                 s->front = back;
-                s->result_seq++;
+                s->result_seq = next_seq;
                 s->have_result = 1;
-                s->duration_ms = dt > UINT32_MAX ? UINT32_MAX : (uint32_t)dt;
+                s->duration_ms = dt_ms;
                 s->reference_used = ref != NULL;
             } else {
                 s->ref_front = ref_back;
                 s->ref_valid = 1;
             }
-            s->error_code = MB_ERR_NONE;
+            set_error(s, stored ? MB_ERR_STORAGE : MB_ERR_NONE, why);
             s->progress_pct = 100;
         } else if (rc == -ECANCELED) {
-            s->error_code = MB_ERR_ABORTED;
+            set_error(s, MB_ERR_ABORTED, why);
         } else {
-            s->error_code = error_for(rc, job.command);
+            set_error(s, error_for(rc, job.command, fault), why);
         }
-        uint16_t seq = s->result_seq, code = s->error_code;
+        uint64_t seq = s->result_seq;
+        uint16_t code = s->error_code;
         pthread_mutex_unlock(&s->lock);
         if (rc)
             fprintf(s->log, "phasecam serve: %s failed (error_code %u): %s\n",
-                    job.command == MB_CMD_MEASURE ? "measure" : "capture_reference", code,
-                    rc == -ECANCELED ? err : fw_session_explain(s->ses, err, sizeof err));
+                    job.command == MB_CMD_MEASURE ? "measure" : "capture_reference", code, why);
+        else if (job.command == MB_CMD_MEASURE && stored)
+            fprintf(s->log, "phasecam serve: result %u published (%llu ms), error_code %u: %s\n",
+                    (unsigned)(uint16_t)seq, (unsigned long long)dt, code, why);
+        else if (job.command == MB_CMD_MEASURE && store_tried)
+            fprintf(s->log, "phasecam serve: result %u published (%llu ms), result set %s/%s\n",
+                    (unsigned)(uint16_t)seq, (unsigned long long)dt, s->out_dir, set_id);
         else if (job.command == MB_CMD_MEASURE)
-            fprintf(s->log, "phasecam serve: result %u published (%llu ms)\n", seq,
-                    (unsigned long long)dt);
+            fprintf(s->log, "phasecam serve: result %u published (%llu ms)\n",
+                    (unsigned)(uint16_t)seq, (unsigned long long)dt);
         else
             fprintf(s->log, "phasecam serve: reference captured (%llu ms)\n",
                     (unsigned long long)dt);
@@ -296,9 +380,10 @@ static void hook_refresh(void *ctx, struct mb_image *img)
         flags |= MB_STATUS_REFERENCE_VALID;
     if (s->have_result)
         flags |= MB_STATUS_RESULT_VALID;
+    mb_image_set_text(img, MB_R_FAULT_TEXT, s->fault_text);
     if (s->have_result && (!s->encoded || s->encoded_seq != s->result_seq)) {
         /* the worker never writes the front buffer: encoding it under the lock is brief */
-        struct mb_result_meta m = {s->result_seq, s->reference_used, s->duration_ms};
+        struct mb_result_meta m = {(uint16_t)s->result_seq, s->reference_used, s->duration_ms};
         mb_image_put_result(img, &results[s->front], &m);
         s->encoded_seq = s->result_seq;
         s->encoded = 1;
@@ -365,13 +450,13 @@ static void hook_written(void *ctx, struct mb_image *img, const struct mb_reques
         if (step(s, got)) {
             log_refused(s, got);
         } else if (bad) {
-            s->error_code = MB_ERR_SETTINGS;
+            set_error(s, MB_ERR_SETTINGS, err);
             fprintf(s->log, "phasecam serve: %s refused: %s\n", cmd->name, err);
         } else {
             s->job = job;
             s->pending = 1;
             atomic_store_explicit(&s->abort_flag, 0, memory_order_relaxed);
-            s->error_code = MB_ERR_NONE;
+            set_error(s, MB_ERR_NONE, NULL);
             s->progress_pct = 0;
             pthread_cond_signal(&s->wake);
         }
@@ -381,12 +466,85 @@ static void hook_written(void *ctx, struct mb_image *img, const struct mb_reques
     } else if (ev == FW_EV_ABORT) {
         atomic_store_explicit(&s->abort_flag, 1, memory_order_relaxed);
     } else {
-        s->error_code = MB_ERR_NONE;
+        set_error(s, MB_ERR_NONE, NULL);
         s->progress_pct = 0;
     }
     pthread_mutex_unlock(&s->lock);
     s->command_ack = seq;
     hook_refresh(s, img); /* the answer is out; the next request sees the command taken */
+}
+
+/* ---- the result sets: leftovers removed, the newest reloaded, at start ---- */
+static void reload_newest(struct serve *s, FILE *log)
+{
+    char err[FW_ERR_MAX], id[FW_SET_ID_MAX];
+    unsigned removed = 0;
+    if (fw_sets_clean(s->out_dir, &removed, err, sizeof err))
+        fprintf(log, "phasecam serve: warning: %s\n", err);
+    else if (removed)
+        fprintf(log, "phasecam serve: removed %u leftover%s of interrupted writes in %s\n",
+                removed, removed == 1 ? "" : "s", s->out_dir);
+    uint64_t seq;
+    if (fw_sets_newest(s->out_dir, id, sizeof id, &seq))
+        return; /* no set yet */
+    struct fw_set_meta m;
+    int rc = fw_set_load(s->out_dir, id, &results[0], &m, err, sizeof err);
+    if (rc) {
+        /* numbering goes on above it; the registers start without a result */
+        fprintf(log, "phasecam serve: cannot reload the newest result set: %s; starting without "
+                "a result\n", err);
+        s->result_seq = seq;
+        return;
+    }
+    s->front = 0;
+    s->have_result = 1;
+    s->result_seq = m.seq;
+    s->reference_used = m.reference_used;
+    s->duration_ms = m.duration_ms;
+    fprintf(log, "phasecam serve: reloaded result set %s/%s (result_seq %u)\n", s->out_dir, id,
+            (unsigned)(uint16_t)m.seq);
+}
+
+/* ---- serve --http: the status page (status_page.c) ---- */
+static struct http_server http;
+static struct fw_status_page status_page;
+
+/* The HTTP server's thread: what the page shows, copied under the lock. */
+static void status_snapshot(void *ctx, struct fw_status_view *v, pc_result *r)
+{
+    struct serve *s = ctx;
+    pthread_mutex_lock(&s->lock);
+    v->state = fw_state_to_mb(s->state);
+    v->error_code = s->error_code;
+    v->progress_pct = s->progress_pct;
+    memcpy(v->fault_text, s->fault_text, sizeof v->fault_text);
+    v->reference_valid = s->ref_valid;
+    v->read_only = s->read_only;
+    v->have_result = s->have_result;
+    v->result_seq = s->result_seq;
+    v->duration_ms = s->duration_ms;
+    v->reference_used = s->reference_used;
+    if (s->have_result)
+        memcpy(r, &results[s->front], sizeof *r);
+    pthread_mutex_unlock(&s->lock);
+}
+
+/* --http PORT (on 127.0.0.1) or ADDR:PORT; the Modbus server's allowlist. */
+static int http_config(const char *v, const struct mb_server_config *mb, struct http_server_config *c,
+                       char *err, size_t err_len)
+{
+    http_server_config_default(c);
+    char with_host[96];
+    if (!strchr(v, ':') && strlen(v) < 16) {
+        snprintf(with_host, sizeof with_host, "127.0.0.1:%s", v);
+        v = with_host;
+    }
+    char msg[FW_ERR_MAX];
+    if (mb_parse_host_port(v, 1, c->host, &c->port, msg, sizeof msg))
+        return fw_errf(-EINVAL, err, err_len, "--http: %s (or a port alone: 127.0.0.1)", msg);
+    memcpy(c->allow, mb->allow, sizeof c->allow);
+    c->n_allow = mb->n_allow;
+    return 0;
 }
 
 /* ---- the subcommand ---- */
@@ -467,10 +625,19 @@ int fw_cmd_serve(const struct fw_serve_args *a, FILE *out, FILE *errs)
 
     memset(&sv, 0, sizeof sv);
     memset(refs, 0, sizeof refs);
-    if (a->reference_in) {
-        if ((rc = fw_reference_load(a->reference_in, &refs[0], err, sizeof err)))
+    /* --reference, else the board's reference_file (what the systemd unit runs with) */
+    const char *ref_path = a->reference_in ? a->reference_in
+                         : board.reference_file[0] ? board.reference_file : NULL;
+    if (ref_path) {
+        if ((rc = fw_reference_load(ref_path, &refs[0], err, sizeof err))) {
+            if (!a->reference_in)
+                fprintf(errs, "phasecam serve: %s names reference_file = %s\n", a->board_path,
+                        ref_path);
             return fail(errs, fw_exit_status(rc, FW_ORIGIN_INPUT), err);
+        }
         sv.ref_valid = refs[0].valid;
+        fprintf(errs, "phasecam serve: reference from %s%s\n", ref_path,
+                sv.ref_valid ? "" : " (not valid: measurements run without one)");
     }
     struct fw_backend_env env = {a->board_path, a->scene_path, 0, 0};
     if ((rc = fw_devices_open(&board, &env, &session, err, sizeof err)))
@@ -489,6 +656,9 @@ int fw_cmd_serve(const struct fw_serve_args *a, FILE *out, FILE *errs)
 
     sv.board = &board;
     sv.board_path = a->board_path;
+    sv.out_dir = a->out_dir;
+    if (a->out_dir)
+        reload_newest(&sv, errs);
     sv.ses = &session;
     sv.log = errs;
     sv.read_only = a->read_only;
@@ -505,7 +675,23 @@ int fw_cmd_serve(const struct fw_serve_args *a, FILE *out, FILE *errs)
     pthread_t worker;
     pthread_mutex_init(&sv.lock, NULL);
     pthread_cond_init(&sv.wake, NULL);
+    struct http_server_config hcfg;
+    memset(&http, 0, sizeof http);
+    if (a->http) {
+        status_page = (struct fw_status_page){status_snapshot, &sv, board.name, a->board_path,
+                                              a->out_dir};
+        rc = http_config(a->http, &cfg, &hcfg, err, sizeof err);
+        hcfg.log = errs;
+        if (!rc)
+            rc = http_server_start(&http, &hcfg, fw_status_route, &status_page, err, sizeof err);
+        if (rc) {
+            mb_server_close(&server);
+            fw_devices_close(&session);
+            return fail(errs, fw_exit_status(rc, FW_ORIGIN_INPUT), err);
+        }
+    }
     if ((rc = pthread_create(&worker, NULL, worker_main, &sv)) != 0) {
+        http_server_stop(&http);
         mb_server_close(&server);
         fw_devices_close(&session);
         snprintf(err, sizeof err, "cannot start the measurement thread: %s", strerror(rc));
@@ -521,6 +707,10 @@ int fw_cmd_serve(const struct fw_serve_args *a, FILE *out, FILE *errs)
     sigaction(SIGTERM, &sa, NULL);
     signal(SIGPIPE, SIG_IGN);
 
+    if (a->http) /* before the Modbus lines: a client waiting for those has this one too */
+        fprintf(out, "phasecam serve: http status page on http://%s%s%s:%u/\n",
+                strchr(hcfg.host, ':') ? "[" : "", hcfg.host, strchr(hcfg.host, ':') ? "]" : "",
+                (unsigned)http.port);
     if (cfg.tcp)
         fprintf(out, "phasecam serve: modbus tcp on %s%s%s:%u, unit %u%s\n",
                 strchr(cfg.tcp_host, ':') ? "[" : "", cfg.tcp_host,
@@ -532,14 +722,31 @@ int fw_cmd_serve(const struct fw_serve_args *a, FILE *out, FILE *errs)
                 (unsigned)cfg.unit_id, mb_de_name(server.rtu.de_used));
     fflush(out);
 
-    int code = FW_EXIT_OK;
+    /* systemd (Type=notify): ready now; the watchdog pinged while the loop turns and no capture
+     * has hung */
+    struct fw_notify notify;
+    fw_notify_open(&notify, errs);
+    fw_notify_send(&notify, "READY=1\nSTATUS=serving");
+    int code = FW_EXIT_OK, stalled = 0;
     while (!stop_signal) {
         if ((rc = mb_server_step(&server, TURN_MS))) {
             snprintf(err, sizeof err, "poll failed: %s", strerror(-rc));
             code = fail(errs, FW_EXIT_FAIL, err);
             break;
         }
+        uint64_t now = mono_ms(), beat = atomic_load(&sv.capture_beat_ms);
+        uint64_t limit = atomic_load(&sv.capture_stall_ms);
+        int hung = beat && now > beat && now - beat > limit;
+        if (hung && !stalled)
+            fprintf(errs, "phasecam serve: a capture has made no progress for %llu s, expected "
+                    "a dark/frame pair within %llu s; the watchdog pings stop (systemd restarts "
+                    "the service)\n", (unsigned long long)((now - beat) / 1000u),
+                    (unsigned long long)(limit / 1000u));
+        stalled = hung;
+        fw_notify_tick(&notify, now, !hung);
     }
+    fw_notify_send(&notify, "STOPPING=1");
+    fw_notify_close(&notify);
 
     /* stop: abort a running job at its next capture, wait for the worker, light off */
     pthread_mutex_lock(&sv.lock);
@@ -548,6 +755,7 @@ int fw_cmd_serve(const struct fw_serve_args *a, FILE *out, FILE *errs)
     pthread_cond_signal(&sv.wake);
     pthread_mutex_unlock(&sv.lock);
     pthread_join(worker, NULL);
+    http_server_stop(&http);
     int off = hal_light_set(&session.dev.light, 0);
     struct mb_server_stats st = server.stats;
     unsigned conns = server.n_conns;

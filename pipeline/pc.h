@@ -53,10 +53,16 @@ typedef struct {
     uint32_t deriv_half_width;  /* smallest half-width, in bins, of the derivative's local fit */
     double deriv_rel_err;       /* the window widens until dPhi/dr's relative error is below */
     double deriv_max_rel_width; /* ... but its half-width stays below this fraction of r */
+    double deriv_bias_sigma;    /* ... and only while its estimated smoothing bias stays below
+                                   this many times its noise (a bias-variance rule; the bias goes
+                                   into p_err); 0: the noise target alone, no PC_FLAG_UNRESOLVED */
     int exact_geometry;         /* 1: atan mapping and cos^3 (default); 0: the paper's Eq. 9 */
     int slant_iterations;       /* iterations removing c(r) when st is known (docs/PHYSICS.md "Exact geometry") */
     int refine_center;          /* 1: refine the spot centroid on the halo's symmetry */
     double spot_margin_px;      /* bins closer than spot radius + this are PC_FLAG_IN_SPOT */
+    int robust_annuli;          /* 1: a first pass finds each annulus's median and spread, the
+                                   binning pass rejects what lies outside (pc_bin.c); 0: the
+                                   neighbour test alone. Off with outlier_sigma 0 */
 } pc_settings;
 
 void pc_settings_default(pc_settings *s);
@@ -78,6 +84,18 @@ typedef struct {
     uint32_t outliers[PC_MAX_BINS];   /* rejected: hot or dead */
 } pc_annuli;
 
+/* The robust annular statistics' working memory (pc_bin_annuli_robust_add): per bin, a histogram
+ * of each radial half's samples in noise units (PC_HIST_CELLS cells, the first below the range,
+ * the last above it or saturated), and the window the binning pass keeps. Bins-sized. */
+#define PC_HIST_CELLS 64
+typedef struct {
+    uint32_t cells[PC_MAX_BINS][2][PC_HIST_CELLS];
+    double level[PC_MAX_BINS];      /* expected sample at the bin's inner edge, DN */
+    double slope[PC_MAX_BINS];      /* its change per px^2 of r^2 across the bin */
+    double half_width2[PC_MAX_BINS]; /* squared half-width of the window; INFINITY: no window */
+    uint32_t windows;               /* bins that got a window in the last frame */
+} pc_annulus_hist;
+
 /* A binned profile normalised per microsecond of exposure: one exposure, a merged bracket, or
  * the clear-water reference. Linear in the light, so it can be merged and subtracted. */
 typedef struct {
@@ -91,7 +109,7 @@ typedef struct {
     uint16_t flags[PC_MAX_BINS];       /* PC_FLAG_FEW_PIXELS, PC_FLAG_SATURATED */
 } pc_profile;
 
-/* Working memory: a few bin-length arrays, whatever the frame size. */
+/* Working memory: a few bin-length arrays and per-bin histograms, whatever the frame size. */
 typedef struct {
     pc_profile profile;
     pc_profile merged;
@@ -101,9 +119,11 @@ typedef struct {
     /* each bin's derivative window as a linear map of Phi (pc_profile.c), kept for the HG fit's
      * covariance: bins lo..hi, the power a, the weights' polynomial in r - r_k */
     uint16_t win_lo[PC_MAX_BINS], win_hi[PC_MAX_BINS];
-    double win_a[PC_MAX_BINS], win_poly[PC_MAX_BINS][3];
+    double win_a[PC_MAX_BINS], win_c[PC_MAX_BINS], win_poly[PC_MAX_BINS][3];
     double pull_g[PC_MAX_BINS], pull_scale[PC_MAX_BINS]; /* the fit's sensitivity to each Phi */
+    double pull_tthg[4][PC_MAX_BINS]; /* the two-term fit's (scale, w, g1, g2) */
     double p_before_ms[PC_MAX_BINS];  /* p before the multiple-scattering correction */
+    pc_annulus_hist hist;             /* the robust binning's per-bin histograms */
 } pc_workspace;
 
 /* ---- stages ---- */
@@ -128,6 +148,17 @@ void pc_bin_annuli_add(const pc_frame *frame, const pc_frame *dark, double cx_px
                        double outlier_sigma, double gain_dn_per_e, double read_noise_dn,
                        pc_annuli *out);
 
+/* As pc_bin_annuli_add, with robust annular statistics (docs/PHYSICS.md "Dynamic range"): a first
+ * pass (every other row) histograms each annulus (both radial halves) in noise units; from the halves' medians and
+ * quartiles each bin gets a level, linear in r^2, and a window of outlier_sigma times its spread
+ * (at least the noise) plus one histogram cell; the binning pass rejects, as outliers, samples
+ * outside it and saturated samples whose window lies below saturation (stuck pixels), and keeps
+ * the neighbour test. Bins with too few samples, or a quartile outside the histogram (a bin
+ * mostly saturated or below the dark), keep the neighbour test alone. */
+void pc_bin_annuli_robust_add(const pc_frame *frame, const pc_frame *dark, double cx_px,
+                              double cy_px, double outlier_sigma, double gain_dn_per_e,
+                              double read_noise_dn, pc_annulus_hist *hist, pc_annuli *out);
+
 /* Profile of the annuli, per microsecond of exposure_us (> 0). */
 void pc_profile_from_annuli(const pc_annuli *a, double exposure_us, pc_profile *out);
 /* Exposure bracket (docs/PHYSICS.md "Dynamic range"): each bin of `merged` takes the longest exposure
@@ -140,6 +171,14 @@ void pc_profile_subtract(pc_profile *p, const pc_profile *ref, double scale, dou
 /* From a profile to p: Phi, derivative, inversion, flags, fit (the end of pc_measurement_finish). */
 PC_MUST_CHECK pc_status pc_invert(const pc_profile *p, const pc_settings *s, const pc_center *c,
                                   double r_full_circle_px, pc_workspace *ws, pc_result *out);
+
+/* Correlation of the statistical errors of p in bins k and l (p_err's, not p_sys_ms's, which is
+ * the same in every bin): 1 for k = l, 0 where their windows share no Phi, NAN where either bin
+ * has no window. O(window width). */
+double pc_correlation(const pc_result *o, uint32_t k, uint32_t l);
+/* The last bin after k whose window shares data with k's (k itself if none). */
+uint32_t pc_correlation_reach(const pc_result *o, uint32_t k);
+
 
 /* Henyey-Greenstein fit of p over the valid bins (weights 1/p_err^2). */
 void pc_fit_hg(const double *theta_deg, const double *p, const double *p_err,
@@ -179,6 +218,8 @@ void pc_absolute(const pc_settings *s, double d_dn_per_us, double d_err, pc_resu
 /* The small-angle correction's model error: this fraction of what it changes, in every bin at
  * once (a systematic, fully correlated between bins), in g and in ss. */
 #define PC_MS_MODEL_ERR 0.2
+/* a bin the correction moves by more than this share of p is not valid (ms_dominated) */
+#define PC_MS_BIN_MAX 0.25
 
 /* Second-order correction, small-angle: the doubly scattered irradiance is the 2D self-
  * convolution of the singly scattered one over 2 D (the two scattering heights are independent

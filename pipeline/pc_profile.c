@@ -1,6 +1,8 @@
 /* From the annuli to p: mean profile Psi with its uncertainty, Phi = 2 pi r Psi, the radial
  * derivative by local weighted quadratic regression (Savitzky-Golay-like) whose window widens
- * until the derivative's relative error meets a target, the exact-geometry inversion with the
+ * until the derivative's relative error meets a target or, with deriv_bias_sigma set, until its
+ * bias measured against a wider window exceeds its noise (docs/PHYSICS.md "Profile and
+ * derivative"), the exact-geometry inversion with the
  * slant correction (docs/PHYSICS.md "Exact geometry"), flags, and the HG fit that fixes the scale. */
 #include <math.h>
 #include <string.h>
@@ -29,7 +31,7 @@ static void bin_profile(const pc_annuli *a, uint32_t k, double r_c, double *psi,
 
 /* Weighted quadratic fit of y over [lo, hi] about x0: value c0, slope c1, and the inverse of the
  * normal matrix (symmetric: v00 v01 v02 / v11 v12), which makes c0, c1 linear maps of y. */
-typedef struct { double c0, c1, v00, v11, v01, v02, v12; } quad_fit;
+typedef struct { double c0, c1, c2, v00, v11, v01, v02, v12; } quad_fit;
 
 static int local_quadratic(const double *x, const double *y, const double *ey, uint32_t lo,
                            uint32_t hi, double x0, quad_fit *q)
@@ -51,6 +53,7 @@ static int local_quadratic(const double *x, const double *y, const double *ey, u
     if (!(fabs(det) > 0) || !isfinite(det)) return -1;
     q->c0 = (c00 * t[0] + c01 * t[1] + c02 * t[2]) / det;
     q->c1 = (c01 * t[0] + c11 * t[1] + c12 * t[2]) / det;
+    q->c2 = (c02 * t[0] + c12 * t[1] + (s[0] * s[2] - s[1] * s[1]) * t[2]) / det;
     q->v00 = c00 / det;
     q->v11 = c11 / det;
     q->v01 = c01 / det;
@@ -60,39 +63,82 @@ static int local_quadratic(const double *x, const double *y, const double *ey, u
 }
 
 /* -dPhi/dr at bin k over [lo, hi]. Phi is close to a power law r^a, which a quadratic fits
- * badly over a wide window; so the fit is made on u = Phi (r / r_k)^-a, with a fixed from the
- * window's ends. u is linear in Phi (no log of noisy values), nearly flat, and
- * dPhi/dr = u' + u a / r at r_k. */
+ * badly over a wide window; so the fit is made on u = Phi m, m = exp(-a x - c x^2 / 2),
+ * x = ln(r / r_k), with the log-slope a and log-curvature c of Phi through the window's two
+ * ends and its middle. u is linear in Phi (no log of noisy values), nearly flat, and since
+ * m(r_k) = 1, m'(r_k) = -a / r_k: dPhi/dr = u' + u a / r at r_k. Without c, the bending of
+ * Phi's log-slope near the spot (a from -0.17 to -0.49 over 30 px on make run's bench) left
+ * the derivative 1 to 4 % low in the first ten bins outside the spot. */
 /* The derivative as a linear map: d = -sum_j w_j m_j (P0 + P1 u + P2 u^2) Phi_j, u = r_j - r_k,
- * m_j = (r_j / r_k)^-a, w_j = 1 / (Phi_err_j m_j)^2. */
-typedef struct { double a, poly[3]; } window_map;
+ * w_j = 1 / (Phi_err_j m_j)^2. */
+typedef struct { double a, c, poly[3], chi2; } window_map;
+
+static double window_m(double r_j, double r_k, double a, double c)
+{
+    double x = log(r_j / r_k);
+    return exp(-a * x - 0.5 * c * x * x);
+}
+
+/* mean of ln Phi and ln r over n bins from j0 on, and the variance of the first; 0 if a Phi is
+ * not positive */
+static int log_group(const double *r, const double *phi, const double *phi_err, uint32_t j0,
+                     uint32_t n, double *lx, double *ly, double *ly_var)
+{
+    double sx = 0, sy = 0, sv = 0;
+    for (uint32_t j = j0; j < j0 + n; j++) {
+        if (!(phi[j] > 0)) return 0;
+        sx += log(r[j]);
+        sy += log(phi[j]);
+        sv += (phi_err[j] / phi[j]) * (phi_err[j] / phi[j]);
+    }
+    *lx = sx / (double)n;
+    *ly = sy / (double)n;
+    *ly_var = sv / ((double)n * (double)n);
+    return 1;
+}
 
 static int window_derivative(const double *r, const double *phi, const double *phi_err,
                              double *uy, double *ue, uint32_t lo, uint32_t hi, uint32_t k,
                              double *d, double *d_err, window_map *map)
 {
-    uint32_t ends = (hi - lo + 1) / 4;
+    uint32_t width = hi - lo + 1, ends = width / 4;
     if (ends < 1) ends = 1;
-    double s_lo = 0, s_hi = 0, r_lo = 0, r_hi = 0;
-    for (uint32_t j = 0; j < ends; j++) {
-        s_lo += phi[lo + j];
-        r_lo += log(r[lo + j]);
-        s_hi += phi[hi - j];
-        r_hi += log(r[hi - j]);
+    double x0, y0, v0, x1, y1, v1, x2, y2, v2, a = 0, c = 0;
+    uint32_t mid0 = lo + (width - ends) / 2;
+    if (log_group(r, phi, phi_err, lo, ends, &x0, &y0, &v0) &&
+        log_group(r, phi, phi_err, hi + 1 - ends, ends, &x2, &y2, &v2) && x2 > x0) {
+        a = (y2 - y0) / (x2 - x0);
+        if (width >= 3 * ends && log_group(r, phi, phi_err, mid0, ends, &x1, &y1, &v1) && x1 > x0 &&
+            x2 > x1) {
+            double d10 = x1 - x0, d21 = x2 - x1, f = 2.0 / (x2 - x0);
+            double s01 = (y1 - y0) / d10, s12 = (y2 - y1) / d21;
+            c = f * (s12 - s01);
+            double c_var = f * f * (v2 / (d21 * d21) + v1 * (1 / d21 + 1 / d10) * (1 / d21 + 1 / d10) +
+                                    v0 / (d10 * d10));
+            /* where noise makes most of it, c is shrunk toward 0 (a plain power law) */
+            c *= c * c / (c * c + c_var + 1e-300);
+            /* the parabola's slope at r_k */
+            a = s01 + c * (log(r[k]) - 0.5 * (x0 + x1));
+        }
     }
-    double a = 0;
-    if (s_lo > 0 && s_hi > 0 && r_hi > r_lo) a = (log(s_hi) - log(s_lo)) / ((r_hi - r_lo) / (double)ends);
     if (!isfinite(a) || fabs(a) > 20) a = 0;
+    if (!isfinite(c) || fabs(c) > 20) c = 0;
     for (uint32_t j = lo; j <= hi; j++) {
-        double m = a != 0 ? pow(r[j] / r[k], -a) : 1.0;
+        double m = window_m(r[j], r[k], a, c);
         uy[j] = phi[j] * m;
         ue[j] = phi_err[j] * m;
     }
     quad_fit q;
     if (local_quadratic(r, uy, ue, lo, hi, r[k], &q) != 0) return -1;
-    double b = a / r[k];
+    double b = a / r[k], chi2 = 0;
+    for (uint32_t j = lo; j <= hi; j++) { /* the window's misfit: residuals against their noise */
+        double u = r[j] - r[k], e = (uy[j] - q.c0 - u * (q.c1 + u * q.c2)) / ue[j];
+        chi2 += e * e;
+    }
+    map->chi2 = chi2;
     *d = -(q.c1 + q.c0 * b);
     map->a = a;
+    map->c = c;
     map->poly[0] = q.v01 + b * q.v00;
     map->poly[1] = q.v11 + b * q.v01;
     map->poly[2] = q.v12 + b * q.v02;
@@ -123,6 +169,126 @@ static int pick_window(const uint16_t *flags, uint32_t n, uint32_t k, uint32_t h
         }
     }
     return -1;
+}
+
+/* The chi-square a window's residuals stay below unless its quadratic does not follow the data:
+ * the 0.1 % upper quantile for dof degrees of freedom (Wilson-Hilferty, within 2 % for dof >= 2). */
+static double chi2_limit(uint32_t dof)
+{
+    if (dof < 1) return INFINITY;
+    double v = (double)dof, c = 2.0 / (9.0 * v), z = 3.09; /* z: the normal 0.1 % quantile */
+    double t = 1.0 - c + z * sqrt(c);
+    return v * t * t * t;
+}
+
+typedef struct { uint32_t lo, hi; double d, d_err; window_map map; } derivative_window;
+
+/* Widths a bin's window may take: deriv_half_width, then one bin more up to 24, then 1/8 more. */
+#define MAX_WIDTHS 64
+/* The h^2 law holds while the wider window H is narrow against the structure; once H spans a
+ * lobe its bias saturates and (d_h - d_H) / ((H/h)^2 - 1) falls short of b_h. The bias enters
+ * p_err times this factor, set on the Mie scene (tests/test_mie.c: 91 % of the bins within
+ * 2 sigma with 1.5; with 1 an earlier variant of this rule left 86 %, 2 gave 96 %); on
+ * bench_milk_hg09 the pulls' std is then 0.88 (1.00 with the noise target alone). */
+#define BIAS_SHORTFALL 1.5
+static uint32_t next_width(uint32_t h) { return h < 24 ? h + 1 : h + h / 8; }
+
+typedef struct {
+    derivative_window w[MAX_WIDTHS];
+    double h[MAX_WIDTHS];
+    uint32_t count, next, h_cap;
+    int done;
+} width_ladder;
+
+/* The next width's derivative onto the ladder; 0 once there is none (window or fit impossible). */
+static int ladder_grow(width_ladder *l, pc_result *o, const double *phi, const double *phi_err,
+                       uint32_t n, uint32_t k)
+{
+    if (l->done || l->count >= MAX_WIDTHS || l->next > l->h_cap) return l->done = 1, 0;
+    derivative_window *w = &l->w[l->count];
+    if (pick_window(o->flags, n, k, l->next, &w->lo, &w->hi) != 0 ||
+        window_derivative(o->r_px, phi, phi_err, o->p, o->p_err, w->lo, w->hi, k, &w->d, &w->d_err,
+                          &w->map) != 0)
+        return l->done = 1, 0;
+    l->h[l->count++] = (double)l->next;
+    l->next = next_width(l->next);
+    return 1;
+}
+
+static int centred(const derivative_window *w, uint32_t k)
+{
+    long off = (long)w->lo + (long)w->hi - 2 * (long)k;
+    return off >= -2 && off <= 2;
+}
+
+/* The window of bin k (docs/PHYSICS.md "Profile and derivative"). A window of half-width h
+ * smooths p: its derivative's bias grows as h^2 (the quadratic misses Phi's third derivative,
+ * the curvature of p), its noise falls as h^-3/2. So the bias of width h shows against a width
+ * H >= 2h: d_h - d_H = b_h (1 - (H/h)^2) + noise, which estimates b_h with the noise of that
+ * difference, (sigma_h^2 - sigma_H^2) / ((H/h)^2 - 1)^2 for nested least-squares fits; its
+ * square less that noise estimates b_h^2. The window widens from deriv_half_width until the
+ * relative error meets deriv_rel_err, unless first the estimated |b_h| exceeds deriv_bias_sigma
+ * sigma_h by more than twice its own noise (a margin that keeps noise alone from stopping a
+ * window early, where its error would be large); then it stays at the width before. The bin's
+ * error holds sigma_h and the estimated bias in quadrature (times BIAS_SHORTFALL).
+ * o->p, o->p_err are scratch here. */
+static int choose_window(pc_result *o, const double *phi, const double *phi_err, uint32_t n,
+                         uint32_t k, uint32_t h_max, const pc_settings *s, derivative_window *out)
+{
+    const double ratio = s->deriv_bias_sigma;
+    static const double partner = 2.0, partner_min = 1.25; /* H / h wanted; the least usable */
+    width_ladder l;
+    l.count = 0;
+    l.next = s->deriv_half_width;
+    l.h_cap = ratio > 0 ? 2 * h_max : h_max;
+    l.done = 0;
+    int chosen = -1;
+    double chosen_b2 = 0, last_b2 = 0, last_h = 0;
+    int last_seen = 0;
+    for (uint32_t i = 0;; i++) {
+        while (l.count <= i && ladder_grow(&l, o, phi, phi_err, n, k)) {}
+        if (i >= l.count || l.h[i] > (double)h_max) break;
+        const derivative_window *w = &l.w[i];
+        double var = w->d_err * w->d_err, b2 = 0;
+        if (ratio > 0) {
+            while (l.h[l.count - 1] < partner * l.h[i] && ladder_grow(&l, o, phi, phi_err, n, k)) {}
+            /* the partner: the narrowest width >= 2h, else the widest from 1.25h, centred on
+             * k (one shifted off centre at the frame's edge extrapolates: its bias is not the
+             * h^2 of a centred window) */
+            uint32_t j = l.count - 1;
+            while (j > i + 1 && l.h[j - 1] >= partner * l.h[i]) j--;
+            while (j > i && !centred(&l.w[j], k)) j--;
+            int stop = 0, seen = 0;
+            if (l.h[j] >= partner_min * l.h[i]) {
+                double f = (l.h[j] / l.h[i]) * (l.h[j] / l.h[i]) - 1.0, b = (w->d - l.w[j].d) / f;
+                double noise = fabs(var - l.w[j].d_err * l.w[j].d_err) / (f * f);
+                b2 = b * b > noise ? b * b - noise : 0;
+                /* stop where the bias is above the limit by more than twice its own noise */
+                stop = fabs(b) > ratio * sqrt(var) + 2.0 * sqrt(noise);
+                seen = fabs(b) > 2.0 * sqrt(noise);
+            } else if (last_h > 0) {
+                /* no centred wider window (the frame's edge): nothing to test against. Where
+                 * the last test saw structure, or this window's quadratic misses its data
+                 * beyond the noise, the window stops; else the noise target decides, and the
+                 * last test's bias estimate is carried */
+                b2 = last_b2;
+                stop = last_seen || w->map.chi2 > chi2_limit(w->hi - w->lo + 1 - 3);
+            }
+            if (chosen >= 0 && stop) break;
+            if (l.h[j] >= partner_min * l.h[i]) {
+                last_b2 = b2;
+                last_h = l.h[i];
+                last_seen = seen;
+            }
+        }
+        chosen = (int)i;
+        chosen_b2 = b2;
+        if (s->deriv_rel_err <= 0 || w->d_err <= s->deriv_rel_err * fabs(w->d)) break;
+    }
+    if (chosen < 0) return -1;
+    *out = l.w[chosen];
+    out->d_err = sqrt(out->d_err * out->d_err + BIAS_SHORTFALL * BIAS_SHORTFALL * chosen_b2);
+    return 0;
 }
 
 /* Int_{th0}^{pi/2} p cos tan(th/2) exp(-st r tan(th/2)) dth: measured p (trapezoid over valid
@@ -174,6 +340,49 @@ static void set_validity(pc_result *o, const pc_settings *s)
     }
 }
 
+/* bin_profile's straight line in r^2 through a bin, read at the centre, over a profile that
+ * curves: near the spot Psi falls about as r^-2.4 and the line overestimates it there, by 1.4 %
+ * in the first bin outside make run's spot, which the derivative turned into +11 % in p. For a
+ * local power law Psi ~ q^b, q = r^2, with the pixels uniform in q over the bin (uniform in area),
+ * the line's value at q_c over q_c^b is exact; b comes from this bin and the ones after it. */
+static double q_moment(double q_in, double q_out, double e)
+{
+    if (fabs(e) < 1e-9) return log(q_out / q_in);
+    return (pow(q_out, e) - pow(q_in, e)) / e;
+}
+
+static double curvature_ratio(double q_in, double q_out, double q_c, double b)
+{
+    double w = q_out - q_in;
+    double m1 = q_moment(q_in, q_out, b + 1.0) / w;                 /* E[q^b] */
+    double m2 = q_moment(q_in, q_out, b + 2.0) / w;                 /* E[q^(b+1)] */
+    double mq = 0.5 * (q_in + q_out), vq = w * w / 12.0;
+    double line = m1 + (m2 - m1 * mq) / vq * (q_c - mq);
+    double r = line / pow(q_c, b);
+    return isfinite(r) && r > 0.5 && r < 2.0 ? r : 1.0;
+}
+
+static void correct_curvature(pc_profile *out)
+{
+    const uint32_t n = out->bins;
+    const double dr = out->dr_px;
+    for (uint32_t k = 1; k < n; k++) {
+        uint32_t j = k + 2 < n ? k + 2 : (k + 1 < n ? k + 1 : k - 1);
+        if ((out->flags[k] | out->flags[j]) & PC_FLAG_FEW_PIXELS) continue;
+        double pk = out->psi[k], pj = out->psi[j];
+        if (!(pk > 0) || !(pj > 0)) continue;
+        double rk = dr * ((double)k + 0.5), rj = dr * ((double)j + 0.5);
+        double b = log(pj / pk) / (2.0 * log(rj / rk));
+        if (!isfinite(b)) continue;
+        if (b < -6.0) b = -6.0;
+        if (b > 4.0) b = 4.0;
+        double r_in = dr * (double)k, r_out = dr * (double)(k + 1);
+        double ratio = curvature_ratio(r_in * r_in, r_out * r_out, rk * rk, b);
+        out->psi[k] /= ratio;
+        out->psi_err[k] /= ratio;
+    }
+}
+
 void pc_profile_from_annuli(const pc_annuli *a, double exposure_us, pc_profile *out)
 {
     const uint32_t n = a->bins;
@@ -202,6 +411,7 @@ void pc_profile_from_annuli(const pc_annuli *a, double exposure_us, pc_profile *
         out->exposure_us[k] = f ? 0 : (uint32_t)(exposure_us < 4e9 ? exposure_us : 4e9);
         out->flags[k] = f;
     }
+    correct_curvature(out);
 }
 
 void pc_profile_merge(pc_profile *merged, const pc_profile *p)
@@ -265,9 +475,9 @@ static void fit_covariance(pc_result *o, const double *phi_err, const double *fa
         m_gg += w * jg * jg;
         m_ga += w * jg * ja;
         m_aa += w * ja * ja;
-        const double *pl = ws->win_poly[k], a = ws->win_a[k], rk = o->r_px[k];
+        const double *pl = ws->win_poly[k], a = ws->win_a[k], cc = ws->win_c[k], rk = o->r_px[k];
         for (uint32_t j = ws->win_lo[k]; j <= ws->win_hi[k]; j++) {
-            double u = o->r_px[j] - rk, mj = a != 0 ? pow(o->r_px[j] / rk, -a) : 1.0;
+            double u = o->r_px[j] - rk, mj = window_m(o->r_px[j], rk, a, cc);
             double e = phi_err[j] * mj;
             double dp = -fac[k] * mj * (pl[0] + pl[1] * u + pl[2] * u * u) / (e * e);
             ws->pull_g[j] += w * jg * dp;
@@ -290,6 +500,142 @@ static void fit_covariance(pc_result *o, const double *phi_err, const double *fa
     double inflate = f->chi2_red > 1.0 ? f->chi2_red : 1.0;
     if (c_gg > 0 && isfinite(c_gg)) f->g_err = sqrt(c_gg * inflate);
     if (c_aa > 0 && isfinite(c_aa)) f->scale_err = sqrt(c_aa * inflate);
+}
+
+/* The windows as pc_correlation reads them; a bin without one gets lo > hi. */
+static void keep_windows(pc_result *o, const double *phi_err, const pc_workspace *ws)
+{
+    for (uint32_t k = 0; k < o->bins; k++) {
+        o->phi_err[k] = phi_err[k];
+        if (o->flags[k] & (BIN_UNUSABLE | PC_FLAG_EDGE_OF_FIT)) {
+            o->window_lo[k] = 1;
+            o->window_hi[k] = 0;
+            continue;
+        }
+        o->window_lo[k] = ws->win_lo[k];
+        o->window_hi[k] = ws->win_hi[k];
+        o->window_a[k] = ws->win_a[k];
+        o->window_c[k] = ws->win_c[k];
+        memcpy(o->window_poly[k], ws->win_poly[k], sizeof o->window_poly[k]);
+    }
+}
+
+/* p_k = -fac_k sum_j P_k(r_j - r_k) Phi_j / (Phi_err_j^2 m_kj), m_kj = (r_j / r_k)^-a_k (the
+ * map of window_derivative, m_kj = window_m), so with Phi_j independent, cov(p_k, p_l) is proportional to
+ * sum_j P_k P_l / (Phi_err_j^2 m_kj m_lj); fac and the normalisation cancel in the correlation. */
+static double window_coefficient(const pc_result *o, uint32_t k, uint32_t j)
+{
+    const double *pl = o->window_poly[k], u = o->r_px[j] - o->r_px[k];
+    double m = window_m(o->r_px[j], o->r_px[k], o->window_a[k], o->window_c[k]);
+    return (pl[0] + pl[1] * u + pl[2] * u * u) / (o->phi_err[j] * m);
+}
+
+static double window_variance(const pc_result *o, uint32_t k)
+{
+    double v = 0;
+    for (uint32_t j = o->window_lo[k]; j <= o->window_hi[k]; j++) {
+        double c = window_coefficient(o, k, j);
+        v += c * c;
+    }
+    return v;
+}
+
+double pc_correlation(const pc_result *o, uint32_t k, uint32_t l)
+{
+    if (k >= o->bins || l >= o->bins || o->window_lo[k] > o->window_hi[k] ||
+        o->window_lo[l] > o->window_hi[l])
+        return NAN;
+    if (k == l) return 1.0;
+    uint32_t lo = o->window_lo[k] > o->window_lo[l] ? o->window_lo[k] : o->window_lo[l];
+    uint32_t hi = o->window_hi[k] < o->window_hi[l] ? o->window_hi[k] : o->window_hi[l];
+    if (lo > hi) return 0.0;
+    double c = 0;
+    for (uint32_t j = lo; j <= hi; j++) c += window_coefficient(o, k, j) * window_coefficient(o, l, j);
+    double vv = window_variance(o, k) * window_variance(o, l);
+    return vv > 0 && isfinite(vv) ? c / sqrt(vv) : NAN;
+}
+
+uint32_t pc_correlation_reach(const pc_result *o, uint32_t k)
+{
+    uint32_t last = k;
+    if (k >= o->bins || o->window_lo[k] > o->window_hi[k]) return k;
+    for (uint32_t l = k + 1; l < o->bins && l <= (uint32_t)o->window_hi[k] + 2u * PC_MAX_DERIV_HALF_WIDTH + 1u; l++)
+        if (o->window_lo[l] <= o->window_hi[l] && o->window_lo[l] <= o->window_hi[k]) last = l;
+    return last;
+}
+
+/* Inverse of a symmetric positive 4 x 4 matrix by Gauss-Jordan; -1 if singular. */
+static int invert4(double a_in[4][4], double inv[4][4])
+{
+    double a[4][8];
+    for (int i = 0; i < 4; i++)
+        for (int k = 0; k < 8; k++) a[i][k] = k < 4 ? a_in[i][k] : (k - 4 == i);
+    for (int c = 0; c < 4; c++) {
+        int piv = c;
+        for (int i = c + 1; i < 4; i++)
+            if (fabs(a[i][c]) > fabs(a[piv][c])) piv = i;
+        if (!(fabs(a[piv][c]) > 1e-300)) return -1;
+        for (int k = 0; k < 8; k++) {
+            double t = a[c][k];
+            a[c][k] = a[piv][k];
+            a[piv][k] = t;
+        }
+        double d = a[c][c];
+        for (int k = 0; k < 8; k++) a[c][k] /= d;
+        for (int i = 0; i < 4; i++) {
+            if (i == c) continue;
+            double f = a[i][c];
+            for (int k = 0; k < 8; k++) a[i][k] -= f * a[c][k];
+        }
+    }
+    for (int i = 0; i < 4; i++)
+        for (int k = 0; k < 4; k++) inv[i][k] = a[i][k + 4];
+    return 0;
+}
+
+/* The two-term fit's errors by the same sandwich as fit_covariance, over (scale, w, g1, g2), on
+ * the normalised p (inv_scale: the HG normalisation, a constant here; the fit's own scale takes
+ * up its error). Needs keep_windows first. */
+static void tthg_covariance(pc_result *o, const double *fac, double inv_scale, pc_workspace *ws)
+{
+    pc_tthg_fit *f = &o->fit2;
+    if (!f->ok) return;
+    const uint32_t n = o->bins;
+    double m[4][4] = {{0}}, s[4][4] = {{0}}, mi[4][4];
+    for (int q = 0; q < 4; q++)
+        for (uint32_t j = 0; j < n; j++) ws->pull_tthg[q][j] = 0;
+    for (uint32_t k = 0; k < n; k++) {
+        if (!o->valid[k] || o->window_lo[k] > o->window_hi[k]) continue;
+        double mu = cos(o->theta_deg[k] * (M_PI / 180.0));
+        double h1 = pc_hg(f->g1, mu), h2 = pc_hg(f->g2, mu);
+        double jac[4] = {f->w * h1 + (1 - f->w) * h2, f->scale * (h1 - h2),
+                         f->scale * f->w * hg_dg(f->g1, mu), f->scale * (1 - f->w) * hg_dg(f->g2, mu)};
+        double w = pc_fit_weight(o->p[k], o->p_err[k]);
+        for (int a = 0; a < 4; a++)
+            for (int b = 0; b < 4; b++) m[a][b] += w * jac[a] * jac[b];
+        for (uint32_t j = o->window_lo[k]; j <= o->window_hi[k]; j++) {
+            double dp = -fac[k] * inv_scale * window_coefficient(o, k, j) / o->phi_err[j];
+            for (int a = 0; a < 4; a++) ws->pull_tthg[a][j] += w * jac[a] * dp;
+        }
+    }
+    for (uint32_t j = 0; j < n; j++) {
+        double v = o->phi_err[j] * o->phi_err[j];
+        for (int a = 0; a < 4; a++)
+            for (int b = 0; b < 4; b++) s[a][b] += ws->pull_tthg[a][j] * ws->pull_tthg[b][j] * v;
+    }
+    if (invert4(m, mi) != 0) return;
+    double inflate = f->chi2_red > 1.0 ? f->chi2_red : 1.0, var[4];
+    for (int a = 0; a < 4; a++) {
+        double c = 0;
+        for (int i = 0; i < 4; i++)
+            for (int l = 0; l < 4; l++) c += mi[a][i] * s[i][l] * mi[l][a];
+        var[a] = c * inflate;
+    }
+    if (!(var[1] > 0 && var[2] > 0 && var[3] > 0) || !isfinite(var[1] + var[2] + var[3])) return;
+    f->w_err = sqrt(var[1]);
+    f->g1_err = sqrt(var[2]);
+    f->g2_err = sqrt(var[3]);
+    f->determined = f->determined && f->w_err <= 1.0 && f->g1_err < 1.0 && f->g2_err < 1.0;
 }
 
 pc_status pc_invert(const pc_profile *pr, const pc_settings *s, const pc_center *c,
@@ -324,7 +670,9 @@ pc_status pc_invert(const pc_profile *pr, const pc_settings *s, const pc_center 
         o->flags[k] = f;
     }
 
-    /* derivative: widen the window until the relative error meets the target */
+    /* derivative: the window widens while its estimated bias stays below its noise and the
+     * relative error is above the target (docs/PHYSICS.md "Profile and derivative");
+     * deriv_bias_sigma 0 leaves the noise target alone */
     for (uint32_t k = 0; k < n; k++) {
         double h_lim = s->deriv_max_rel_width * ((double)k + 0.5);
         uint32_t h_max = h_lim < (double)PC_MAX_DERIV_HALF_WIDTH ? (uint32_t)h_lim : PC_MAX_DERIV_HALF_WIDTH;
@@ -333,30 +681,27 @@ pc_status pc_invert(const pc_profile *pr, const pc_settings *s, const pc_center 
         o->dphi_err[k] = 0;
         o->resolution_deg[k] = 0;
         if (o->flags[k] & BIN_UNUSABLE) continue;
-        int got = 0;
-        uint32_t used_lo = k, used_hi = k;
-        for (uint32_t h = s->deriv_half_width; h <= h_max; h = h < 24 ? h + 1 : h + h / 8) {
-            uint32_t lo, hi;
-            double d, d_err;
-            if (pick_window(o->flags, n, k, h, &lo, &hi) != 0) break;
-            window_map map;
-            if (window_derivative(o->r_px, phi, phi_err, o->p, o->p_err, lo, hi, k, &d,
-                                  &d_err, &map) != 0)
-                break;
-            ws->win_lo[k] = (uint16_t)lo;
-            ws->win_hi[k] = (uint16_t)hi;
-            ws->win_a[k] = map.a;
-            memcpy(ws->win_poly[k], map.poly, sizeof map.poly);
-            o->dphi[k] = d;
-            o->dphi_err[k] = d_err;
-            used_lo = lo;
-            used_hi = hi;
-            got = 1;
-            if (s->deriv_rel_err <= 0 || d_err <= s->deriv_rel_err * fabs(d)) break;
+        derivative_window w;
+        if (choose_window(o, phi, phi_err, n, k, h_max, s, &w) != 0) {
+            o->flags[k] |= PC_FLAG_EDGE_OF_FIT;
+            continue;
         }
-        if (!got) o->flags[k] |= PC_FLAG_EDGE_OF_FIT;
-        else o->resolution_deg[k] = theta_deg_at(s, dr * (double)(used_hi + 1)) -
-                                    theta_deg_at(s, dr * (double)used_lo);
+        ws->win_lo[k] = (uint16_t)w.lo;
+        ws->win_hi[k] = (uint16_t)w.hi;
+        ws->win_a[k] = w.map.a;
+        ws->win_c[k] = w.map.c;
+        memcpy(ws->win_poly[k], w.map.poly, sizeof w.map.poly);
+        o->dphi[k] = w.d;
+        o->dphi_err[k] = w.d_err;
+        /* a quadratic that misses its window's data beyond the noise: the misfit goes into the
+         * error (times sqrt(chi2 / dof)); where that alone leaves p below snr_min errors, the bin
+         * is unresolved (structure finer than the window), not merely faint */
+        uint32_t dof = w.hi - w.lo + 1 - 3;
+        if (s->deriv_bias_sigma > 0 && w.map.chi2 > chi2_limit(dof)) {
+            o->dphi_err[k] *= sqrt(w.map.chi2 / (double)dof);
+            if (fabs(w.d) < s->snr_min * o->dphi_err[k]) o->flags[k] |= PC_FLAG_UNRESOLVED;
+        }
+        o->resolution_deg[k] = theta_deg_at(s, dr * (double)(w.hi + 1)) - theta_deg_at(s, dr * (double)w.lo);
     }
 
     /* inversion: p ~ -dPhi/dr exp(st Z (1/cos - 1)) / cos^3 (raw scale) */
@@ -392,6 +737,8 @@ pc_status pc_invert(const pc_profile *pr, const pc_settings *s, const pc_center 
     }
     set_validity(o, s);
     pc_fit_tthg(o->theta_deg, o->p, o->p_err, o->valid, n, &o->fit2);
+    keep_windows(o, phi_err, ws);
+    tthg_covariance(o, fac, o->fit.ok ? 1.0 / o->fit.scale : 1.0, ws);
     /* each valid bin stands for 1 / (its window's width in bins) of an independent one */
     o->independent_bins = 0;
     for (uint32_t k = 0; k < n; k++)

@@ -14,10 +14,17 @@ enum {
     PC_FLAG_FEW_PIXELS = 1u << 3,   /* too few usable pixels for a mean and a spread */
     PC_FLAG_NOT_POSITIVE = 1u << 4, /* p <= 0 (noise or a bad dark) */
     PC_FLAG_SATURATED = 1u << 5,    /* more than a few of its pixels saturated */
-    PC_FLAG_EDGE_OF_FIT = 1u << 6   /* derivative window reaches an unusable bin */
+    PC_FLAG_EDGE_OF_FIT = 1u << 6,  /* derivative window reaches an unusable bin */
+    PC_FLAG_UNRESOLVED = 1u << 7,   /* even the narrowest window's quadratic misses the data
+                                       beyond the noise: structure finer than it, p not measured */
+    PC_FLAG_MS_DOMINATED = 1u << 9  /* the multiple-scattering correction moved p by more than
+                                       PC_MS_BIN_MAX of it: its model error is not bounded there */
 };
 
 /* ---- global flags ---- */
+/* The share of rejected pixels above which PC_GFLAG_DENSE_DEFECTS is set: tests/test_defects.c
+ * checks the profile up to 5 % of the frame defective (up to 5 % of the pixels rejected). */
+#define PC_DENSE_DEFECTS_SHARE 0.06
 enum {
     PC_GFLAG_NO_BEAM = 1u << 0,        /* no direct spot found */
     PC_GFLAG_CENTER_OUTSIDE = 1u << 1, /* centre given or found outside the frame */
@@ -33,7 +40,10 @@ enum {
     PC_GFLAG_FIT_AT_BOUND = 1u << 11,   /* HG g at its search bound: a limit, not a measurement */
     PC_GFLAG_FIT_POOR = 1u << 12,       /* neither HG nor two-term HG fits within the noise */
     PC_GFLAG_DARK_ABOVE_FRAME = 1u << 13, /* the dark brighter than the frame in the halo */
-    PC_GFLAG_SLANT_UNCORRECTED = 1u << 14 /* st unknown: the slant attenuation left in p */
+    PC_GFLAG_SLANT_UNCORRECTED = 1u << 14, /* st unknown: the slant attenuation left in p */
+    PC_GFLAG_DENSE_DEFECTS = 1u << 15   /* more than PC_DENSE_DEFECTS_SHARE of the binned pixels
+                                           rejected as hot, dead or stuck: beyond what the robust
+                                           annular statistics were shown to hold for */
 };
 
 typedef struct {
@@ -87,10 +97,18 @@ typedef struct {
     double p_err[PC_MAX_BINS];
     uint16_t flags[PC_MAX_BINS];
     uint8_t valid[PC_MAX_BINS];
-    uint32_t pixels_used, pixels_saturated, pixels_outlier;
+    uint32_t pixels_used, pixels_saturated, pixels_outlier; /* over every exposure and frame */
+    uint32_t outliers[PC_MAX_BINS];  /* per bin, pixels rejected as hot, dead or stuck (neighbour
+                                        test and annulus window) in the exposure that supplied it */
     uint32_t n_valid;
     double independent_bins;         /* valid bins over their windows' widths: neighbours share
                                         data, so about this many are independent */
+    /* Each bin's p as a linear map of the independent annular fluxes Phi_j (pc_profile.c): the
+     * window lo..hi (lo > hi: none), the power a and the polynomial of its weights, and Phi's own
+     * error; pc_correlation reads the bins' correlation back from them. */
+    uint16_t window_lo[PC_MAX_BINS], window_hi[PC_MAX_BINS];
+    double window_a[PC_MAX_BINS], window_c[PC_MAX_BINS], window_poly[PC_MAX_BINS][3];
+    double phi_err[PC_MAX_BINS];
     double r_full_circle_px;         /* largest circle about the centre inside the frame */
     double read_noise_dn;            /* used by the outlier test */
     pc_center center;

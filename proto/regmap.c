@@ -56,6 +56,10 @@ const struct mb_reg mb_regs[MB_R_COUNT] = {
       "seconds since the server started"),
     R(MB_R_CONNECTIONS, "connections", MB_INPUT, 16, 1, MB_U16, MB_RO, "",
       "Modbus TCP connections open now"),
+    R(MB_R_FAULT_TEXT, "fault_text", MB_INPUT, MB_FAULT_TEXT_ADDR, MB_FAULT_TEXT_REGS, MB_ASCII,
+      MB_RO, "", "why the last command failed, in words (the server log's line): printable ASCII, "
+      "two characters per register, the first in the high byte, NUL-padded, cut at "
+      STR(MB_FAULT_TEXT_CHARS) " characters (the log has it whole); all NUL while error_code is 0"),
 
     R(MB_R_RESULT_SEQ, "result_seq", MB_INPUT, 100, 1, MB_U16, MB_RO, "",
       "raised (mod 65536) each time a new result is published; read it before and after "
@@ -69,7 +73,7 @@ const struct mb_reg mb_regs[MB_R_COUNT] = {
       "the pipeline's global flags (PC_GFLAG_*): 1 no_beam, 2 center_outside, 4 all_saturated, "
       "8 no_halo, 16 fit_failed, 32 too_few_radii, 64 too_clear, 128 too_turbid, 256 ms_thick, "
       "512 ms_corrected, 1024 spot_saturated, 2048 fit_at_bound, 4096 fit_poor, "
-      "8192 dark_above_frame, 16384 slant_uncorrected"),
+      "8192 dark_above_frame, 16384 slant_uncorrected, 32768 dense_defects"),
     R(MB_R_HG_G, "hg_g", MB_INPUT, 106, 1, MB_F32, MB_RO, "",
       "fitted Henyey-Greenstein asymmetry g; NaN when the fit failed"),
     R(MB_R_HG_G_ERR, "hg_g_err", MB_INPUT, 108, 1, MB_F32, MB_RO, "",
@@ -96,8 +100,8 @@ const struct mb_reg mb_regs[MB_R_COUNT] = {
       "1-sigma uncertainty of p: noise and, when ms_corrected, the correction's systematic "
       "(the same sign in every bin) in quadrature; NaN past bins"),
     R(MB_R_FLAGS, "flags", MB_INPUT, TABLE_FLAGS, MB_MAX_BINS, MB_U16, MB_RO, "",
-      "per-bin flags (PC_FLAG_*: 1 in spot, 2 beyond frame, 4 low SNR, 8 few pixels, "
-      "16 not positive, 32 saturated, 64 edge of fit); 0 past bins"),
+      "per-bin flags (PC_FLAG_*): 1 in_spot, 2 beyond_frame, 4 low_snr, 8 few_pixels, "
+      "16 not_positive, 32 saturated, 64 edge_of_fit, 128 unresolved, 512 ms_dominated; 0 past bins"),
 
     R(MB_R_BUSY, "busy", MB_DISCRETE, 0, 1, MB_BIT, MB_RO, "", "a command is running (status bit 4)"),
     R(MB_R_DONE, "done", MB_DISCRETE, 1, 1, MB_BIT, MB_RO, "", "state is done (status bit 5)"),
@@ -167,8 +171,8 @@ const char *mb_table_name(enum mb_table t)
 
 const char *mb_type_name(enum mb_type t)
 {
-    static const char *const n[] = {"bit", "uint16", "uint32", "float32"};
-    return (unsigned)t <= MB_F32 ? n[t] : "?";
+    static const char *const n[] = {"bit", "uint16", "uint32", "float32", "ascii"};
+    return (unsigned)t <= MB_ASCII ? n[t] : "?";
 }
 
 uint32_t mb_reference(enum mb_table t, uint32_t address)
@@ -194,12 +198,21 @@ const struct mb_named mb_errors[] = {
     {"none", MB_ERR_NONE, "no error"},
     {"settings", MB_ERR_SETTINGS,
      "the settings cannot be measured with (e.g. two equal exposures in the bracket)"},
-    {"device", MB_ERR_DEVICE, "the camera, the light or the clock failed"},
+    {"device", MB_ERR_DEVICE, "the camera, the light or the clock failed in a way no code below names"},
     {"timeout", MB_ERR_TIMEOUT, "a capture took longer than its timeout"},
     {"no_data", MB_ERR_NO_DATA, "no beam found in the frame, or not one valid bin"},
     {"aborted", MB_ERR_ABORTED, "stopped by the abort command or by a shutdown"},
     {"no_reference", MB_ERR_NO_REFERENCE, "the reference could not be captured"},
     {"internal", MB_ERR_INTERNAL, "anything else; the server's log says what"},
+    {"storage", MB_ERR_STORAGE,
+     "the result is published here but its result set could not be written (a full disk, a "
+     "read-only folder: the log says which); the earlier sets on disk are kept"},
+    {"short_frame", MB_ERR_SHORT_FRAME, "the camera delivered a frame smaller than configured"},
+    {"corrupt_frame", MB_ERR_CORRUPT_FRAME,
+     "the camera delivered samples above its bit depth's largest value"},
+    {"camera_gone", MB_ERR_CAMERA_GONE, "the camera vanished (unplugged, its driver gone)"},
+    {"light_switch", MB_ERR_LIGHT_SWITCH, "the light refused to switch"},
+    {"light_readback", MB_ERR_LIGHT_READBACK, "the light switched but reads back the other state"},
 };
 const size_t mb_error_count = sizeof mb_errors / sizeof mb_errors[0];
 

@@ -2,8 +2,11 @@
  * the pipeline (pc_measurement) without changing a number: the files `make run` wrote at commit
  * e0a16a9, before the move, matched byte for byte. Issue 10 then changed the numbers on purpose
  * (the multiple-scattering correction's model error is a systematic, no longer per-bin noise;
- * columns and guard rails added), and the golden was recorded again from that code: it now
- * guards every later change that should not move a number.
+ * columns and guard rails added), and the golden was recorded again from that code; and once
+ * more when the forward end's biases were corrected (the profile's curvature within a bin, the
+ * derivative's log-curvature, ms_dominated bins: RMS log error of p against HG 0.9 over the
+ * valid bins 3.8 % before, 2.0 % after). It guards every later change that should not move a
+ * number.
  * Tolerance: the files print 9 significant digits; 1e-7 relative (plus 1e-12 absolute for the
  * zeros of invalid bins) leaves room for libm's last-bit differences on another architecture
  * (the qemu cross run) and nothing else: on x86-64 the files are byte for byte the same. */
@@ -42,7 +45,7 @@ static void same_as_golden(const char *golden_rel, const char *name)
     static double g[4][ROWS + 1], n[4][ROWS + 1];
     double *gc[4] = {g[0], g[1], g[2], g[3]}, *nc[4] = {n[0], n[1], n[2], n[3]};
     char path[300];
-    snprintf(path, sizeof path, "%s/%s", dir, name);
+    snprintf(path, sizeof path, "%s/latest/%s", dir, name);
     int rows_golden = tu_read_csv(tu_path(golden_rel), 4, gc, ROWS + 1);
     int rows_now = tu_read_csv(path, 4, nc, ROWS + 1);
     assert_int_equal(rows_golden, ROWS);
@@ -86,9 +89,9 @@ static void test_export_mean_cosine(void **state)
     (void)state;
     static char xml[1 << 20], json[1 << 20];
     char path[300];
-    snprintf(path, sizeof path, "%s/result.tabphase.xml", dir);
+    snprintf(path, sizeof path, "%s/latest/result.tabphase.xml", dir);
     assert_true(tu_slurp(path, xml, sizeof xml) > 0);
-    snprintf(path, sizeof path, "%s/result.json", dir);
+    snprintf(path, sizeof path, "%s/latest/result.json", dir);
     assert_true(tu_slurp(path, json, sizeof json) > 0);
     const char *g_at = strstr(json, "\"hg_fit\"");
     assert_non_null(g_at);

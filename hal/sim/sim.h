@@ -44,6 +44,18 @@ const char *sim_effect_name(sim_effect fx);
 #define SIM_CHANNELS 3 /* R, G, B */
 #define SIM_MS_ORDERS 32 /* orders tallied one by one; the last holds this order and beyond */
 
+/* Device faults a scene can inject (tests/scenes/README.md "Faults"), each once, after a
+ * given number of captures. */
+typedef enum {
+    SIM_FAULT_CAMERA_TIMEOUT = 0, /* the capture times out (-ETIMEDOUT) */
+    SIM_FAULT_SHORT_FRAME,        /* the capture delivers half the rows */
+    SIM_FAULT_CORRUPT_FRAME,      /* the capture delivers samples above the bit depth's largest */
+    SIM_FAULT_CAMERA_VANISH,      /* the camera is gone (-ENODEV) until configured again */
+    SIM_FAULT_LIGHT_SWITCH,       /* the next switch of the light fails (-EIO), state unchanged */
+    SIM_FAULT_LIGHT_READBACK,     /* the next read of the light answers the other state */
+    SIM_FAULT_COUNT
+} sim_fault;
+
 typedef enum { SIM_BAYER_RGGB = 0, SIM_BAYER_BGGR, SIM_BAYER_GRBG, SIM_BAYER_GBRG } sim_bayer;
 
 /* One colour channel's medium and light (bayer scenes). */
@@ -100,6 +112,14 @@ struct sim_scene {
     double beam_tilt_deg, beam_tilt_azimuth_deg;
     double glass_thickness_mm, glass_index, medium_index;
     double camera_rotation_deg;
+    /* the light as a projector (sim_light_set_pattern): its black's share of the lit power, the
+     * delay from a switch to the frame showing it; channel_media: a per-channel key was given */
+    double projector_black, projector_latency_us;
+    int channel_media;
+    /* faults: bit (1u << sim_fault) per fault key given; fault f strikes once, at the first
+     * capture (light switch, light read) after fault_after[f] captures */
+    uint32_t faults;
+    uint32_t fault_after[SIM_FAULT_COUNT];
 };
 
 /* Reads a scene file (tests/scenes/README.md). On error returns -EINVAL (or -errno for I/O),
@@ -125,6 +145,16 @@ const struct sim_scene *sim_bench_scene(const struct sim_bench *b);
  * frame. */
 int sim_camera_init(struct hal_camera *cam, struct sim_bench *b);
 int sim_light_init(struct hal_light *light, struct sim_bench *b);
+/* The light as a projector showing p when on (hal/drm/light_pattern.h; default white, whole
+ * frame) and the scene's projector_black b when off, each switch seen projector_latency_us later
+ * (light_get answers the state switched to at once). Colour: primary c lit at b + (1 - b)
+ * rgb[c] / 255 of white; a bayer sensor's channel c sees primary c through channel c's medium; a mono sensor sees the sum of the
+ * primaries through their channels' media when the scene gives per-channel media (white is
+ * then the three channels' sum), else the main medium at (r + g + b) / 765 of its power. The
+ * spot is checked (X, Y, R) and is otherwise the scene's beam (beam_radius_mm, beam_x/y_px
+ * describe the beam the disc makes). Before the first frame only; -EINVAL otherwise. */
+struct hal_light_pattern;
+int sim_light_set_pattern(struct hal_light *light, const struct hal_light_pattern *p);
 int sim_clock_init(struct hal_clock *clk, struct sim_bench *b); /* virtual time, advanced by exposures */
 
 /* ---- test-only knobs (the emulator's extra API) ---- */
@@ -162,5 +192,10 @@ struct sim_ms_stats {
     double order_err_e_per_us[SIM_MS_ORDERS];
 };
 int sim_bench_ms_stats(struct sim_bench *b, int ch, struct sim_ms_stats *out);
+
+/* Progress of the Monte Carlo (a terminal's progress line): fn(ctx, photons done, of total)
+ * every 65536 photons and at the end of each run. One per process; fn NULL: none. */
+typedef void (*sim_photon_progress_fn)(void *ctx, uint64_t done, uint64_t total);
+void sim_set_photon_progress(sim_photon_progress_fn fn, void *ctx);
 
 #endif

@@ -139,6 +139,7 @@ enum key_id {
     K_BAYER, K_MED_R, K_MED_G, K_MED_B, K_SS_R, K_SS_G, K_SS_B, K_ST_R, K_ST_G, K_ST_B,
     K_P_R, K_P_G, K_P_B,
     K_TILT, K_TILT_AZ, K_GLASS_T, K_GLASS_N, K_MED_N, K_ROT,
+    K_PROJ_BLACK, K_PROJ_LATENCY,
     K_COUNT
 };
 enum vtype { V_MEDIUM, V_REAL, V_U32, V_U64, V_EFFECTS, V_BAYER, V_FLAT };
@@ -212,6 +213,8 @@ static const struct key_def keys[K_COUNT] = {
     [K_GLASS_N] = {"glass_index", V_REAL, F(glass_index), 1, 3, 0, "a refractive index, medium_index to 3", 0},
     [K_MED_N] = {"medium_index", V_REAL, F(medium_index), 1, 3, 0, "a refractive index, 1 to glass_index", 0},
     [K_ROT] = {"camera_rotation_deg", V_REAL, F(camera_rotation_deg), -360, 360, 0, "an angle in degrees, -360 to 360", 0},
+    [K_PROJ_BLACK] = {"projector_black", V_REAL, F(projector_black), 0, 0.1, 0, "a fraction of the lit power, 0 to 0.1", 0},
+    [K_PROJ_LATENCY] = {"projector_latency_us", V_REAL, F(projector_latency_us), 0, 1e7, 0, "microseconds, 0 to 10000000", 0},
 };
 #undef F
 
@@ -847,6 +850,8 @@ static int check_across(struct sim_scene *s, const unsigned *seen, const char *p
         }
         if (!seen[k_p])
             c->beam_power_e_per_us = s->beam_power_e_per_us;
+        if (seen[k_med] || seen[k_ss] || seen[k_st] || seen[k_p])
+            s->channel_media = 1;
     }
     if (!seen[K_BEAM_X])
         s->beam_x_px = 0.5 * s->width_px;
@@ -895,6 +900,59 @@ static int check_across(struct sim_scene *s, const unsigned *seen, const char *p
     return 0;
 }
 
+/* ---- fault keys (tests/scenes/README.md "Faults"): `fault_NAME_after = N`, the fault strikes
+ * once at the first capture (light switch, light read) after N captures ---- */
+static const char *const fault_keys[SIM_FAULT_COUNT] = {
+    [SIM_FAULT_CAMERA_TIMEOUT] = "fault_camera_timeout_after",
+    [SIM_FAULT_SHORT_FRAME] = "fault_short_frame_after",
+    [SIM_FAULT_CORRUPT_FRAME] = "fault_corrupt_frame_after",
+    [SIM_FAULT_CAMERA_VANISH] = "fault_camera_vanish_after",
+    [SIM_FAULT_LIGHT_SWITCH] = "fault_light_switch_after",
+    [SIM_FAULT_LIGHT_READBACK] = "fault_light_readback_after",
+};
+#define FAULT_AFTER_MAX 1000000u
+
+/* 1 if key is a fault key (then 0 in *rc or -EINVAL with err set), 0 if it is not one. */
+static int parse_fault_key(const char *key, const char *val, struct sim_scene *s,
+                           unsigned *seen_line, const struct where *at, int *rc)
+{
+    char q[64];
+    for (int f = 0; f < SIM_FAULT_COUNT; f++) {
+        if (strcmp(key, fault_keys[f]))
+            continue;
+        uint64_t n;
+        *rc = 0;
+        if (seen_line[f]) {
+            (void)hal_errf(0, at->err, at->err_len, "%s:%u: %s repeated (first on line %u), expected "
+                           "each key once", at->path, at->line, key, seen_line[f]);
+            *rc = -EINVAL;
+        } else if (parse_u64(val, &n) || n > FAULT_AFTER_MAX) {
+            (void)hal_errf(0, at->err, at->err_len, "%s:%u: %s = %s, expected a whole number of "
+                           "captures, 0 to %u", at->path, at->line, key, quote(q, sizeof q, val),
+                           FAULT_AFTER_MAX);
+            *rc = -EINVAL;
+        } else {
+            seen_line[f] = at->line;
+            s->faults |= 1u << f;
+            s->fault_after[f] = (uint32_t)n;
+        }
+        return 1;
+    }
+    return 0;
+}
+
+static void fault_key_list(char *dst, size_t n)
+{
+    size_t at = strlen(dst);
+    for (int f = 0; f < SIM_FAULT_COUNT && at + 1 < n; f++) {
+        int w = snprintf(dst + at, n - at, " %s", fault_keys[f]);
+        if (w < 0)
+            break;
+        at += (size_t)w;
+    }
+}
+/* ---- end of the fault keys ---- */
+
 /* "expected one of ..." for an unknown key, made from the table. */
 static void key_list(char *dst, size_t n)
 {
@@ -906,6 +964,7 @@ static void key_list(char *dst, size_t n)
             break;
         at += (size_t)w;
     }
+    fault_key_list(dst, n);
 }
 
 int sim_scene_load(const char *path, struct sim_scene *out, char *err, size_t err_len)
@@ -931,6 +990,7 @@ int sim_scene_load(const char *path, struct sim_scene *out, char *err, size_t er
     }
     sim_scene_default(s);
     unsigned seen[K_COUNT] = {0}; /* line of each key, 0: not given */
+    unsigned seen_fault[SIM_FAULT_COUNT] = {0};
     struct where at = {path, 0, err, err_len};
     char *buf = NULL;
     size_t cap = 0;
@@ -963,6 +1023,8 @@ int sim_scene_load(const char *path, struct sim_scene *out, char *err, size_t er
             rc = -EINVAL;
             break;
         }
+        if (parse_fault_key(key, val, s, seen_fault, &at, &rc))
+            continue;
         int k = -1;
         for (int i = 0; i < K_COUNT; i++)
             if (strcmp(key, keys[i].name) == 0)
