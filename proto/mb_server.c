@@ -449,18 +449,15 @@ static size_t identity_pdu(const struct mb_server *s, const struct mb_request *r
     return n;
 }
 
-static int reply_exception(struct mb_server *s, const struct link *l, const uint8_t *adu, int ex)
+/* An exception answer, built here: libmodbus's modbus_reply_exception adds 0x80 to the function
+ * byte, which turns a request's function 0x80-0xFF into 0x00-0x7F (found by
+ * tests/fuzz/fuzz_modbus_tcp.c); the exception's function is the request's with bit 7 set. */
+static int reply_exception(struct mb_server *s, const struct link *l, const uint8_t *adu,
+                           uint8_t unit, uint8_t function, int ex)
 {
     s->stats.exceptions++;
-    modbus_t *ctx = l->conn ? s->tcp_ctx : s->rtu.ctx;
-    if (l->conn)
-        modbus_set_socket(ctx, l->conn->fd);
-    else
-        de_begin(s);
-    int w = modbus_reply_exception(ctx, adu, (unsigned)ex);
-    if (!l->conn)
-        de_sent(&s->rtu, w);
-    return w < 0 ? -EIO : 0;
+    const uint8_t pdu[2] = {(uint8_t)(function | 0x80u), (uint8_t)ex};
+    return send_own(s, l, adu, unit, pdu, sizeof pdu);
 }
 
 /* One whole request: adu as received (MBAP or address first, CRC included on RTU). Returns
@@ -472,14 +469,14 @@ static int handle(struct mb_server *s, const struct link *l, const uint8_t *adu,
     int broadcast = !l->conn && unit == 0;
     if (unit != s->cfg.unit_id && !broadcast && !(l->conn && unit == 0xFF)) {
         /* RTU: another device on the bus is asked; TCP: we are no gateway */
-        return l->conn ? reply_exception(s, l, adu, MB_EX_GATEWAY_TARGET) : 0;
+        return l->conn ? reply_exception(s, l, adu, unit, pdu[0], MB_EX_GATEWAY_TARGET) : 0;
     }
     struct mb_request rq;
     int ex = mb_check_request(pdu, pdu_len, s->cfg.read_only, &rq);
     if (broadcast && (ex || !rq.write))
         return 0; /* a broadcast is never answered; only valid writes act */
     if (ex)
-        return reply_exception(s, l, adu, ex);
+        return reply_exception(s, l, adu, unit, pdu[0], ex);
 
     uint64_t now = now_ms();
     mb_image_set_u16(&s->image, MB_R_CONNECTIONS, 0, (uint16_t)s->n_conns);
@@ -488,7 +485,7 @@ static int handle(struct mb_server *s, const struct link *l, const uint8_t *adu,
     if (rq.write && s->hooks.check_write) {
         ex = s->hooks.check_write(s->hooks.ctx, &s->image, &rq);
         if (ex)
-            return broadcast ? 0 : reply_exception(s, l, adu, ex);
+            return broadcast ? 0 : reply_exception(s, l, adu, unit, pdu[0], ex);
     }
     int rc = 0;
     if (rq.function == MB_FC_REPORT_SERVER_ID || rq.function == MB_FC_MEI) {
@@ -542,18 +539,22 @@ static int peer_allowed(const struct mb_server *s, const struct sockaddr_storage
     return 0;
 }
 
-/* The connection that yields to a new client: one with no request half in, first among those
- * that never sent a request (a flood of empty connections evicts itself, not a working
- * client), then the one idle longest. */
-static struct mb_conn *oldest_idle(struct mb_server *s)
+/* The connection that yields to a new client when every slot is taken: the one that has gone
+ * longest without an answered request (its accept counts as its last), whatever it is doing
+ * now: a half-open connection that never asks, a slow sender with a request half in, a client
+ * gone quiet. A connection with a request answered within the idle timeout works and is never
+ * evicted: with every slot working, NULL (the newcomer is refused). */
+static struct mb_conn *eviction_victim(struct mb_server *s, uint64_t now)
 {
     struct mb_conn *best = NULL;
     for (unsigned i = 0; i < MB_MAX_CONNECTIONS; i++) {
         struct mb_conn *c = &s->conns[i];
-        if (c->fd < 0 || c->have != 0)
+        if (c->fd < 0)
             continue;
-        if (!best || (c->requests == 0 && best->requests != 0) ||
-            ((c->requests == 0) == (best->requests == 0) && c->recency < best->recency))
+        if (c->requests > 0 && now - c->last_request_ms <= s->cfg.idle_timeout_ms)
+            continue; /* working */
+        if (!best || c->last_request_ms < best->last_request_ms ||
+            (c->last_request_ms == best->last_request_ms && c->recency < best->recency))
             best = c;
     }
     return best;
@@ -591,14 +592,20 @@ static void accept_some(struct mb_server *s, uint64_t now)
             continue;
         }
         if (s->n_conns >= s->cfg.max_connections) {
-            struct mb_conn *victim = oldest_idle(s);
+            struct mb_conn *victim = eviction_victim(s, now);
             if (!victim) {
-                logf_(s, "tcp %s: refused: %u connections, all mid-request", peer, s->n_conns);
+                logf_(s, "tcp %s: refused: all %u connections answered a request within the idle "
+                      "timeout (%u ms); working clients are never evicted", peer, s->n_conns,
+                      s->cfg.idle_timeout_ms);
                 close(fd);
                 s->stats.refused++;
                 continue;
             }
-            conn_close(s, victim, "yields to a new client (connection limit reached)");
+            s->stats.evicted++;
+            conn_close(s, victim, victim->requests ? "evicted for a new client (connection limit "
+                       "reached; no request answered for the longest time)"
+                       : "evicted for a new client (connection limit reached; no request "
+                       "answered since it connected)");
         }
         struct mb_conn *c = NULL;
         for (unsigned i = 0; i < MB_MAX_CONNECTIONS && !c; i++)
