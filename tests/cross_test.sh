@@ -36,8 +36,11 @@ main() {
     # timeouts that emulation's slowness makes flaky). The pipeline (pipeline, golden_render), the
     # simulated board end to end (sim, sim_effects, recovery), the CLI, boards, PGM, registers, the
     # real backends and the installation run.
-    # honesty (pulls over 32 simulated measurements, 1 min natively) repeats on the same code.
-    CROSS_SKIP=${CROSS_SKIP-alloc knobs honesty proto_server proto_clients}
+    # honesty (pulls over 32 simulated measurements, 1 min natively) repeats on the same code, as
+    # do mie and defects (20 and 9 simulated measurements, about a minute each natively); proto_soak
+    # asserts a wall-clock latency percentile that emulation cannot meet; http drives the host's
+    # Chromium against the server.
+    CROSS_SKIP=${CROSS_SKIP-alloc knobs honesty proto_server proto_clients proto_soak mie defects http}
     all_suites=$(for f in tests/test_*.c; do f=${f#tests/test_}; echo "${f%.c}"; done)
     if [ -n "${CROSS_SUITES:-}" ]; then
         SUITES=$CROSS_SUITES
@@ -60,6 +63,7 @@ main() {
         $APT install --no-install-recommends make pkg-config gcc-$TRIPLET g++-$TRIPLET \
             binutils-$TRIPLET qemu-user libc6:arm64 libstdc++6:arm64 libcmocka-dev:arm64 \
             libmodbus-dev:arm64 libcamera-dev:arm64 libgpiod-dev:arm64 libdrm-dev:arm64 libpng-dev:arm64 \
+            libmicrohttpd-dev:arm64 \
             libraw-dev:arm64 >/dev/null
     fi
     t1=$(date +%s)
