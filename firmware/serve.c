@@ -234,8 +234,9 @@ static void *worker_main(void *arg)
         if (!rc && job.command == MB_CMD_MEASURE && s->out_dir) {
             struct fw_set_content c = {
                 .r = &results[back], .s = &job.settings,
-                .report = {"serve", NULL, NULL, s->board_path, NULL, job.plan.width_px,
-                           job.plan.height_px, (double)((1u << job.plan.bit_depth) - 1u), NULL},
+                .report = {.command = "serve", .board_path = s->board_path,
+                           .width_px = job.plan.width_px, .height_px = job.plan.height_px,
+                           .saturation_dn = (double)((1u << job.plan.bit_depth) - 1u)},
                 .reference_used = ref != NULL, .duration_ms = dt_ms,
                 .tabphase = results[back].fit.ok, .beta = results[back].absolute_ok,
             };

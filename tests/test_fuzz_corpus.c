@@ -14,7 +14,7 @@
 #include <cmocka.h>
 
 #define TARGETS(X) X(pgm) X(replay_pgm) X(png) X(board) X(scene) X(reference) X(replay_index) \
-    X(modbus_tcp) X(modbus_rtu) X(lc_unpack)
+    X(modbus_tcp) X(modbus_rtu) X(lc_unpack) X(http_route)
 #define DECLARE(name) int fuzz_##name(const uint8_t *data, size_t size);
 TARGETS(DECLARE)
 

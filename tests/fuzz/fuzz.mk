@@ -4,8 +4,8 @@
 #   make fuzz                      every harness FUZZ_SECONDS (default 60) seconds, one after another
 #   make fuzz FUZZ_TARGETS="pgm board" FUZZ_SECONDS=300
 #   make fuzz-coverage             the line coverage the corpora reach (llvm-cov), per reader
-FUZZ_TARGETS ?= pgm replay_pgm png board scene reference replay_index modbus_tcp modbus_rtu lc_unpack
-FUZZ_ALL     := pgm replay_pgm png board scene reference replay_index modbus_tcp modbus_rtu lc_unpack
+FUZZ_TARGETS ?= pgm replay_pgm png board scene reference replay_index modbus_tcp modbus_rtu lc_unpack http_route
+FUZZ_ALL     := pgm replay_pgm png board scene reference replay_index modbus_tcp modbus_rtu lc_unpack http_route
 FUZZ_SECONDS ?= 60
 FUZZ_CC      ?= clang
 FUZZ_CXX     ?= clang++
