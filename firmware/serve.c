@@ -235,6 +235,7 @@ static void *worker_main(void *arg)
             struct fw_set_content c = {
                 .r = &results[back], .s = &job.settings,
                 .report = {.command = "serve", .board_path = s->board_path,
+                           .label = s->board->label[0] ? s->board->label : NULL,
                            .width_px = job.plan.width_px, .height_px = job.plan.height_px,
                            .saturation_dn = (double)((1u << job.plan.bit_depth) - 1u)},
                 .reference_used = ref != NULL, .duration_ms = dt_ms,
