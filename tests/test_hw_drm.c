@@ -773,26 +773,6 @@ static void test_exit_and_signal_show_black(void **state)
     signal(SIGHUP, SIG_DFL);
 }
 
-static int run_main(char *const argv[], char *outs, char *errs, size_t n)
-{
-    FILE *out = tmpfile(), *e = tmpfile();
-    assert_non_null(out);
-    assert_non_null(e);
-    int argc = 0;
-    while (argv[argc])
-        argc++;
-    int code = fw_main(argc, argv, out, e);
-    rewind(e);
-    rewind(out);
-    size_t got = fread(errs, 1, n - 1, e);
-    errs[got] = '\0';
-    got = fread(outs, 1, n - 1, out);
-    outs[got] = '\0';
-    fclose(out);
-    fclose(e);
-    return code;
-}
-
 static const char *write_board(const char *name, const char *extra)
 {
     char text[1024];
@@ -812,7 +792,7 @@ static void test_light_off_command(void **state)
     char board[256], outs[1024], errs[1024], want[512];
     snprintf(board, sizeof board, "%s", write_board("b.conf", "drm_connector = HDMI-A-2\n"));
     char *const argv[] = {"phasecam", "light", "off", "--board", board, NULL};
-    assert_int_equal(run_main(argv, outs, errs, sizeof outs), 0);
+    assert_int_equal(tu_fw_main_out(argv, outs, errs, sizeof outs), 0);
     snprintf(want, sizeof want, "light off: the projector on %s HDMI-A-2 showed black and was "
              "released\n", card);
     assert_string_equal(outs, want);
@@ -823,7 +803,7 @@ static void test_light_off_command(void **state)
     reset_fake();
     make_card();
     fk.connection[1] = DRM_MODE_DISCONNECTED;
-    assert_int_equal(run_main(argv, outs, errs, sizeof outs), 1);
+    assert_int_equal(tu_fw_main_out(argv, outs, errs, sizeof outs), 1);
     snprintf(want, sizeof want, "phasecam: drm card '%s': connector HDMI-A-2 is disconnected, "
              "expected a projector plugged in and switched on\n", card);
     assert_string_equal(errs, want);
@@ -849,7 +829,7 @@ static void test_runs_leave_the_projector_black(void **state)
     char out_dir[128];
     snprintf(out_dir, sizeof out_dir, "%s/out", dir);
     char *const argv[] = {"phasecam", "run", "--board", board, "--out", out_dir, NULL};
-    assert_int_equal(run_main(argv, outs, errs, sizeof outs), 1);
+    assert_int_equal(tu_fw_main_out(argv, outs, errs, sizeof outs), 1);
     assert_non_null(strstr(errs, "camera 'replay': capture of the frame (light on) failed"));
     assert_string_equal(fk.history, "BLB0");
     assert_int_equal(held(), 0);
@@ -857,7 +837,7 @@ static void test_runs_leave_the_projector_black(void **state)
     make_card();
     idx = "f.pgm off 1000\nf.pgm on 1000\n";
     assert_non_null(tu_write_file(dir, "index.txt", idx, strlen(idx)));
-    run_main(argv, outs, errs, sizeof outs); /* 4x4: no beam found, but the devices did their part */
+    tu_fw_main_out(argv, outs, errs, sizeof outs); /* 4x4: no beam found, but the devices did their part */
     assert_null(strstr(errs, "capture"));
     assert_string_equal(fk.history, "BLB0");
     assert_int_equal(held(), 0);

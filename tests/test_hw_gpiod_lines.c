@@ -524,26 +524,6 @@ static void test_exit_and_signal_leave_the_beam_off(void **state)
     signal(SIGHUP, SIG_DFL);
 }
 
-static int run_main(char *const argv[], char *outs, char *errs, size_t n)
-{
-    FILE *out = tmpfile(), *e = tmpfile();
-    assert_non_null(out);
-    assert_non_null(e);
-    int argc = 0;
-    while (argv[argc])
-        argc++;
-    int code = fw_main(argc, argv, out, e);
-    rewind(e);
-    rewind(out);
-    size_t got = fread(errs, 1, n - 1, e);
-    errs[got] = '\0';
-    got = fread(outs, 1, n - 1, out);
-    outs[got] = '\0';
-    fclose(out);
-    fclose(e);
-    return code;
-}
-
 static char dir[64];
 static void write_file(const char *name, const char *text)
 {
@@ -568,7 +548,7 @@ static void test_light_off_command(void **state)
                          "beam_line = 17\nbeam_active_low = 1\nstatus_led_line = 22\n");
     chip.line[17].level = 0; /* active low: on */
     char *const argv[] = {"phasecam", "light", "off", "--board", board, NULL};
-    assert_int_equal(run_main(argv, outs, errs, sizeof outs), 0);
+    assert_int_equal(tu_fw_main_out(argv, outs, errs, sizeof outs), 0);
     assert_string_equal(outs, "light off: pinctrl-rp1 line 17 switched off and released\n");
     assert_string_equal(errs, "");
     assert_int_equal(chip.line[17].level, 1);
@@ -576,20 +556,20 @@ static void test_light_off_command(void **state)
     /* the line is held elsewhere: said so, exit 1 (a device failure) */
     chip.line[17].busy = 1;
     snprintf(chip.line[17].consumer, sizeof chip.line[17].consumer, "phasecam");
-    assert_int_equal(run_main(argv, outs, errs, sizeof outs), 1);
+    assert_int_equal(tu_fw_main_out(argv, outs, errs, sizeof outs), 1);
     assert_string_equal(errs, "phasecam: gpio chip 'pinctrl-rp1': beam_line = 17: cannot request "
                               "it as an output: Device or resource busy (held by 'phasecam')\n");
     chip.line[17].busy = 0;
     /* usage */
     char *const bad[] = {"phasecam", "light", "on", "--board", board, NULL};
-    assert_int_equal(run_main(bad, outs, errs, sizeof outs), 2);
+    assert_int_equal(tu_fw_main_out(bad, outs, errs, sizeof outs), 2);
     assert_string_equal(errs, "phasecam light: 'on', expected off\n");
     char *const nob[] = {"phasecam", "light", "off", NULL};
-    assert_int_equal(run_main(nob, outs, errs, sizeof outs), 2);
+    assert_int_equal(tu_fw_main_out(nob, outs, errs, sizeof outs), 2);
     assert_string_equal(errs, "phasecam light off: expected --board B.conf and nothing else\n");
     /* a board whose light has no beam to switch */
     char *const sim[] = {"phasecam", "light", "off", "--board=board/sim.conf", NULL};
-    assert_int_equal(run_main(sim, outs, errs, sizeof outs), 0);
+    assert_int_equal(tu_fw_main_out(sim, outs, errs, sizeof outs), 0);
     assert_string_equal(outs, "light off: light = sim has no beam line to switch\n");
     assert_int_equal(held(), 0);
 }
@@ -618,14 +598,14 @@ static void test_run_that_fails_leaves_the_beam_off(void **state)
     write_file("r.conf", text);
     snprintf(board, sizeof board, "%s/r.conf", dir);
     char *const argv[] = {"phasecam", "run", "--board", board, "--out", dir, NULL};
-    assert_int_equal(run_main(argv, outs, errs, sizeof outs), 1);
+    assert_int_equal(tu_fw_main_out(argv, outs, errs, sizeof outs), 1);
     assert_non_null(strstr(errs, "camera 'replay': capture of the frame (light on) failed"));
     assert_int_equal(chip.line[17].level, 0);
     assert_int_equal(held(), 0);
     /* and with a recording that agrees, the same board measures (4x4: no beam found, but the
      * devices did their part) and ends with the beam off */
     write_file("index.txt", "f.pgm off 1000\nf.pgm on 1000\n");
-    run_main(argv, outs, errs, sizeof outs);
+    tu_fw_main_out(argv, outs, errs, sizeof outs);
     assert_null(strstr(errs, "capture"));
     assert_int_equal(chip.line[17].level, 0);
     assert_int_equal(held(), 0);
@@ -640,7 +620,7 @@ static void recorded_board(char *board, size_t n)
                               "exposure_us = 1000\n");
     snprintf(scene, sizeof scene, "%s/small.scene", dir);
     char *const sim[] = {"phasecam", "simulate", "--scene", scene, "--out", dir, NULL};
-    if (run_main(sim, outs, errs, sizeof outs) != 0)
+    if (tu_fw_main_out(sim, outs, errs, sizeof outs) != 0)
         fail_msg("simulate: %s", errs);
     write_file("index.txt", "dark.pgm off file\nframe.pgm on file\n");
     char text[512];
@@ -663,12 +643,12 @@ static void test_failed_switch_off_is_reported(void **state)
     char out_dir[128];
     snprintf(out_dir, sizeof out_dir, "%s/out", dir);
     char *const argv[] = {"phasecam", "run", "--board", board, "--out", out_dir, NULL};
-    if (run_main(argv, outs, errs, sizeof outs) != 0) /* the recording measures */
+    if (tu_fw_main_out(argv, outs, errs, sizeof outs) != 0) /* the recording measures */
         fail_msg("run: %s", errs);
     assert_int_equal(beam_sets, 5); /* off, on, off for the pair; the last off; at close */
     reset_chip();
     fail_beam_set_at = 4;
-    int code = run_main(argv, outs, errs, sizeof outs);
+    int code = tu_fw_main_out(argv, outs, errs, sizeof outs);
     if (code != 1 || !strstr(errs, "light 'gpiochip0': cannot switch off after the measurement: "
                              "Input/output error (-5); the beam may be on"))
         fail_msg("run with the last switch-off failing: exit %d, '%s'", code, errs);
@@ -996,7 +976,7 @@ static void test_serve_refuses_a_bad_de_line(void **state)
         chip.line[17].level = 1; /* as a crashed run left it */
         char *const argv[] = {"phasecam", "serve", "--board", board, "--listen", "127.0.0.1:0",
                               "--rtu", "/dev/null", "--rtu-de", (char *)cases[i].de, NULL};
-        int code = run_main(argv, outs, errs, sizeof errs);
+        int code = tu_fw_main_out(argv, outs, errs, sizeof errs);
         if (code != cases[i].code || strcmp(errs, cases[i].msg))
             fail_msg("--rtu-de %s: exit %d, '%s'", cases[i].de, code, errs);
         assert_string_equal(outs, "");

@@ -205,26 +205,6 @@ static void test_latency_in_the_bench(void **state)
     sim_bench_destroy(b);
 }
 
-static int run_main(char *const argv[], char *outs, char *errs, size_t n)
-{
-    FILE *out = tmpfile(), *e = tmpfile();
-    assert_non_null(out);
-    assert_non_null(e);
-    int argc = 0;
-    while (argv[argc])
-        argc++;
-    int code = fw_main(argc, argv, out, e);
-    rewind(e);
-    rewind(out);
-    size_t got = fread(errs, 1, n - 1, e);
-    errs[got] = '\0';
-    got = fread(outs, 1, n - 1, out);
-    outs[got] = '\0';
-    fclose(out);
-    fclose(e);
-    return code;
-}
-
 /* phasecam light-latency on the simulated bench recovers the scene's latency within one frame
  * (the bound it prints is a frame middle, the first at or after the latency). */
 static void test_light_latency_command(void **state)
@@ -249,7 +229,7 @@ static void test_light_latency_command(void **state)
         snprintf(e_arg, sizeof e_arg, "--exposure-us=%u", exposure_us[i]);
         char *const argv[] = {"phasecam", "light-latency", "--board", board, "--scene", scene,
                               e_arg, NULL};
-        assert_int_equal(run_main(argv, outs, errs, sizeof outs), 0);
+        assert_int_equal(tu_fw_main_out(argv, outs, errs, sizeof outs), 0);
         assert_string_equal(errs, "");
         const char *at = strstr(outs, "light_settle_us = ");
         assert_non_null(at);
@@ -271,11 +251,11 @@ static void test_light_latency_command(void **state)
     snprintf(text, sizeof text, "--frames=3");
     char *const few[] = {"phasecam", "light-latency", "--board", board, "--scene", scene, text,
                          NULL};
-    assert_int_equal(run_main(few, outs, errs, sizeof outs), 1);
+    assert_int_equal(tu_fw_main_out(few, outs, errs, sizeof outs), 1);
     assert_non_null(strstr(errs, "phasecam: light 'sim': no frame brightened past halfway ("));
     assert_non_null(strstr(errs, "within 3 frames of 1000 us after the switch"));
     char *const bad[] = {"phasecam", "light-latency", "--board", board, "--frames", "0", NULL};
-    assert_int_equal(run_main(bad, outs, errs, sizeof outs), 2);
+    assert_int_equal(tu_fw_main_out(bad, outs, errs, sizeof outs), 2);
     assert_string_equal(errs, "phasecam light-latency: --frames '0', expected a whole number 1 to "
                               "100000\n(phasecam light-latency --help for its usage)\n");
 }
@@ -340,10 +320,10 @@ static void test_red_light_measures_the_red_medium(void **state)
                              "--out", out_a, NULL};
     char *const mono_run[] = {"phasecam", "run", "--board", board_white, "--scene", scene_red,
                               "--out", out_b, NULL};
-    int code = run_main(red_run, outs, errs, sizeof outs);
+    int code = tu_fw_main_out(red_run, outs, errs, sizeof outs);
     if (code)
         fail_msg("red run: %d %s", code, errs);
-    code = run_main(mono_run, outs, errs, sizeof outs);
+    code = tu_fw_main_out(mono_run, outs, errs, sizeof outs);
     if (code)
         fail_msg("mono run: %d %s", code, errs);
     double pa[200], pb[200];

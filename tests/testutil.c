@@ -110,16 +110,22 @@ long tu_slurp(const char *path, char *buf, size_t cap)
     return (long)n;
 }
 
-int tu_fw_main(char *const argv[], char *errs, size_t n)
+int tu_fw_main_out(char *const argv[], char *outs, char *errs, size_t n)
 {
     FILE *out = tmpfile(), *e = tmpfile();
     int argc = 0, code = 127;
     while (argv[argc]) argc++;
+    if (outs && n) outs[0] = '\0';
     if (out && e) {
         code = fw_main(argc, argv, out, e);
         rewind(e);
+        rewind(out);
         size_t got = n ? fread(errs, 1, n - 1, e) : 0;
         if (n) errs[got] = '\0';
+        if (outs && n) {
+            got = fread(outs, 1, n - 1, out);
+            outs[got] = '\0';
+        }
     } else if (n) {
         snprintf(errs, n, "tu_fw_main: no temporary file");
     }
@@ -127,6 +133,8 @@ int tu_fw_main(char *const argv[], char *errs, size_t n)
     if (e) fclose(e);
     return code;
 }
+
+int tu_fw_main(char *const argv[], char *errs, size_t n) { return tu_fw_main_out(argv, NULL, errs, n); }
 
 int tu_mkdtemp(char *dir, size_t n, const char *template_path)
 {

@@ -24,6 +24,8 @@ long tu_slurp(const char *path, char *buf, size_t cap);
 /* Runs the firmware's main in this process (argv NULL-terminated, argv[0] included); its exit
  * code. Standard output is dropped, standard error lands in errs (NUL-terminated). */
 int tu_fw_main(char *const argv[], char *errs, size_t n);
+/* The same with its stdout too (outs and errs n bytes each; outs NULL: not kept). */
+int tu_fw_main_out(char *const argv[], char *outs, char *errs, size_t n);
 /* A fresh folder from a mkdtemp template ("/tmp/name-XXXXXX") into dir; 0, or -1. */
 int tu_mkdtemp(char *dir, size_t n, const char *template_path);
 /* Writes len bytes of data to dir/name; the path (a static buffer, valid until the next call),
