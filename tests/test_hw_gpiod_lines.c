@@ -27,6 +27,7 @@
 #include <sys/stat.h>
 #include <sys/wait.h>
 #include <termios.h>
+#include <sys/mman.h>
 #include <unistd.h>
 #include "commands.h"
 #include "gpiod/gpiod_light.h"
@@ -477,8 +478,11 @@ static void test_exit_and_signal_leave_the_beam_off(void **state)
             if (hal_gpiod_light_init(&light, &c, err, sizeof err) || hal_light_set(&light, 1))
                 _exit(98);
             if (sigs[i] == REAL_SEGFAULT) {
-                volatile uintptr_t nowhere = (uintptr_t)(getpid() < 0); /* 0, unknown to gcc */
-                *(volatile int *)nowhere = 1;
+                /* a page no access is allowed to (not NULL: UBSan would stop a null store first) */
+                volatile int *nowhere = mmap(NULL, 4096, PROT_NONE, MAP_PRIVATE | MAP_ANONYMOUS, -1, 0);
+                if (nowhere == MAP_FAILED)
+                    _exit(97);
+                *nowhere = 1;
             } else if (sigs[i]) {
                 raise(sigs[i]);
             }

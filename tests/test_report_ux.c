@@ -245,11 +245,11 @@ static void test_svg_layout(void **state)
     struct fw_report_meta meta = {.label = wide, .time_utc = "2026-12-17T15:30:12Z",
                                   .measurement_id = "20261217T153012Z-18446744073709551615"};
     const struct { uint32_t bins; double theta, g; } cases[] = {
-        {256, 40.0, 0.9}, {64, 0.35, 0.999}, {512, 85.0, 0.99}, {32, 12.0, 0.2}, {2048, 60.0, 0.97}};
+        {256, 40.0, 0.9}, {64, 0.35, 0.999}, {512, 85.0, 0.99}, {32, 12.0, 0.2}, {PC_MAX_BINS, 60.0, 0.97}};
     const char *p = tmp_path("l.svg");
     for (size_t k = 0; k < sizeof cases / sizeof cases[0]; k++) {
         make_result(cases[k].bins, cases[k].theta, cases[k].g);
-        res.global_flags = 0x7fffu; /* every named flag */
+        res.global_flags = 0xffffu; /* every named flag */
         assert_int_equal(fw_report_svg(p, &res, &meta, err, sizeof err), 0);
         char what[64];
         snprintf(what, sizeof what, "case %zu", k);
