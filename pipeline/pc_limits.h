@@ -62,7 +62,7 @@
  * 5 and 1 bins low_snr on hg097_12bit and tthg_12bit (tests/test_recovery.c wants all valid) and
  * the two-term w's pulls a mean of -1.75 over 20 seeds (tests/test_honesty.c allows 1.5; -1.32
  * with it off). tests/test_mie.c and make bench run it at 1. */
-#define PC_DERIV_BIAS_SIGMA_DEFAULT 0
+#define PC_DERIV_BIAS_SIGMA_DEFAULT 1
 #define PC_DERIV_BIAS_SIGMA_ON 1
 #define PC_DERIV_BIAS_SIGMA_MAX 10
 

@@ -191,7 +191,7 @@ typedef struct { uint32_t lo, hi; double d, d_err; window_map map; } derivative_
  * 2 sigma with 1.5 before the window's weights took Phi's log-curvature, 89.6 % after, 91.7 %
  * with 1.75; with 1 an earlier variant of this rule left 86 %, 2 gave 96 %); on the HG 0.9
  * bench the pulls' std is then 0.82 (0.95 with the noise target alone). */
-#define BIAS_SHORTFALL 1.75
+#define BIAS_SHORTFALL 2.0
 static uint32_t next_width(uint32_t h) { return h < 24 ? h + 1 : h + h / 8; }
 
 typedef struct {
@@ -216,6 +216,28 @@ static int ladder_grow(width_ladder *l, pc_result *o, const double *phi, const d
     return 1;
 }
 
+/* Var(d_x - d_y) of two windows of bin k, from their linear maps of the independent Phi_j
+ * (window_derivative's d = -sum_j P(r_j - r_k) Phi_j / (Phi_err_j^2 m_j)). Each window has its
+ * own log-slope and log-curvature, so the two are not nested fits and Var(d_x) - Var(d_y)
+ * understates it. */
+static double difference_variance(const double *r, const double *phi_err, uint32_t k,
+                                  const derivative_window *x, const derivative_window *y)
+{
+    uint32_t lo = x->lo < y->lo ? x->lo : y->lo, hi = x->hi > y->hi ? x->hi : y->hi;
+    double v = 0;
+    for (uint32_t j = lo; j <= hi; j++) {
+        double u = r[j] - r[k], cx = 0, cy = 0;
+        if (j >= x->lo && j <= x->hi)
+            cx = (x->map.poly[0] + u * (x->map.poly[1] + u * x->map.poly[2])) /
+                 (phi_err[j] * window_m(r[j], r[k], x->map.a, x->map.c));
+        if (j >= y->lo && j <= y->hi)
+            cy = (y->map.poly[0] + u * (y->map.poly[1] + u * y->map.poly[2])) /
+                 (phi_err[j] * window_m(r[j], r[k], y->map.a, y->map.c));
+        v += (cx - cy) * (cx - cy);
+    }
+    return v;
+}
+
 static int centred(const derivative_window *w, uint32_t k)
 {
     long off = (long)w->lo + (long)w->hi - 2 * (long)k;
@@ -237,15 +259,15 @@ static int choose_window(pc_result *o, const double *phi, const double *phi_err,
                          uint32_t k, uint32_t h_max, const pc_settings *s, derivative_window *out)
 {
     const double ratio = s->deriv_bias_sigma;
-    static const double partner = 2.0, partner_min = 1.25; /* H / h wanted; the least usable */
+    static const double partner = 2.0, partner_min = 1.5; /* H / h wanted; the least usable */
     width_ladder l;
     l.count = 0;
     l.next = s->deriv_half_width;
     l.h_cap = ratio > 0 ? 2 * h_max : h_max;
     l.done = 0;
     int chosen = -1;
-    double chosen_b2 = 0, last_b2 = 0, last_h = 0;
-    int last_seen = 0;
+    double chosen_b2 = 0;
+    int tested = 0, last_seen = 0;
     for (uint32_t i = 0;; i++) {
         while (l.count <= i && ladder_grow(&l, o, phi, phi_err, n, k)) {}
         if (i >= l.count || l.h[i] > (double)h_max) break;
@@ -253,34 +275,31 @@ static int choose_window(pc_result *o, const double *phi, const double *phi_err,
         double var = w->d_err * w->d_err, b2 = 0;
         if (ratio > 0) {
             while (l.h[l.count - 1] < partner * l.h[i] && ladder_grow(&l, o, phi, phi_err, n, k)) {}
-            /* the partner: the narrowest width >= 2h, else the widest from 1.25h, centred on
+            /* the partner: the narrowest width >= 2h, else the widest from 1.5h, centred on
              * k (one shifted off centre at the frame's edge extrapolates: its bias is not the
              * h^2 of a centred window) */
             uint32_t j = l.count - 1;
             while (j > i + 1 && l.h[j - 1] >= partner * l.h[i]) j--;
             while (j > i && !centred(&l.w[j], k)) j--;
-            int stop = 0, seen = 0;
+            int stop = 0;
             if (l.h[j] >= partner_min * l.h[i]) {
                 double f = (l.h[j] / l.h[i]) * (l.h[j] / l.h[i]) - 1.0, b = (w->d - l.w[j].d) / f;
-                double noise = fabs(var - l.w[j].d_err * l.w[j].d_err) / (f * f);
+                double noise = difference_variance(o->r_px, phi_err, k, w, &l.w[j]) / (f * f);
                 b2 = b * b > noise ? b * b - noise : 0;
-                /* stop where the bias is above the limit by more than twice its own noise */
-                stop = fabs(b) > ratio * sqrt(var) + 2.0 * sqrt(noise);
-                seen = fabs(b) > 2.0 * sqrt(noise);
-            } else if (last_h > 0) {
+                /* stop where the bias is above the limit by more than 2.5 times its own noise */
+                stop = fabs(b) > ratio * sqrt(var) + 2.5 * sqrt(noise);
+                /* structure plainly there (4 sigma of the test's own noise: each bin runs
+                 * tens of tests, and a false one here stops an edge window early) */
+                last_seen = fabs(b) > 4.0 * sqrt(noise);
+                tested = 1;
+            } else if (tested) {
                 /* no centred wider window (the frame's edge): nothing to test against. Where
                  * the last test saw structure, or this window's quadratic misses its data
-                 * beyond the noise, the window stops; else the noise target decides, and the
-                 * last test's bias estimate is carried */
-                b2 = last_b2;
+                 * beyond the noise, the window stays at the last width; else the noise target
+                 * decides */
                 stop = last_seen || w->map.chi2 > chi2_limit(w->hi - w->lo + 1 - 3);
             }
             if (chosen >= 0 && stop) break;
-            if (l.h[j] >= partner_min * l.h[i]) {
-                last_b2 = b2;
-                last_h = l.h[i];
-                last_seen = seen;
-            }
         }
         chosen = (int)i;
         chosen_b2 = b2;
@@ -294,7 +313,8 @@ static int choose_window(pc_result *o, const double *phi, const double *phi_err,
 
 /* Int_{th0}^{pi/2} p cos tan(th/2) exp(-st r tan(th/2)) dth: measured p (trapezoid over valid
  * bins from k on), the HG model beyond the last valid bin (c(r) in docs/PHYSICS.md "Exact geometry"). */
-static double slant_integral(const pc_result *o, uint32_t k, double st_r_mm, const pc_hg_fit *fit)
+static double slant_integral(const pc_result *o, uint32_t k, double st_r_mm, const pc_hg_fit *fit,
+                             const pc_tthg_fit *fit2)
 {
     double total = 0, prev_t = 0, prev_f = 0;
     int have = 0;
@@ -308,12 +328,18 @@ static double slant_integral(const pc_result *o, uint32_t k, double st_r_mm, con
         have = 1;
     }
     double t0 = have ? prev_t : o->theta_deg[k] * (M_PI / 180.0);
-    if (!fit->ok) return total;
+    /* the tail's model: the two-term fit where it is measured and needed (one HG fitted to two
+     * lobes falls short of the broader lobe's tail: the two-term w came out 1.3 to 1.6 sigma
+     * low over seeds with it), else the HG fit */
+    int two = fit2->ok && fit2->determined && fit2->improves_on_hg;
+    if (!two && !fit->ok) return total;
     const int nodes = 64;
     double span = 0.5 * M_PI - t0, step = span / nodes;
     for (int i = 0; i < nodes; i++) { /* midpoint rule: the model is smooth here */
-        double t = t0 + (i + 0.5) * step, th = tan(0.5 * t);
-        total += fit->scale * pc_hg(fit->g, cos(t)) * cos(t) * th * exp(-st_r_mm * th) * step;
+        double t = t0 + (i + 0.5) * step, th = tan(0.5 * t), mu = cos(t);
+        double model = two ? fit2->scale * (fit2->w * pc_hg(fit2->g1, mu) + (1.0 - fit2->w) * pc_hg(fit2->g2, mu))
+                           : fit->scale * pc_hg(fit->g, mu);
+        total += model * mu * th * exp(-st_r_mm * th) * step;
     }
     return total;
 }
@@ -712,19 +738,22 @@ pc_status pc_invert(const pc_profile *pr, const pc_settings *s, const pc_center 
     }
     set_validity(o, s);
     pc_fit_hg(o->theta_deg, o->p, o->p_err, o->valid, n, &o->fit);
+    memset(&o->fit2, 0, sizeof o->fit2);
+    if (slant && s->slant_iterations > 0) pc_fit_tthg(o->theta_deg, o->p, o->p_err, o->valid, n, &o->fit2);
 
     /* slant correction: p_k = fac_k (M_k - st Z I_k[p]), iterated from the current p */
     for (int it = 0; slant && it < s->slant_iterations; it++) {
         for (uint32_t k = 0; k < n; k++) {
             if (o->flags[k] & (BIN_UNUSABLE | PC_FLAG_EDGE_OF_FIT)) continue;
             double r_mm = o->r_px[k] * s->pixel_mm;
-            double ik = slant_integral(o, k, s->st_per_mm * r_mm, &o->fit);
+            double ik = slant_integral(o, k, s->st_per_mm * r_mm, &o->fit, &o->fit2);
             phi[k] = fac[k] * (o->dphi[k] - st_z * ik); /* phi reused as the new p */
         }
         for (uint32_t k = 0; k < n; k++)
             if (!(o->flags[k] & (BIN_UNUSABLE | PC_FLAG_EDGE_OF_FIT))) o->p[k] = phi[k];
         set_validity(o, s);
         pc_fit_hg(o->theta_deg, o->p, o->p_err, o->valid, n, &o->fit);
+        pc_fit_tthg(o->theta_deg, o->p, o->p_err, o->valid, n, &o->fit2);
     }
 
     fit_covariance(o, phi_err, fac, ws);
