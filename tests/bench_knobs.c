@@ -18,7 +18,7 @@ static pc_result res;
 
 typedef struct {
     const char *knob, *setting, *scene; /* scene: a path, or a label when run.scene differs */
-    int is_default;
+    int is_default, done;
     tu_run run;
     tu_outcome o;
 } row;
@@ -67,6 +67,7 @@ static int plottable(double t, double e) { return t > 0 && isfinite(t) && e > 0 
 /* bench_knobs [TEXT]: only the knobs whose name holds TEXT (make bench runs them all) */
 int main(int argc, char **argv)
 {
+    bu_line_buffered();
     const char *s97 = "tests/scenes/hg097_12bit.scene", *milk = "tests/scenes/bench_milk_hg09.scene";
     tu_run *t;
     const uint32_t bins[] = {64, 128, 256, 512};
@@ -145,8 +146,19 @@ int main(int argc, char **argv)
            "10 deg is within 3 %% (or 3 sigma) of the truth\n");
     printf("| knob | setting | scene | RMS error | bins valid | within 3 %% from | centre error px | capture s | compute s (median of 3) | time / default |\n");
     printf("|---|---|---|---|---|---|---|---|---|---|\n");
+    /* each knob's default runs first, so every row's time / default is known when the row is done
+     * and the row prints then (make bench pipes stdout: line-buffered, main) */
+    int order[MAX_ROWS], n_order = 0;
     for (int i = 0; i < nrows; i++) {
-        row *r = &rows[i];
+        if (i > 0 && !strcmp(rows[i - 1].knob, rows[i].knob)) continue; /* a knob's first row */
+        for (int k = i; k < nrows && !strcmp(rows[k].knob, rows[i].knob); k++)
+            if (rows[k].is_default) order[n_order++] = k;
+        for (int k = i; k < nrows && !strcmp(rows[k].knob, rows[i].knob); k++)
+            if (!rows[k].is_default) order[n_order++] = k;
+    }
+    for (int n = 0; n < n_order; n++) {
+        row *r = &rows[order[n]];
+        bu_progress("bench_knobs: row %d of %d: %s / %s (3 seeds)", n + 1, n_order, r->knob, r->setting);
         double c[3];
         tu_outcome mean;
         memset(&mean, 0, sizeof mean);
@@ -168,14 +180,11 @@ int main(int argc, char **argv)
         r->o.theta_accurate_deg = mean.theta_accurate_deg;
         r->o.center_err_px = mean.center_err_px;
         r->o.compute_s = c[1];
-        fprintf(stderr, "bench_knobs: %s / %s done\n", r->knob, r->setting);
-    }
-    /* time against the knob's default, same process: the ratio is what survives a shared machine */
-    for (int i = 0; i < nrows; i++) {
-        row *r = &rows[i];
+        r->done = 1;
+        /* time against the knob's default, same process: the ratio is what survives a shared machine */
         double t_def = 0;
         for (int k = 0; k < nrows; k++)
-            if (rows[k].is_default && !strcmp(rows[k].knob, r->knob))
+            if (rows[k].done && rows[k].is_default && !strcmp(rows[k].knob, r->knob))
                 t_def = rows[k].o.capture_s + rows[k].o.compute_s;
         const char *sc = strrchr(r->scene, '/');
         printf("| %s | %s%s | %s | %.3f %% | %.1f %% | %.2f deg | %.3f | %.3f | %.3f | %.2f |\n", r->knob,

@@ -84,7 +84,9 @@ static int robust_rows(struct sim_bench *b, const struct sim_scene *sc, const pc
         const pc_frame *fr = which ? &fd : f;
         double tb[2][RUNS], tm[2][RUNS], rms[2] = {0, 0};
         uint32_t valid[2] = {0, 0}, in_range = 0;
-        for (int r = 0; r < RUNS; r++)
+        for (int r = 0; r < RUNS; r++) {
+            bu_progress("bench_pipeline: robust binning, %s frame, run %d of %d", which ? "defective" : "clean",
+                        r + 1, RUNS);
             for (int robust = 0; robust < 2; robust++) {
                 pc_settings s = *s0;
                 s.robust_annuli = robust;
@@ -108,6 +110,7 @@ static int robust_rows(struct sim_bench *b, const struct sim_scene *sc, const pc
                     }
                 }
             }
+        }
         const double b0 = bu_median(tb[0], RUNS), m0 = bu_median(tm[0], RUNS);
         for (int robust = 0; robust < 2; robust++) {
             const double bb = bu_median(tb[robust], RUNS), mm = bu_median(tm[robust], RUNS);
@@ -126,6 +129,7 @@ static int robust_rows(struct sim_bench *b, const struct sim_scene *sc, const pc
 
 int main(void)
 {
+    bu_line_buffered();
     char err[512];
     static struct sim_scene scene;
     if (sim_scene_load("tests/scenes/milk_hg09.scene", &scene, err, sizeof err)) { fprintf(stderr, "%s\n", err); return 1; }
@@ -154,6 +158,7 @@ int main(void)
 
     double t_naive[RUNS], t_bin[RUNS], t_bin_noout[RUNS], t_center[RUNS], t_measure[RUNS];
     for (int r = 0; r < RUNS; r++) {
+        bu_progress("bench_pipeline: stages, run %d of %d", r + 1, RUNS);
         double t0 = bu_now_s();
         bin_naive(&f, &d, cx, cy, r_max, 256, &naive);
         double t1 = bu_now_s();

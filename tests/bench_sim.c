@@ -150,6 +150,7 @@ static void ms_accuracy(const struct sim_scene *base)
         return;
     }
     static struct sim_ms_stats rs;
+    bu_progress("bench_sim: multiple scattering, the %.0e-photon reference", (double)ref_photons);
     double t0 = bu_now_s();
     sim_bench_ms_stats(ref, 0, &rs);
     double t_ref = bu_now_s() - t0;
@@ -168,6 +169,7 @@ static void ms_accuracy(const struct sim_scene *base)
     double a_fit = 0.0; /* median error ~ a / sqrt(N) */
     for (int c = 0; c < nc; c++) {
         struct sim_bench *b;
+        bu_progress("bench_sim: multiple scattering, %.0e photons (%d of %d)", (double)counts[c], c + 1, nc);
         s.ms_photons = counts[c];
         s.seed = 1 + (uint64_t)c;
         if (sim_bench_create(&s, &b, err, sizeof err) != 0)
@@ -208,6 +210,7 @@ static void ms_accuracy(const struct sim_scene *base)
 
 int main(void)
 {
+    bu_line_buffered();
     /* keep freed memory in the heap: every bench after the first gets warm pages, so the runs
      * compare computation, not the order in which the kernel hands out fresh pages (glibc) */
     mallopt(M_MMAP_THRESHOLD, 512 << 20);
@@ -219,13 +222,23 @@ int main(void)
         return 1;
     }
     /* each variant right after its own baseline run, the ratio taken pair by pair: the noise
-     * of a shared machine (and of a fresh process's page faults) cancels in the ratio */
+     * of a shared machine (and of a fresh process's page faults) cancels in the ratio; a
+     * variant's runs in a row, so its row prints when it is done (stdout line-buffered) */
     static double first[NV][RUNS], next[NV][RUNS], r_first[NV][RUNS], r_next[NV][RUNS];
     double warm_f, warm_n;
     if (time_scene(&base, &warm_f, &warm_n) != 0)
         return 1;
-    for (int r = 0; r < RUNS; r++)
-        for (size_t v = 0; v < NV; v++) {
+    printf("simulated bench, one %dx%d scene (hg09_12bit), medians of %d runs, each right after a baseline run\n", W,
+           H, RUNS);
+    printf("first frame = bench creation + first light-on capture (the optics are computed then, once);\n"
+           "next frame = a further capture, median of 3 (the sensor stages: noise, patterns,\n"
+           "quantisation); ratios are medians of each run's ratio to the baseline run just before it\n\n");
+    printf("| scene | first frame ms | ratio | added ms | next frame ms | ratio | what |\n"
+           "|---|---|---|---|---|---|---|\n");
+    for (size_t v = 0; v < NV; v++) {
+        for (int r = 0; r < RUNS; r++) {
+            bu_progress("bench_sim: %s (%zu of %zu), run %d of %d", variants[v].name, v + 1, (size_t)NV, r + 1,
+                        RUNS);
             static struct sim_scene s;
             s = base;
             variants[v].edit(&s);
@@ -235,20 +248,13 @@ int main(void)
             r_first[v][r] = first[v][r] / bf;
             r_next[v][r] = next[v][r] / bn;
         }
-    double b1 = bu_median(first[0], RUNS), b2 = bu_median(next[0], RUNS);
-    printf("simulated bench, one %dx%d scene (hg09_12bit), medians of %d runs, each right after a baseline run\n", W,
-           H, RUNS);
-    printf("first frame = bench creation + first light-on capture (the optics are computed then, once);\n"
-           "next frame = a further capture, median of 3 (the sensor stages: noise, patterns,\n"
-           "quantisation); ratios are medians of each run's ratio to the baseline run just before it\n\n");
-    printf("| scene | first frame ms | ratio | added ms | next frame ms | ratio | what |\n"
-           "|---|---|---|---|---|---|---|\n");
-    for (size_t v = 0; v < NV; v++) {
+        double b1 = bu_median(first[0], RUNS);
         double f = bu_median(first[v], RUNS), n = bu_median(next[v], RUNS);
         double rf = bu_median(r_first[v], RUNS), rn = bu_median(r_next[v], RUNS);
         printf("| %s | %.0f | %.2f | %+.0f | %.0f | %.2f | %s |\n", variants[v].name, 1e3 * f, rf,
                1e3 * b1 * (rf - 1.0), 1e3 * n, rn, variants[v].what);
     }
+    double b1 = bu_median(first[0], RUNS), b2 = bu_median(next[0], RUNS);
     printf("\nsingle scattering alone: %.0f ms for the first 2028x1520 frame, %.0f ms for each further one\n",
            1e3 * b1, 1e3 * b2);
     ms_accuracy(&base);

@@ -2,9 +2,12 @@
  * the median of a few runs. Header-only, so that bench_sim links without the firmware. */
 #ifndef BENCH_UTIL_H
 #define BENCH_UTIL_H
+#include <stdarg.h>
+#include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
 #include <time.h>
+#include <unistd.h>
 
 static inline double bu_now_s(void)
 {
@@ -28,5 +31,20 @@ static inline double bu_median(const double *v, int n)
     memcpy(c, v, (size_t)n * sizeof *c);
     qsort(c, (size_t)n, sizeof *c, bu_cmp_double);
     return c[n / 2];
+}
+
+/* `make bench` pipes the tables: stdout line-buffered, so each row shows as it is printed. */
+static inline void bu_line_buffered(void) { setvbuf(stdout, NULL, _IOLBF, 0); }
+
+/* A progress line on stderr ("bench_x: step k of n ..."), only when stderr is a terminal. */
+__attribute__((format(printf, 1, 2))) static inline void bu_progress(const char *fmt, ...)
+{
+    if (!isatty(STDERR_FILENO))
+        return;
+    va_list ap;
+    va_start(ap, fmt);
+    vfprintf(stderr, fmt, ap);
+    va_end(ap);
+    fputc('\n', stderr);
 }
 #endif
