@@ -27,6 +27,7 @@
 #include <unistd.h>
 #include "backends.h"
 #include "board.h"
+#include "drm/light_pattern.h"
 #include "fw_config.h"
 #include "fw_state.h"
 #include "mb_server.h"
@@ -49,11 +50,14 @@
 _Static_assert(MB_MAX_EXPOSURES == FW_MAX_EXPOSURES, "the map's bracket is the firmware's");
 _Static_assert(MB_MAX_FRAMES_AVERAGED == FW_MAX_FRAMES_PER_EXPOSURE,
                "the map's frames_averaged range is the firmware's");
+_Static_assert(MB_LABEL_CHARS == FW_LABEL_BYTES - 1, "the map's label holds the board's");
 
 struct job {
     int command;                     /* MB_CMD_MEASURE or MB_CMD_CAPTURE_REFERENCE */
     pc_settings settings;
     struct fw_capture_plan plan;
+    uint8_t light_rgb[3];            /* the colour the light shows when on (light_color) */
+    char label[MB_LABEL_CHARS + 1];  /* the sample's name (label); "": none */
 };
 
 struct serve {
@@ -71,6 +75,11 @@ struct serve {
     uint32_t duration_ms;
     int reference_used;
     char fault_text[MB_FAULT_TEXT_CHARS + 1]; /* error_code's message; "" with error_code 0 */
+    /* the worker's own: the colour the light shows when on now */
+    uint8_t light_rgb[3];
+    /* the board's colour, and whether the light can show another (hal_light_set_color) */
+    uint8_t board_rgb[3];
+    int light_recolors;
     /* set by the loop (under lock too), polled by the worker between captures without it */
     atomic_int abort_flag;
     /* the worker's last progress while it captures (0: not capturing), and how long a pair may
@@ -206,9 +215,21 @@ static void *worker_main(void *arg)
                                                  job.plan.light_settle_us / 1000u) +
                                                STALL_MARGIN_MS);
         atomic_store(&s->capture_beat_ms, t0);
-        int rc;
+        int rc = 0;
         err[0] = '\0';
-        if (job.command == MB_CMD_MEASURE) {
+        /* light_color: the light takes the latched colour before the captures (it is off) */
+        if (memcmp(job.light_rgb, s->light_rgb, 3)) {
+            rc = hal_light_set_color(&s->ses->dev.light, job.light_rgb);
+            if (rc)
+                rc = fw_errf(rc, err, sizeof err, "light '%s': cannot show light_color 0x%02X%02X%02X: "
+                             "%s", s->ses->dev.light.name ? s->ses->dev.light.name : "?",
+                             job.light_rgb[0], job.light_rgb[1], job.light_rgb[2], strerror(-rc));
+            else
+                memcpy(s->light_rgb, job.light_rgb, 3);
+        }
+        if (rc) {
+            /* nothing captured */
+        } else if (job.command == MB_CMD_MEASURE) {
             rc = fw_measure_devices(&s->ses->dev, &job.plan, &job.settings, ref, &results[back],
                                     err, sizeof err);
         } else {
@@ -235,7 +256,7 @@ static void *worker_main(void *arg)
             struct fw_set_content c = {
                 .r = &results[back], .s = &job.settings,
                 .report = {.command = "serve", .board_path = s->board_path,
-                           .label = s->board->label[0] ? s->board->label : NULL,
+                           .label = job.label[0] ? job.label : NULL,
                            .width_px = job.plan.width_px, .height_px = job.plan.height_px,
                            .saturation_dn = (double)((1u << job.plan.bit_depth) - 1u)},
                 .reference_used = ref != NULL, .duration_ms = dt_ms,
@@ -306,7 +327,12 @@ static void *worker_main(void *arg)
 }
 
 /* ---- settings: the holding registers, latched when a command starts ---- */
-static void settings_to_image(struct mb_image *img, const struct fw_board *b)
+static uint32_t rgb_u32(const uint8_t rgb[3])
+{
+    return (uint32_t)rgb[0] << 16 | (uint32_t)rgb[1] << 8 | rgb[2];
+}
+
+static void settings_to_image(struct mb_image *img, const struct fw_board *b, const uint8_t rgb[3])
 {
     mb_image_set_f32(img, MB_R_DEPTH_MM, 0, b->depth_mm);
     mb_image_set_f32(img, MB_R_PIXEL_MM, 0, b->pixel_mm);
@@ -323,6 +349,8 @@ static void settings_to_image(struct mb_image *img, const struct fw_board *b)
         for (uint32_t i = 0; i < MB_MAX_EXPOSURES; i++)
             mb_image_set_u32(img, MB_R_EXPOSURES_US, i, b->exposure_us);
     }
+    mb_image_set_u32(img, MB_R_LIGHT_COLOR, 0, rgb_u32(rgb));
+    mb_image_set_text(img, MB_R_LABEL, b->label);
 }
 
 /* A float register still holding the board's value gives the board's double back (0.05 mm is
@@ -362,6 +390,27 @@ static int latch_job(const struct serve *s, const struct mb_image *img, int comm
     p->n_exposures = n > 1 ? n : 0;
     p->exposure_us = p->exposures_us[0];
     p->frames_per_exposure = mb_image_get_u16(img, MB_R_FRAMES_AVERAGED, 0);
+
+    /* light_color: the map allows 1 to 0xFFFFFF; a light of one colour shows the board's only */
+    uint32_t c = mb_image_get_u32(img, MB_R_LIGHT_COLOR, 0);
+    job->light_rgb[0] = (uint8_t)(c >> 16);
+    job->light_rgb[1] = (uint8_t)(c >> 8);
+    job->light_rgb[2] = (uint8_t)c;
+    if (memcmp(job->light_rgb, s->board_rgb, 3) && !s->light_recolors)
+        return fw_errf(-EINVAL, err, err_len, "light_color 0x%06X: the light '%s' (light = %s) has "
+                       "one colour, expected 0x%06X (the board's light_color)", (unsigned)c,
+                       s->ses->dev.light.name ? s->ses->dev.light.name : "?",
+                       fw_light_kind_name(b->light), (unsigned)rgb_u32(s->board_rgb));
+    /* label: printable ASCII or NUL per byte (the map), NUL-padded */
+    int n_label = mb_image_get_text(img, MB_R_LABEL, job->label, sizeof job->label);
+    if (n_label < 0) {
+        unsigned at = (unsigned)(-1 - n_label);
+        uint16_t w = img->holding[MB_LABEL_ADDR + at / 2];
+        return fw_errf(-EINVAL, err, err_len, "label (holding %u-%u): character '%c' at byte %u "
+                       "(register %u) follows a NUL, expected the text NUL-padded to the end of "
+                       "the block", MB_LABEL_ADDR, MB_LABEL_ADDR + MB_LABEL_REGS - 1,
+                       (char)(at % 2 ? w & 0xFFu : w >> 8), at, MB_LABEL_ADDR + at / 2);
+    }
     /* the board's timeout is the headroom over the longest exposure */
     p->timeout_ms = b->capture_timeout_ms + longest / 1000u;
     p->progress = on_progress;
@@ -665,13 +714,21 @@ int fw_cmd_serve(const struct fw_serve_args *a, FILE *out, FILE *errs)
     sv.log = errs;
     sv.read_only = a->read_only;
     sv.state = FW_STATE_IDLE;
+    struct hal_light_pattern pattern; /* the colour the light was opened with (checked at load) */
+    if ((rc = fw_board_light_pattern(&board, &pattern, err, sizeof err))) {
+        fw_devices_close(&session);
+        return fail(errs, FW_EXIT_USAGE, err);
+    }
+    memcpy(sv.board_rgb, pattern.rgb, 3);
+    memcpy(sv.light_rgb, pattern.rgb, 3);
+    sv.light_recolors = session.dev.light.api && session.dev.light.api->set_color;
     cfg.log = errs;
     struct mb_hooks hooks = {&sv, hook_refresh, hook_check_write, hook_written};
     if ((rc = mb_server_open(&server, &cfg, &hooks, err, sizeof err))) {
         fw_devices_close(&session);
         return fail(errs, fw_exit_status(rc, FW_ORIGIN_INPUT), err);
     }
-    settings_to_image(mb_server_image(&server), &board);
+    settings_to_image(mb_server_image(&server), &board, sv.board_rgb);
     hook_refresh(&sv, mb_server_image(&server));
 
     pthread_t worker;

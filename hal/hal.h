@@ -61,6 +61,9 @@ struct hal_light_api {
     int (*set)(const struct hal_light *light, int on);
     int (*get)(const struct hal_light *light, int *on);
     void (*close)(const struct hal_light *light); /* forces the light off */
+    /* A projector's lit colour from now on (rgb 0..255 each, not all 0), the spot kept; with the
+     * light off (-EBUSY while on). NULL: a light of one colour (a GPIO LED): -ENOSYS. */
+    int (*set_color)(const struct hal_light *light, const uint8_t rgb[3]);
 };
 
 struct hal_light {
@@ -91,6 +94,7 @@ static inline int hal_camera_capture(const struct hal_camera *c, void *buf, size
 static inline void hal_camera_close(const struct hal_camera *c) { if (c->api && c->api->close) c->api->close(c); }
 static inline int hal_light_set(const struct hal_light *l, int on) { return HAL_CALL(l, set, on); }
 static inline int hal_light_get(const struct hal_light *l, int *on) { return HAL_CALL(l, get, on); }
+static inline int hal_light_set_color(const struct hal_light *l, const uint8_t rgb[3]) { return HAL_CALL(l, set_color, rgb); }
 static inline void hal_light_close(const struct hal_light *l) { if (l->api && l->api->close) l->api->close(l); }
 static inline int hal_clock_now_ns(const struct hal_clock *k, uint64_t *ns) { return HAL_CALL(k, now_ns, ns); }
 static inline int hal_clock_sleep_us(const struct hal_clock *k, uint64_t us) { return HAL_CALL(k, sleep_us, us); }

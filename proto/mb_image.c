@@ -146,6 +146,26 @@ void mb_image_set_text(struct mb_image *img, enum mb_reg_id id, const char *text
     }
 }
 
+int mb_image_get_text(const struct mb_image *img, enum mb_reg_id id, char *out, size_t n)
+{
+    const struct mb_reg *r = &mb_regs[id];
+    const uint16_t *w = cwords(img, id, 0, MB_ASCII);
+    size_t len = 0;
+    int ended = 0;
+    for (unsigned k = 0; k < 2u * r->elements; k++) {
+        unsigned char c = (unsigned char)(k % 2 ? w[k / 2] & 0xFFu : w[k / 2] >> 8);
+        if (ended && c)
+            return -1 - (int)k;
+        if (!c)
+            ended = 1;
+        else if (len + 1 < n)
+            out[len++] = (char)c;
+    }
+    if (n)
+        out[len] = '\0';
+    return (int)len;
+}
+
 void mb_image_put_result(struct mb_image *img, const pc_result *r, const struct mb_result_meta *m)
 {
     uint32_t bins = r->bins <= MB_MAX_BINS ? r->bins : MB_MAX_BINS;

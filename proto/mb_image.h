@@ -39,6 +39,10 @@ int mb_image_get_bit(const struct mb_image *img, enum mb_reg_id id, unsigned ind
 /* An MB_ASCII entry from text: printable ASCII kept, any other byte (a control character,
  * UTF-8) sent as '?', cut at the entry's length, the rest NUL. NULL or "": all NUL. */
 void mb_image_set_text(struct mb_image *img, enum mb_reg_id id, const char *text);
+/* An MB_ASCII entry as text: the characters before its first NUL into out (NUL-terminated; out
+ * holds 2 x elements + 1 bytes at least, else the text is cut at n - 1). Their count, or -1 - k
+ * when byte k is not NUL though a NUL came before it (the block is not NUL-padded). */
+int mb_image_get_text(const struct mb_image *img, enum mb_reg_id id, char *out, size_t n);
 
 /* What a result says beyond pc_result. */
 struct mb_result_meta {

@@ -86,6 +86,9 @@ static int check_addresses(enum mb_table t, unsigned addr, unsigned n, int write
 static int value_ok(const struct mb_reg *r, const uint8_t *v)
 {
     double x;
+    if (r->check == MB_CHECK_TEXT) /* two bytes: printable ASCII or NUL */
+        return r->type == MB_ASCII && (v[0] == 0 || (v[0] >= 0x20 && v[0] <= 0x7E)) &&
+               (v[1] == 0 || (v[1] >= 0x20 && v[1] <= 0x7E));
     switch (r->type) {
     case MB_U16: x = be16(v); break;
     case MB_U32: x = (double)((uint32_t)be16(v) << 16 | be16(v + 2)); break;
@@ -104,6 +107,7 @@ static int value_ok(const struct mb_reg *r, const uint8_t *v)
     case MB_CHECK_NONE: return 1;
     case MB_CHECK_RANGE: return (r->min_open ? x > r->min : x >= r->min) && x <= r->max;
     case MB_CHECK_COMMAND: return x <= 65535 && mb_command_find((uint16_t)x) != NULL;
+    case MB_CHECK_TEXT: break;
     }
     return 0;
 }

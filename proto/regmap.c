@@ -139,6 +139,20 @@ const struct mb_reg mb_regs[MB_R_COUNT] = {
       PC_EXPOSURE_US_MAX, 0, "us",
       "exposure bracket, each " STR(PC_EXPOSURE_US_MIN) " to " STR(PC_EXPOSURE_US_MAX)
       " us; the ones used must differ"),
+    W(MB_R_LIGHT_COLOR, "light_color", MB_LIGHT_COLOR_ADDR, 1, MB_U32, 1, MB_LIGHT_COLOR_MAX, 0, "",
+      "colour the light shows when on, 0xRRGGBB (red in bits 23-16, green 15-8, blue 7-0): "
+      "0xFFFFFF white, 0xFF0000 red, 0x00FF00 green, 0x0000FF blue; 1 to 0xFFFFFF (black is "
+      "refused). Starts as the board's light_color; applied to the light before the next "
+      "measure or capture_reference; a light that has one colour only (light = gpiod, record) "
+      "takes 0xFFFFFF alone (the command is refused with error_code settings)"),
+    [MB_R_LABEL] = {"label", MB_HOLDING, MB_LABEL_ADDR, MB_LABEL_REGS, MB_ASCII, MB_RW,
+                    MB_CHECK_TEXT, 0, 0, 0, "",
+                    "the sample's name for the next measure's result set (JSON, plot): ASCII as "
+                    "fault_text, two characters per register, the first in the high byte, at most "
+                    STR(MB_LABEL_CHARS) " characters, NUL-padded to the end of the block (all NUL: "
+                    "no label); a byte other than printable ASCII or NUL is refused (exception 03), "
+                    "a character after the first NUL refuses measure (error_code settings). Starts "
+                    "as the board's label"},
 };
 
 unsigned mb_type_words(enum mb_type t) { return t == MB_U32 || t == MB_F32 ? 2u : 1u; }
@@ -183,7 +197,7 @@ uint32_t mb_reference(enum mb_table t, uint32_t address)
 
 const struct mb_named mb_commands[] = {
     {"measure", MB_CMD_MEASURE,
-     "capture and process one measurement with the settings in holding 10-32 (latched now); "
+     "capture and process one measurement with the settings in holding 10-66 (latched now); "
      "idle, done or fault -> capturing -> processing -> done (a new result) or fault"},
     {"capture_reference", MB_CMD_CAPTURE_REFERENCE,
      "capture the clear-water reference with the same settings; later measurements subtract it"},

@@ -19,12 +19,20 @@
  * checks them against mb_table_end(). */
 #define MB_IMAGE_DISCRETE (MB_TABLE_VALID_ADDR + MB_MAX_BINS)
 #define MB_IMAGE_INPUT (MB_TABLE_FLAGS_ADDR + MB_MAX_BINS)
-#define MB_IMAGE_HOLDING 33u
+#define MB_IMAGE_HOLDING (MB_LABEL_ADDR + MB_LABEL_REGS)
 /* fault_text (input 20-83): registers, and the characters they hold */
 #define MB_FAULT_TEXT_ADDR 20u
 #define MB_FAULT_TEXT_REGS 64u
 #define MB_FAULT_TEXT_CHARS 128 /* no suffix: it is printed with STR() */
 _Static_assert(MB_FAULT_TEXT_CHARS == 2 * MB_FAULT_TEXT_REGS, "two characters per register");
+/* light_color (holding 33-34): 0xRRGGBB in a uint32, 0x000001 to 0xFFFFFF (black never lights) */
+#define MB_LIGHT_COLOR_ADDR 33u
+#define MB_LIGHT_COLOR_MAX 16777215 /* 0xFFFFFF; no suffix: it is printed with STR() */
+/* label (holding 35-66): the sample's name, ASCII as fault_text, latched with measure */
+#define MB_LABEL_ADDR 35u
+#define MB_LABEL_REGS 32u
+#define MB_LABEL_CHARS 64 /* no suffix: it is printed with STR() */
+_Static_assert(MB_LABEL_CHARS == 2 * MB_LABEL_REGS, "two characters per register");
 
 enum mb_table { MB_COIL = 0, MB_DISCRETE, MB_INPUT, MB_HOLDING, MB_TABLES };
 /* 32-bit types take two registers, high word first (ABCD); floats are IEEE-754 binary32. */
@@ -35,7 +43,8 @@ enum mb_access { MB_RO = 0, MB_RW };
 enum mb_check {
     MB_CHECK_NONE = 0,   /* any value */
     MB_CHECK_RANGE,      /* min <= v <= max (min < v if min_open) */
-    MB_CHECK_COMMAND     /* one of the command codes */
+    MB_CHECK_COMMAND,    /* one of the command codes */
+    MB_CHECK_TEXT        /* MB_ASCII: each byte printable ASCII (0x20-0x7E) or NUL */
 };
 
 /* Every entry, in table and address order. */
@@ -89,6 +98,8 @@ enum mb_reg_id {
     MB_R_FRAMES_AVERAGED,
     MB_R_EXPOSURE_COUNT,
     MB_R_EXPOSURES_US,
+    MB_R_LIGHT_COLOR,
+    MB_R_LABEL,
     MB_R_COUNT
 };
 

@@ -124,6 +124,8 @@ int mb_write_registers_md(FILE *fp)
                          r->max);
             else if (r->check == MB_CHECK_COMMAND)
                 snprintf(range, sizeof range, "a command code");
+            else if (r->check == MB_CHECK_TEXT)
+                snprintf(range, sizeof range, "printable ASCII or NUL");
             fprintf(fp, "| %s | %u | %u | `%s` | %s | %s | %s | %s | %s |\n", addr,
                     (unsigned)mb_reference(r->table, r->address), span, r->name, type,
                     r->access == MB_RW ? "rw" : "r", r->unit, range, r->description);
@@ -139,7 +141,8 @@ int mb_write_registers_md(FILE *fp)
              mb_result_info_bit_count);
 
     fputs("\n## Running a measurement\n\n"
-          "1. Write the settings (holding 10-32) if they should differ from the board's; each "
+          "1. Write the settings (holding 10-66: the geometry, the bracket, `light_color`, "
+          "`label`) if they should differ from the board's; each "
           "write is range-checked and refused whole with exception 03 if one value is out of "
           "range. They are latched when a command starts; writing them while busy changes the "
           "next measurement only.\n"
@@ -174,7 +177,8 @@ int mb_write_registers_md(FILE *fp)
           "read-only register, to any register in read-only mode, or to part of a 32-bit value |\n"
           "| 03 illegal data value | a quantity out of range (reads 1-125 registers or 1-2000 "
           "bits, writes 1-123), a byte count that does not match, a request whose MBAP length "
-          "does not match its function's length, a value out of range, an unknown command |\n"
+          "does not match its function's length, a value out of range, a `label` byte other than "
+          "printable ASCII or NUL, an unknown command |\n"
           "| 06 server busy | measure, capture_reference or reset while busy |\n"
           "| 0B gateway target failed | TCP: a unit id other than the board's or 255 |\n"
           "\nA connection whose MBAP header has a protocol id other than 0 or a length "

@@ -36,6 +36,7 @@ struct drm_light_data {
     uint32_t flip_token;     /* the pending flip's, handed to the kernel as its user data */
     int flip_target;
     uint32_t timeout_ms;
+    struct hal_light_pattern pattern; /* what the lit buffer shows */
     char card[64], connector[32];
     char name[112];          /* "drm HDMI-A-1" */
     char describe[160];
@@ -295,22 +296,13 @@ static int open_card(const char *card, char *err, size_t n)
     return 0;
 }
 
-/* One XRGB8888 dumb buffer of the mode's size, filled once, added as a framebuffer. */
-static int make_buffer(int which, const struct hal_light_pattern *p, char *err, size_t n)
+/* Buffer `which` filled with the pattern (black: all 0) through a mapping made for it. */
+static int fill_buffer(int which, const struct hal_light_pattern *p, char *err, size_t n)
 {
     struct drm_buf *b = &dl.buf[which];
     uint32_t w = dl.mode.hdisplay, h = dl.mode.vdisplay;
-    int rc = drmModeCreateDumbBuffer(dl.fd, w, h, 32, 0, &b->handle, &b->pitch, &b->size);
-    if (rc)
-        return hal_errf(rc, err, n, "drm card '%s': cannot make the %s %ux%u buffer: %s", dl.card,
-                        buf_what[which], w, h, strerror(-rc));
-    if (b->pitch < 4u * w || b->size < (uint64_t)b->pitch * h) {
-        return hal_errf(-EIO, err, n, "drm card '%s': the %s buffer has pitch %u and %llu bytes, "
-                        "expected at least %u and %llu", dl.card, buf_what[which], b->pitch,
-                        (unsigned long long)b->size, 4u * w, (unsigned long long)4u * w * h);
-    }
     uint64_t offset = 0;
-    rc = drmModeMapDumbBuffer(dl.fd, b->handle, &offset);
+    int rc = drmModeMapDumbBuffer(dl.fd, b->handle, &offset);
     void *map = rc ? MAP_FAILED : mmap(NULL, (size_t)b->size, PROT_READ | PROT_WRITE, MAP_SHARED,
                                        dl.fd, (off_t)offset);
     if (map == MAP_FAILED) {
@@ -325,6 +317,26 @@ static int make_buffer(int which, const struct hal_light_pattern *p, char *err, 
             row[i] = which == BUF_LIT && hal_light_pattern_lit(p, i, j) ? lit : 0u;
     }
     munmap(map, (size_t)b->size);
+    return 0;
+}
+
+/* One XRGB8888 dumb buffer of the mode's size, filled once, added as a framebuffer. */
+static int make_buffer(int which, const struct hal_light_pattern *p, char *err, size_t n)
+{
+    struct drm_buf *b = &dl.buf[which];
+    uint32_t w = dl.mode.hdisplay, h = dl.mode.vdisplay;
+    int rc = drmModeCreateDumbBuffer(dl.fd, w, h, 32, 0, &b->handle, &b->pitch, &b->size);
+    if (rc)
+        return hal_errf(rc, err, n, "drm card '%s': cannot make the %s %ux%u buffer: %s", dl.card,
+                        buf_what[which], w, h, strerror(-rc));
+    if (b->pitch < 4u * w || b->size < (uint64_t)b->pitch * h) {
+        return hal_errf(-EIO, err, n, "drm card '%s': the %s buffer has pitch %u and %llu bytes, "
+                        "expected at least %u and %llu", dl.card, buf_what[which], b->pitch,
+                        (unsigned long long)b->size, 4u * w, (unsigned long long)4u * w * h);
+    }
+    rc = fill_buffer(which, p, err, n);
+    if (rc)
+        return rc;
     if (drmModeAddFB(dl.fd, w, h, 24, 32, b->pitch, b->handle, &b->fb_id)) {
         int e = errno ? errno : EIO;
         b->fb_id = 0;
@@ -425,10 +437,33 @@ static void light_close(const struct hal_light *light)
     release_all();
 }
 
+/* The lit buffer filled again with the new colour while black is shown (no flip, no allocation:
+ * the buffer is mapped for the fill and unmapped after). */
+static int light_set_color(const struct hal_light *light, const uint8_t rgb[3])
+{
+    (void)light;
+    if (!dl.in_use)
+        return -ENODEV;
+    if (!rgb || (!rgb[0] && !rgb[1] && !rgb[2]))
+        return -EINVAL;
+    if (dl.shown == BUF_LIT || dl.flip_pending)
+        return -EBUSY;
+    if (!memcmp(dl.pattern.rgb, rgb, 3))
+        return 0;
+    struct hal_light_pattern p = dl.pattern;
+    memcpy(p.rgb, rgb, 3);
+    char why[160];
+    int rc = fill_buffer(BUF_LIT, &p, why, sizeof why);
+    if (!rc)
+        dl.pattern = p;
+    return rc;
+}
+
 static const struct hal_light_api drm_light_api = {
     .set = light_set,
     .get = light_get,
     .close = light_close,
+    .set_color = light_set_color,
 };
 
 const char *hal_drm_light_describe(void) { return dl.in_use ? dl.describe : ""; }
@@ -453,6 +488,7 @@ int hal_drm_light_init(struct hal_light *light, const struct hal_drm_config *cfg
                       dl.connector, dl.mode.name, msg);
     for (int i = 0; i < BUFS && !rc; i++)
         rc = make_buffer(i, &cfg->pattern, err, err_len);
+    dl.pattern = cfg->pattern;
     if (!rc && drmModeSetCrtc(dl.fd, dl.crtc_id, dl.buf[BUF_BLACK].fb_id, 0, 0, &dl.connector_id,
                               1, &dl.mode)) {
         int e = errno ? errno : EIO;

@@ -8,6 +8,8 @@
  *   page-flip event, waited for at most HAL_DRM_FLIP_TIMEOUT_MS: then -ETIMEDOUT); the frame
  *   is then being scanned out, and the projector's own latency is the board's light_settle_us.
  *   No allocation, one ioctl and one poll per switch.
+ * - set_color (hal_light_set_color) fills the lit buffer again with another colour, the spot
+ *   kept, while black is shown (-EBUSY while lit); the next "on" shows it.
  * - close shows black (a blocking modeset), then frees the buffers and closes the card (the
  *   kernel then turns the output off or gives it back to the console). The same black is shown
  *   at exit() (atexit) and on SIGINT, SIGTERM, SIGHUP, SIGQUIT or SIGABRT while those still

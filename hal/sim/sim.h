@@ -152,7 +152,8 @@ int sim_light_init(struct hal_light *light, struct sim_bench *b);
  * primaries through their channels' media when the scene gives per-channel media (white is
  * then the three channels' sum), else the main medium at (r + g + b) / 765 of its power. The
  * spot is checked (X, Y, R) and is otherwise the scene's beam (beam_radius_mm, beam_x/y_px
- * describe the beam the disc makes). Before the first frame only; -EINVAL otherwise. */
+ * describe the beam the disc makes). Before the first frame only; -EINVAL otherwise. The colour
+ * alone changes later through hal_light_set_color (with the light off: -EBUSY while on). */
 struct hal_light_pattern;
 int sim_light_set_pattern(struct hal_light *light, const struct hal_light_pattern *p);
 int sim_clock_init(struct hal_clock *clk, struct sim_bench *b); /* virtual time, advanced by exposures */

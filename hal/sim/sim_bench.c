@@ -133,6 +133,9 @@ int sim_bench_create(const struct sim_scene *scene, struct sim_bench **out, char
         if (rc == 0 && !(o->map_e_per_us = malloc(npx * sizeof *o->map_e_per_us)))
             rc = -ENOMEM;
     }
+    if (rc == 0 && b->n_ch == 1 && b->n_opt > 1 &&
+        (!(b->mix_e_per_us = malloc(npx * sizeof(double))) || !(b->sum_e_per_us = malloc(npx * sizeof(double)))))
+        rc = -ENOMEM;
     if (rc == 0)
         rc = sensor_patterns(b);
     if (rc != 0) {
@@ -161,6 +164,8 @@ void sim_bench_destroy(struct sim_bench *b)
         sim_ms_free(&o->ms);
         free(o->map_e_per_us);
     }
+    free(b->mix_e_per_us);
+    free(b->sum_e_per_us);
     free(b->fpn_dn);
     free(b->prnu);
     free(b->defect);
@@ -227,6 +232,21 @@ static double lit_level(const struct sim_bench *b, int c)
     return black + (1.0 - black) * b->light_w[c];
 }
 
+/* A mono sensor under the three primaries (per-channel media): the lit colour's mix of the
+ * channels' maps, and the sum the black shows; again at each colour change once the maps exist. */
+static void mono_mix(struct sim_bench *b)
+{
+    if (!b->map_ready || !b->mix_e_per_us)
+        return;
+    const size_t npx = (size_t)b->scene.width_px * b->scene.height_px;
+    const double *m0 = b->opt[0].map_e_per_us, *m1 = b->opt[1].map_e_per_us, *m2 = b->opt[2].map_e_per_us;
+    const double l0 = lit_level(b, 0), l1 = lit_level(b, 1), l2 = lit_level(b, 2);
+    for (size_t i = 0; i < npx; i++) {
+        b->mix_e_per_us[i] = l0 * m0[i] + l1 * m1[i] + l2 * m2[i];
+        b->sum_e_per_us[i] = m0[i] + m1[i] + m2[i];
+    }
+}
+
 /* Light-on electrons per us per pixel; the optics do not depend on exposure or gain, so this
  * is computed once, at the first frame that needs it (the Monte Carlo runs then). */
 static void ensure_map(struct sim_bench *b)
@@ -270,16 +290,8 @@ static void ensure_map(struct sim_bench *b)
                 for (uint32_t i = 0; i < s->width_px; i++)
                     o->map_e_per_us[(size_t)j * s->width_px + i] *= vignetting_gain(s, i, j);
     }
-    if (b->n_ch == 1 && b->n_opt > 1) {
-        /* a mono sensor under the three primaries: the lit mix, and the sum the black shows */
-        double *m0 = b->opt[0].map_e_per_us, *m1 = b->opt[1].map_e_per_us, *m2 = b->opt[2].map_e_per_us;
-        for (size_t i = 0; i < npx; i++) {
-            double sum = m0[i] + m1[i] + m2[i];
-            m0[i] = lit_level(b, 0) * m0[i] + lit_level(b, 1) * m1[i] + lit_level(b, 2) * m2[i];
-            m1[i] = sum;
-        }
-    }
     b->map_ready = 1;
+    mono_mix(b);
 }
 
 #define OPTICS_MASK                                                                                              \
@@ -353,7 +365,7 @@ static void e_stages_of(const struct sim_bench *b, int optics, int light_on, str
             k->map[c] = b->opt[c].map_e_per_us;
             k->light[c] = light_on ? lit_level(b, (int)c) : black;
         } else if (b->n_opt > 1) { /* mono, per-channel media: the mixes ensure_map made */
-            k->map[c] = b->opt[light_on ? 0 : 1].map_e_per_us;
+            k->map[c] = light_on ? b->mix_e_per_us : b->sum_e_per_us;
             k->light[c] = light_on ? 1.0 : black;
         } else {
             k->map[c] = b->opt[0].map_e_per_us;
@@ -646,7 +658,28 @@ static void light_close(const struct hal_light *light)
         b->light_on = b->light_prev = 0;
 }
 
-static const struct hal_light_api sim_light_api = {.set = light_set, .get = light_get, .close = light_close};
+/* The lit colour per primary; the mono mix made again if the maps exist already. */
+static void set_rgb(struct sim_bench *b, const uint8_t rgb[3])
+{
+    for (int c = 0; c < SIM_CHANNELS; c++)
+        b->light_w[c] = rgb[c] / 255.0;
+    b->mono_scale = (b->light_w[0] + b->light_w[1] + b->light_w[2]) / 3.0;
+    mono_mix(b);
+}
+
+static int light_set_color(const struct hal_light *light, const uint8_t rgb[3])
+{
+    struct sim_bench *b = bench_of(light->data);
+    if (!b || !rgb || (!rgb[0] && !rgb[1] && !rgb[2]))
+        return -EINVAL;
+    if (b->light_on)
+        return -EBUSY;
+    set_rgb(b, rgb);
+    return 0;
+}
+
+static const struct hal_light_api sim_light_api = {.set = light_set, .get = light_get, .close = light_close,
+                                                   .set_color = light_set_color};
 
 int sim_light_init(struct hal_light *light, struct sim_bench *b)
 {
@@ -663,9 +696,7 @@ int sim_light_set_pattern(struct hal_light *light, const struct hal_light_patter
     struct sim_bench *b = light && light->api == &sim_light_api ? bench_of(light->data) : NULL;
     if (!b || !p || b->map_ready)
         return -EINVAL;
-    for (int c = 0; c < SIM_CHANNELS; c++)
-        b->light_w[c] = p->rgb[c] / 255.0;
-    b->mono_scale = (b->light_w[0] + b->light_w[1] + b->light_w[2]) / 3.0;
+    set_rgb(b, p->rgb);
     return 0;
 }
 

@@ -196,11 +196,13 @@ struct sim_bench {
     uint8_t *defect;
     int map_ready;
     int light_on;            /* the state switched to */
-    /* the light as a projector (sim_light_set_pattern): optics built (3 for a mono sensor
-     * with per-channel media: after the first frame opt[0] holds the lit mix, opt[1] the sum
-     * the black shows), the lit colour per primary 0..1, a mono sensor's share of the main
-     * medium's power; the state seen before the last switch, and when it was */
+    /* the light as a projector (sim_light_set_pattern, hal_light_set_color): optics built (3
+     * for a mono sensor with per-channel media: then mix_e_per_us holds the lit colour's mix of
+     * their maps and sum_e_per_us the sum the black shows, made again when the colour changes),
+     * the lit colour per primary 0..1, a mono sensor's share of the main medium's power; the
+     * state seen before the last switch, and when it was */
     uint32_t n_opt;
+    double *mix_e_per_us, *sum_e_per_us;
     double light_w[SIM_CHANNELS], mono_scale;
     int light_prev;
     uint64_t light_switch_ns;
