@@ -197,6 +197,38 @@ static int check(const uint8_t *pdu, size_t n) { struct mb_request rq; return mb
 #define CHECK_RO(...) mb_check_request((const uint8_t[]){__VA_ARGS__}, \
                                        sizeof((const uint8_t[]){__VA_ARGS__}), 1, &rq)
 
+/* ASCII blocks: set then get gives the text back (cut at the block), high byte first on the
+ * wire; a character after a NUL is found at its byte. */
+static void test_image_text(void **state)
+{
+    (void)state;
+    static struct mb_image img;
+    mb_image_init(&img, 0);
+    char out[MB_LABEL_CHARS + 1];
+    mb_image_set_text(&img, MB_R_LABEL, "Milk 2%");
+    assert_int_equal(img.holding[MB_LABEL_ADDR], ('M' << 8) | 'i');
+    assert_int_equal(img.holding[MB_LABEL_ADDR + 3], '%' << 8);
+    assert_int_equal(mb_image_get_text(&img, MB_R_LABEL, out, sizeof out), 7);
+    assert_string_equal(out, "Milk 2%");
+    char longer[100];
+    memset(longer, 'x', sizeof longer - 1);
+    longer[sizeof longer - 1] = '\0';
+    mb_image_set_text(&img, MB_R_LABEL, longer);
+    assert_int_equal(mb_image_get_text(&img, MB_R_LABEL, out, sizeof out), MB_LABEL_CHARS);
+    assert_int_equal(strlen(out), MB_LABEL_CHARS);
+    mb_image_set_text(&img, MB_R_LABEL, NULL);
+    assert_int_equal(mb_image_get_text(&img, MB_R_LABEL, out, sizeof out), 0);
+    assert_string_equal(out, "");
+    /* "ab", NUL, then 'z' in the low byte of the fourth register: byte 7 */
+    mb_image_set_text(&img, MB_R_LABEL, "ab");
+    img.holding[MB_LABEL_ADDR + 3] = 'z';
+    assert_int_equal(mb_image_get_text(&img, MB_R_LABEL, out, sizeof out), -1 - 7);
+    /* a short buffer cuts the text */
+    mb_image_set_text(&img, MB_R_LABEL, "abcdef");
+    assert_int_equal(mb_image_get_text(&img, MB_R_LABEL, out, 4), 3);
+    assert_string_equal(out, "abc");
+}
+
 static void test_validate_exceptions(void **state)
 {
     (void)state;
@@ -241,13 +273,16 @@ static void test_validate_exceptions(void **state)
     assert_int_equal(CHECK(0x04, 0, 6, 0, 1), MB_EX_ILLEGAL_ADDRESS);    /* gap 6-9 */
     assert_int_equal(CHECK(0x04, 0, 0, 0, 10), MB_EX_ILLEGAL_ADDRESS);   /* runs into the gap */
     assert_int_equal(CHECK(0x04, 0xFF, 0xFF, 0, 2), MB_EX_ILLEGAL_ADDRESS); /* past 65535 */
-    assert_int_equal(CHECK(0x03, 0, 33, 0, 1), MB_EX_ILLEGAL_ADDRESS);   /* past the settings */
+    assert_int_equal(CHECK(0x03, 0, 67, 0, 1), MB_EX_ILLEGAL_ADDRESS);   /* past the settings */
+    assert_int_equal(CHECK(0x03, 0, 10, 0, 57), 0);                      /* every setting, 10-66 */
     assert_int_equal(CHECK(0x02, 0, 5, 0, 1), MB_EX_ILLEGAL_ADDRESS);
     assert_int_equal(CHECK(0x06, 0, 2, 0, 1), MB_EX_ILLEGAL_ADDRESS);    /* command_ack_h: r */
     assert_int_equal(CHECK(0x06, 0, 10, 0x42, 0x48), MB_EX_ILLEGAL_ADDRESS); /* half a float */
     assert_int_equal(CHECK(0x10, 0, 11, 0, 2, 4, 0, 0, 0, 0), MB_EX_ILLEGAL_ADDRESS); /* straddles */
     assert_int_equal(CHECK(0x10, 0, 0, 0, 3, 6, 0, 1, 0, 1, 0, 1), MB_EX_ILLEGAL_ADDRESS);
-    assert_int_equal(CHECK(0x06, 0, 40, 0, 1), MB_EX_ILLEGAL_ADDRESS);
+    assert_int_equal(CHECK(0x06, 0, 67, 0, 1), MB_EX_ILLEGAL_ADDRESS);
+    assert_int_equal(CHECK(0x06, 0, 33, 0, 0xFF), MB_EX_ILLEGAL_ADDRESS);  /* half light_color */
+    assert_int_equal(CHECK(0x10, 0, 66, 0, 2, 4, 'a', 'b', 'c', 'd'), MB_EX_ILLEGAL_ADDRESS);
     assert_int_equal(CHECK_RO(0x06, 0, 14, 0, 128), MB_EX_ILLEGAL_ADDRESS); /* read-only mode */
     assert_int_equal(CHECK_RO(0x04, 0, 0, 0, 6), 0);
 
@@ -267,6 +302,22 @@ static void test_validate_exceptions(void **state)
     assert_int_equal(CHECK(0x10, 0, 17, 0, 2, 4, 0, 0, 0, 0), MB_EX_ILLEGAL_VALUE); /* 0 us */
     assert_int_equal(CHECK(0x10, 0, 17, 0, 2, 4, 0x03, 0x93, 0x87, 0x01), MB_EX_ILLEGAL_VALUE);
     assert_int_equal(CHECK(0x10, 0, 17, 0, 2, 4, 0x03, 0x93, 0x87, 0x00), 0); /* 60000000 */
+    /* light_color: 0xRRGGBB, 1 to 0xFFFFFF */
+    assert_int_equal(CHECK(0x10, 0, 33, 0, 2, 4, 0, 0xFF, 0, 0), 0);             /* red */
+    assert_int_equal(CHECK(0x10, 0, 33, 0, 2, 4, 0, 0xFF, 0xFF, 0xFF), 0);       /* white */
+    assert_int_equal(CHECK(0x10, 0, 33, 0, 2, 4, 0, 0, 0, 1), 0);                /* 0x000001 */
+    assert_int_equal(CHECK(0x10, 0, 33, 0, 2, 4, 0, 0, 0, 0), MB_EX_ILLEGAL_VALUE); /* black */
+    assert_int_equal(CHECK(0x10, 0, 33, 0, 2, 4, 0x01, 0, 0, 0), MB_EX_ILLEGAL_VALUE);
+    assert_int_equal(CHECK(0x10, 0, 33, 0, 2, 4, 0xFF, 0xFF, 0xFF, 0xFF), MB_EX_ILLEGAL_VALUE);
+    /* label: each byte printable ASCII or NUL */
+    assert_int_equal(CHECK(0x10, 0, 35, 0, 2, 4, 'M', 'i', 'l', 'k'), 0);
+    assert_int_equal(CHECK(0x06, 0, 66, ' ', '~'), 0);                   /* the last register */
+    assert_int_equal(CHECK(0x06, 0, 36, 'a', 0), 0);
+    assert_int_equal(CHECK(0x06, 0, 36, 0, 0), 0);
+    assert_int_equal(CHECK(0x06, 0, 36, 'a', 0x1F), MB_EX_ILLEGAL_VALUE);
+    assert_int_equal(CHECK(0x06, 0, 36, 0x7F, 'a'), MB_EX_ILLEGAL_VALUE);
+    assert_int_equal(CHECK(0x06, 0, 36, 0xC3, 0x84), MB_EX_ILLEGAL_VALUE); /* UTF-8 */
+    assert_int_equal(CHECK(0x10, 0, 35, 0, 2, 4, 'o', 'k', '\n', 0), MB_EX_ILLEGAL_VALUE);
     /* one bad value refuses the whole write: bins fine, frames 0 */
     assert_int_equal(CHECK(0x10, 0, 14, 0, 2, 4, 0, 128, 0, 0), MB_EX_ILLEGAL_VALUE);
     /* the order of the state diagrams: quantity before address, address before value */
@@ -520,6 +571,7 @@ int main(void)
         cmocka_unit_test(test_generated_files_current),
         cmocka_unit_test(test_abcd_packing),
         cmocka_unit_test(test_image_result),
+        cmocka_unit_test(test_image_text),
         cmocka_unit_test(test_validate_exceptions),
         cmocka_unit_test(test_settings_range_edges),
         cmocka_unit_test(test_framing),
