@@ -537,6 +537,60 @@ static void test_colour_and_spot(void **state)
     }
 }
 
+/* hal_light_set_color (serve's light_color register): the lit buffer filled again with the new
+ * colour, the spot kept, while black is shown; no flip, no modeset, no allocation, the mapping
+ * undone; refused while lit (-EBUSY), for black (-EINVAL) and once closed (-ENODEV). */
+static void test_set_color(void **state)
+{
+    (void)state;
+    reset_fake();
+    make_card();
+    struct hal_light light = {0};
+    struct hal_drm_config c = config(NULL);
+    char err[512];
+    assert_int_equal(hal_light_spot_parse("320,240,40", &c.pattern, err, sizeof err), 0);
+    assert_int_equal(hal_drm_light_init(&light, &c, err, sizeof err), 0);
+    int black = shown_buffer();
+    assert_int_equal(hal_light_set(&light, 1), 0);
+    int lit = shown_buffer();
+    assert_int_equal(pixel(lit, 320, 240), 0xFFFFFF);
+    const uint8_t red[3] = {0xFF, 0, 0}, teal[3] = {0x00, 0x80, 0x80};
+    assert_int_equal(hal_light_set_color(&light, red), -EBUSY); /* lit: refused, unchanged */
+    assert_int_equal(pixel(lit, 320, 240), 0xFFFFFF);
+    assert_int_equal(hal_light_set(&light, 0), 0);
+    int flips = fk.flip_calls, setcrtc = fk.setcrtc_calls;
+    struct mallinfo2 before = mallinfo2();
+    assert_int_equal(hal_light_set_color(&light, teal), 0);
+    struct mallinfo2 after = mallinfo2();
+    assert_int_equal(after.uordblks, before.uordblks);
+    assert_int_equal(fk.flip_calls, flips);
+    assert_int_equal(fk.setcrtc_calls, setcrtc);
+    assert_int_equal(fk.maps, 0);
+    assert_int_equal(shown_buffer(), black);
+    size_t lit_px = 0, other = 0;
+    for (uint32_t y = 0; y < PREF_H; y++)
+        for (uint32_t x = 0; x < PREF_W; x++) {
+            assert_int_equal(pixel(black, x, y), 0);
+            uint32_t v = pixel(lit, x, y);
+            lit_px += v == 0x008080;
+            other += v != 0x008080 && v != 0;
+        }
+    assert_int_equal(other, 0);
+    double area = M_PI * 40.0 * 40.0; /* the spot kept (tolerance as test_colour_and_spot) */
+    if (fabs((double)lit_px - area) > 0.01 * area)
+        fail_msg("%zu px teal, expected the spot's pi R^2 = %.1f", lit_px, area);
+    assert_int_equal(pixel(lit, 360, 240), 0);
+    /* the next on shows it */
+    assert_int_equal(hal_light_set(&light, 1), 0);
+    assert_int_equal(shown_buffer(), lit);
+    assert_int_equal(hal_light_set(&light, 0), 0);
+    assert_int_equal(hal_light_set_color(&light, (const uint8_t[3]){0, 0, 0}), -EINVAL);
+    assert_int_equal(pixel(lit, 320, 240), 0x008080);
+    hal_light_close(&light);
+    assert_int_equal(held(), 0);
+    assert_int_equal(hal_light_set_color(&light, red), -ENODEV);
+}
+
 /* Every way open can fail: the message, nothing held, and the next open works. */
 static void test_every_failing_open_releases(void **state)
 {
@@ -1047,6 +1101,7 @@ int main(void)
     const struct CMUnitTest tests[] = {
         cmocka_unit_test(test_open_sets_the_preferred_mode_once),
         cmocka_unit_test(test_colour_and_spot),
+        cmocka_unit_test(test_set_color),
         cmocka_unit_test(test_every_failing_open_releases),
         cmocka_unit_test(test_missing_card),
         cmocka_unit_test(test_flip_that_times_out),

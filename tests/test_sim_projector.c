@@ -132,6 +132,53 @@ static void test_mono_colour(void **state)
     sim_bench_destroy(ba), sim_bench_destroy(half);
 }
 
+/* hal_light_set_color after the first frame (serve's light_color register): the bench then
+ * renders exactly what a bench opened with that colour renders, lit and dark (a projector black
+ * of 0.1 shows the dark too); refused while the light is on, and black is refused. Mono with
+ * per-channel media (the mix made again from the channels' maps) and bayer. */
+static void test_colour_changes_after_the_first_frame(void **state)
+{
+    (void)state;
+    for (int bayer = 0; bayer < 2; bayer++) {
+        struct sim_scene s;
+        scene_rgb(&s, bayer);
+        s.projector_black = 0.1;
+        struct hal_light lw, lr;
+        struct sim_bench *w = bench(&s, "white", &lw), *r = bench(&s, "#FF8000", &lr);
+        double *white_on = expected(w, 1), *white_off = expected(w, 0); /* the maps exist now */
+        const uint8_t orange[3] = {0xFF, 0x80, 0x00}, white[3] = {0xFF, 0xFF, 0xFF};
+        assert_int_equal(hal_light_set_color(&lw, orange), 0);
+        double *now_on = expected(w, 1), *now_off = expected(w, 0);
+        double *want_on = expected(r, 1), *want_off = expected(r, 0);
+        size_t n = (size_t)s.width_px * s.height_px, differ = 0;
+        for (size_t k = 0; k < n; k++) {
+            if (now_on[k] != want_on[k] || now_off[k] != want_off[k])
+                fail_msg("%s pixel %zu: after the change %g / %g, a bench opened orange %g / %g",
+                         bayer ? "bayer" : "mono", k, now_on[k], now_off[k], want_on[k], want_off[k]);
+            differ += now_on[k] != white_on[k];
+        }
+        assert_true(differ > n / 4); /* the colour did change what is seen */
+        free(now_on), free(now_off);
+        assert_int_equal(hal_light_set_color(&lw, white), 0);
+        now_on = expected(w, 1);
+        now_off = expected(w, 0);
+        for (size_t k = 0; k < n; k++)
+            if (now_on[k] != white_on[k] || now_off[k] != white_off[k])
+                fail_msg("%s pixel %zu: back to white %g / %g, first %g / %g", bayer ? "bayer" : "mono",
+                         k, now_on[k], now_off[k], white_on[k], white_off[k]);
+        /* while on: refused, nothing changed; black: refused */
+        assert_int_equal(hal_light_set(&lw, 1), 0);
+        assert_int_equal(hal_light_set_color(&lw, orange), -EBUSY);
+        assert_int_equal(hal_light_set(&lw, 0), 0);
+        assert_int_equal(hal_light_set_color(&lw, (const uint8_t[3]){0, 0, 0}), -EINVAL);
+        double *still = expected(w, 1);
+        assert_memory_equal(still, white_on, n * sizeof *still);
+        free(white_on), free(white_off), free(now_on), free(now_off), free(want_on), free(want_off);
+        free(still);
+        sim_bench_destroy(w), sim_bench_destroy(r);
+    }
+}
+
 /* The projector's black: the light off shows projector_black of white through the same
  * optics; 0 (the default) shows nothing. The pattern is fixed before the first frame. */
 static void test_black_level(void **state)
@@ -355,6 +402,7 @@ int main(void)
     const struct CMUnitTest tests[] = {
         cmocka_unit_test(test_bayer_colour),
         cmocka_unit_test(test_mono_colour),
+        cmocka_unit_test(test_colour_changes_after_the_first_frame),
         cmocka_unit_test(test_black_level),
         cmocka_unit_test(test_latency_in_the_bench),
         cmocka_unit_test(test_light_latency_command),
