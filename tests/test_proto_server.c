@@ -411,6 +411,168 @@ static void test_progress_and_fault_text(void **state)
     assert_int_equal(mh_stop(&srv, SIGTERM), 0);
 }
 
+/* ---- light_color and label (holding 33-66) ---- */
+/* label as a client writes it: the text, NUL-padded to the block's 32 registers, high byte first */
+static int write_label(int fd, const char *text)
+{
+    uint16_t w[MB_LABEL_REGS] = {0};
+    for (size_t i = 0; text[i] && i < MB_LABEL_CHARS; i++)
+        w[i / 2] |= (uint16_t)((unsigned char)text[i] << (i % 2 ? 0 : 8));
+    return mh_write(fd, MB_LABEL_ADDR, MB_LABEL_REGS, w);
+}
+
+static void read_label(int fd, char *text)
+{
+    uint16_t w[MB_LABEL_REGS];
+    assert_int_equal(mh_read(fd, 3, MB_LABEL_ADDR, MB_LABEL_REGS, w), 0);
+    for (unsigned i = 0; i < MB_LABEL_REGS; i++) {
+        text[2 * i] = (char)(w[i] >> 8);
+        text[2 * i + 1] = (char)(w[i] & 0xFF);
+    }
+    text[MB_LABEL_CHARS] = '\0';
+}
+
+static uint32_t read_light_color(int fd)
+{
+    uint16_t w[2];
+    assert_int_equal(mh_read(fd, 3, MB_LIGHT_COLOR_ADDR, 2, w), 0);
+    return (uint32_t)w[0] << 16 | w[1];
+}
+
+/* One measure to done: hg_g, and the label in the newest result set's JSON ("" if none). */
+static float measure_g(int fd, uint16_t seq, const char *out_dir, char *label, size_t n)
+{
+    assert_int_equal(mh_command(fd, MB_CMD_MEASURE, seq), 0);
+    int st = mh_wait_status(fd, MB_STATUS_DONE | MB_STATUS_FAULT, 60000);
+    if (st < 0 || !(st & MB_STATUS_DONE))
+        fail_msg("measure %u: status 0x%04x, expected done", seq, (unsigned)st);
+    uint16_t g[2];
+    assert_int_equal(mh_read(fd, 4, 106, 2, g), 0);
+    char path[256], json[1 << 17];
+    snprintf(path, sizeof path, "%s/latest/result.json", out_dir);
+    assert_true(tu_slurp(path, json, sizeof json) > 0);
+    const char *at = strstr(json, "\"label\": ");
+    assert_non_null(at);
+    at += strlen("\"label\": ");
+    label[0] = '\0';
+    if (*at == '"') {
+        const char *end = strchr(at + 1, '"');
+        assert_non_null(end);
+        snprintf(label, n, "%.*s", (int)(end - at - 1), at + 1);
+    } else {
+        assert_true(strncmp(at, "null", 4) == 0);
+    }
+    return mh_f32(g);
+}
+
+/* light_color and label over Modbus on the simulated board: both start as the board's, read
+ * back what is written, refuse what the map refuses (black, half a colour, a byte that is not
+ * printable ASCII: exception 03 or 02), and are latched with measure: the simulated light takes
+ * the colour (a scene whose red channel's medium is HG 0.85, green and blue 0.9: red light
+ * measures g 0.85 within 0.01, white the mix, above 0.87) and the result set's JSON carries the
+ * label. A label with a character after its NUL refuses measure (settings, fault_text says
+ * where); a light of one colour (light = record) refuses any other colour. */
+static void test_light_color_and_label(void **state)
+{
+    (void)state;
+    char dir[64], scene[128], board[128], out[128], text[4096], label[MB_LABEL_CHARS + 1];
+    assert_int_equal(tu_mkdtemp(dir, sizeof dir, "/tmp/phasecam-colour-XXXXXX"), 0);
+    snprintf(out, sizeof out, "%s/out", dir);
+    snprintf(text, sizeof text,
+             "depth_mm = 50\npixel_mm = 0.1\nsensor_width_px = 600\nsensor_height_px = 450\n"
+             "beam_radius_mm = 0.2\nexposure_us = 1000\ngain_dn_per_e = 1\nblack_level_dn = 256\n"
+             "read_noise_e = 2.5\nbit_depth = 12\nseed = 5\neffects = single_scattering "
+             "direct_spot shot_noise read_noise black_level quantisation clipping\n"
+             "medium = hg 0.9\nss_per_mm = 0.004\nst_per_mm = 0.0045\nbeam_power_e_per_us = 3.503e+05\n"
+             "medium_r = hg 0.85\nss_r_per_mm = 0.003\nst_r_per_mm = 0.0035\n"
+             "beam_power_r_e_per_us = 6.176e+05\n");
+    snprintf(scene, sizeof scene, "%s", tu_write_file(dir, "rgb.scene", text, strlen(text)));
+    const char *common = "camera = sim\nclock = sim\nsensor_width_px = 600\nsensor_height_px = 450\n"
+                         "bit_depth = 12\ndepth_mm = 50\npixel_mm = 0.1\nexposure_us = 1000\nbins = 96\n";
+    snprintf(text, sizeof text, "name = sim\nlight = sim\n%slabel = Board sample\n", common);
+    snprintf(board, sizeof board, "%s", tu_write_file(dir, "rgb.conf", text, strlen(text)));
+    start((const char *const[]){"--board", board, "--scene", scene, "--out", out, NULL});
+    int fd = mh_connect(srv.port);
+
+    /* the board's settings */
+    assert_int_equal(read_light_color(fd), 0xFFFFFF);
+    read_label(fd, label);
+    assert_string_equal(label, "Board sample");
+    float g_white = measure_g(fd, 1, out, label, sizeof label);
+    assert_string_equal(label, "Board sample");
+
+    /* refused writes change nothing */
+    assert_int_equal(mh_write(fd, MB_LIGHT_COLOR_ADDR, 2, (const uint16_t[]){0, 0}), 3);
+    assert_int_equal(mh_write(fd, MB_LIGHT_COLOR_ADDR, 2, (const uint16_t[]){0x0100, 0}), 3);
+    assert_int_equal(mh_write1(fd, MB_LIGHT_COLOR_ADDR + 1, 0xFF00), 2);
+    assert_int_equal(mh_write1(fd, MB_LABEL_ADDR, ('a' << 8) | 0x01), 3);
+    assert_int_equal(mh_write1(fd, MB_LABEL_ADDR, 0xC384), 3); /* UTF-8 */
+    assert_int_equal(read_light_color(fd), 0xFFFFFF);
+    read_label(fd, label);
+    assert_string_equal(label, "Board sample");
+
+    /* red, and a label of the PLC's */
+    assert_int_equal(mh_write(fd, MB_LIGHT_COLOR_ADDR, 2, (const uint16_t[]){0x00FF, 0x0000}), 0);
+    assert_int_equal(read_light_color(fd), 0xFF0000);
+    assert_int_equal(write_label(fd, "Milk 2% <tank B>"), 0);
+    read_label(fd, label);
+    assert_string_equal(label, "Milk 2% <tank B>");
+    float g_red = measure_g(fd, 2, out, label, sizeof label);
+    assert_string_equal(label, "Milk 2% <tank B>");
+    print_message("  hg_g: white light %.4f, red light %.4f (red medium 0.85, green and blue 0.9)\n",
+                  g_white, g_red);
+    if (!(fabsf(g_red - 0.85f) < 0.01f) || !(g_white > 0.87f))
+        fail_msg("hg_g %g under red, %g under white: expected 0.85 +- 0.01 and above 0.87", g_red,
+                 g_white);
+    assert_int_equal(read_light_color(fd), 0xFF0000); /* latched, still there */
+
+    /* all NUL: no label */
+    assert_int_equal(write_label(fd, ""), 0);
+    (void)measure_g(fd, 3, out, label, sizeof label);
+    assert_string_equal(label, "");
+
+    /* a character after the NUL: measure refused, the reason in fault_text */
+    assert_int_equal(write_label(fd, "ab"), 0);
+    assert_int_equal(mh_write1(fd, MB_LABEL_ADDR + 3, 'z'), 0);
+    assert_int_equal(mh_command(fd, MB_CMD_MEASURE, 4), 0);
+    uint16_t v[2];
+    assert_int_equal(mh_read(fd, 4, 10, 2, v), 0);
+    assert_int_equal(v[0] & MB_STATUS_STATE_MASK, MB_STATE_FAULT);
+    assert_int_equal(v[1], MB_ERR_SETTINGS);
+    char fault[MB_FAULT_TEXT_CHARS + 1];
+    read_fault_text(fd, fault);
+    if (!strstr(fault, "label (holding 35-66): character 'z' at byte 7 (register 38) follows a NUL"))
+        fail_msg("fault_text '%s', expected the stray character named", fault);
+    assert_int_equal(mh_command(fd, MB_CMD_RESET, 5), 0);
+    close(fd);
+    assert_int_equal(mh_stop(&srv, SIGTERM), 0);
+    mh_cleanup(&srv);
+
+    /* a light of one colour: the board's colour only */
+    static const char pgm[] = "P5 4 4 255\n0123456789abcdef";
+    tu_write_file(dir, "dark.pgm", pgm, sizeof pgm - 1);
+    tu_write_file(dir, "frame.pgm", pgm, sizeof pgm - 1);
+    tu_write_file(dir, "index.txt", "dark.pgm off 1000\nframe.pgm on 1000\n", 36);
+    snprintf(text, sizeof text, "name = rec\ncamera = replay\ncamera_id = %s\nlight = record\n"
+             "clock = system\nsensor_width_px = 4\nsensor_height_px = 4\nbit_depth = 8\n"
+             "depth_mm = 50\npixel_mm = 0.05\nexposure_us = 1000\n", dir);
+    snprintf(board, sizeof board, "%s", tu_write_file(dir, "rec.conf", text, strlen(text)));
+    start((const char *const[]){"--board", board, NULL});
+    fd = mh_connect(srv.port);
+    assert_int_equal(read_light_color(fd), 0xFFFFFF);
+    assert_int_equal(mh_write(fd, MB_LIGHT_COLOR_ADDR, 2, (const uint16_t[]){0x0000, 0x00FF}), 0);
+    assert_int_equal(mh_command(fd, MB_CMD_MEASURE, 1), 0);
+    assert_int_equal(mh_read(fd, 4, 10, 2, v), 0);
+    assert_int_equal(v[1], MB_ERR_SETTINGS);
+    read_fault_text(fd, fault);
+    if (!strstr(fault, "light_color 0x0000FF: the light 'record' (light = record) has one colour, "
+                       "expected 0xFFFFFF"))
+        fail_msg("fault_text '%s', expected the one-colour light named", fault);
+    close(fd);
+    assert_int_equal(mh_stop(&srv, SIGTERM), 0);
+    assert_int_equal(tu_rm_rf(dir), 0);
+}
+
 /* The clear-water scene gives a reference (the operator's clear tank). */
 static void test_reference(void **state)
 {
@@ -926,6 +1088,7 @@ int main(void)
         cmocka_unit_test_teardown(test_exceptions, teardown),
         cmocka_unit_test_teardown(test_commands, teardown),
         cmocka_unit_test_teardown(test_reference, teardown),
+        cmocka_unit_test_teardown(test_light_color_and_label, teardown),
         cmocka_unit_test_teardown(test_progress_and_fault_text, teardown),
         cmocka_unit_test_teardown(test_board_reference_file, teardown),
         cmocka_unit_test_teardown(test_read_only, teardown),
