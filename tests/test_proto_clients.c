@@ -514,6 +514,10 @@ static void pm_check(unsigned bins, unsigned seq, struct result *r, const char *
     assert_true(kv_double("depth_mm") == 50.0 && kv_double("pixel_mm") == 0.05);
     assert_int_equal(kv_long("bin_count"), bins);
     assert_int_equal(kv_long("frames_averaged"), 1);
+    assert_int_equal(kv_long("ex_light_black"), MB_EX_ILLEGAL_VALUE);
+    assert_string_equal(kv("light_color_green"), "0x00FF00");
+    assert_string_equal(kv("label"), "pymodbus sample #1");
+    assert_int_equal(kv_long("ex_label_control"), MB_EX_ILLEGAL_VALUE);
     assert_int_equal(kv_long("command_ack"), seq);
     assert_int_equal(kv_long("busy_after_command"), 1);
     long st = kv_long("status");

@@ -32,6 +32,7 @@ RESULT_SEQ, BINS, N_VALID, RESULT_INFO, HG_G, HG_G_ERR = 100, 101, 102, 103, 106
 THETA, P, P_ERR, FLAGS = 1000, 4000, 7000, 10000
 VALID_BITS = 1000                                   # discrete inputs
 H_COMMAND, H_DEPTH, H_PIXEL, H_BINS, H_FRAMES = 0, 10, 12, 14, 15   # holding
+H_LIGHT_COLOR, H_LABEL, LABEL_REGS = 33, 35, 32
 CMD_MEASURE = 1
 ST_BUSY, ST_DONE, ST_FAULT = 1 << 4, 1 << 5, 1 << 6
 CHUNK = 124                                         # registers per read (125 at most, even)
@@ -256,6 +257,20 @@ def main():
     put("pixel_mm", f"{px:.6g}")
     put("bin_count", h[4])
     put("frames_averaged", h[5])
+
+    # light_color (0xRRGGBB, ABCD) and label (ASCII, high byte first, NUL-padded), read back;
+    # white again for the measurement (the scene's truth is white light's)
+    put("ex_light_black", exception_code(c.write_registers(H_LIGHT_COLOR, [0, 0], **ID)))
+    ok(c.write_registers(H_LIGHT_COLOR, [0x0000, 0xFF00], **ID), "write light_color green")
+    w = ok(c.read_holding_registers(H_LIGHT_COLOR, count=2, **ID), "read light_color").registers
+    put("light_color_green", f"0x{w[0] << 16 | w[1]:06X}")
+    ok(c.write_registers(H_LIGHT_COLOR, [0x00FF, 0xFFFF], **ID), "write light_color white")
+    text = b"pymodbus sample #1".ljust(2 * LABEL_REGS, b"\0")
+    ok(c.write_registers(H_LABEL, [text[i] << 8 | text[i + 1] for i in range(0, len(text), 2)],
+                         **ID), "write label")
+    w = ok(c.read_holding_registers(H_LABEL, count=LABEL_REGS, **ID), "read label").registers
+    put("label", b"".join(bytes([v >> 8, v & 0xFF]) for v in w).rstrip(b"\0").decode("ascii"))
+    put("ex_label_control", exception_code(c.write_register(H_LABEL, 0x4109, **ID)))
 
     # measure: command_seq and command in one write, acked at once
     before = read_input(c, RESULT_SEQ, 1)[0]
