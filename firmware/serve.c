@@ -72,6 +72,7 @@ struct serve {
     uint64_t result_seq;             /* of results[front]: its set's number (register: mod 65536) */
     int front, have_result;
     int ref_front, ref_valid;
+    uint8_t ref_rgb[3];              /* the light's colour when the reference was taken */
     uint32_t duration_ms;
     int reference_used;
     char fault_text[MB_FAULT_TEXT_CHARS + 1]; /* error_code's message; "" with error_code 0 */
@@ -294,6 +295,7 @@ static void *worker_main(void *arg)
             } else {
                 s->ref_front = ref_back;
                 s->ref_valid = 1;
+                memcpy(s->ref_rgb, job.light_rgb, 3);
             }
             set_error(s, stored ? MB_ERR_STORAGE : MB_ERR_NONE, why);
             s->progress_pct = 100;
@@ -401,6 +403,11 @@ static int latch_job(const struct serve *s, const struct mb_image *img, int comm
                        "one colour, expected 0x%06X (the board's light_color)", (unsigned)c,
                        s->ses->dev.light.name ? s->ses->dev.light.name : "?",
                        fw_light_kind_name(b->light), (unsigned)rgb_u32(s->board_rgb));
+    /* a reference holds under the colour it was taken in (a loaded one: the board's) */
+    if (command == MB_CMD_MEASURE && s->ref_valid && memcmp(job->light_rgb, s->ref_rgb, 3))
+        return fw_errf(-EINVAL, err, err_len, "light_color 0x%06X: the reference was taken under "
+                       "0x%06X, expected the same colour (or capture_reference again under this "
+                       "one)", (unsigned)c, (unsigned)rgb_u32(s->ref_rgb));
     /* label: printable ASCII or NUL per byte (the map), NUL-padded */
     int n_label = mb_image_get_text(img, MB_R_LABEL, job->label, sizeof job->label);
     if (n_label < 0) {
@@ -721,6 +728,7 @@ int fw_cmd_serve(const struct fw_serve_args *a, FILE *out, FILE *errs)
     }
     memcpy(sv.board_rgb, pattern.rgb, 3);
     memcpy(sv.light_rgb, pattern.rgb, 3);
+    memcpy(sv.ref_rgb, pattern.rgb, 3);
     sv.light_recolors = session.dev.light.api && session.dev.light.api->set_color;
     cfg.log = errs;
     struct mb_hooks hooks = {&sv, hook_refresh, hook_check_write, hook_written};

@@ -144,7 +144,8 @@ const struct mb_reg mb_regs[MB_R_COUNT] = {
       "0xFFFFFF white, 0xFF0000 red, 0x00FF00 green, 0x0000FF blue; 1 to 0xFFFFFF (black is "
       "refused). Starts as the board's light_color; applied to the light before the next "
       "measure or capture_reference; a light of one colour (light = gpiod, record) takes only "
-      "the board's (another refuses the command with error_code settings)"),
+      "the board's (another refuses the command with error_code settings); measure refuses a "
+      "colour other than the one its reference was taken under (a loaded one: the board's)"),
     [MB_R_LABEL] = {"label", MB_HOLDING, MB_LABEL_ADDR, MB_LABEL_REGS, MB_ASCII, MB_RW,
                     MB_CHECK_TEXT, 0, 0, 0, "",
                     "the sample's name for the next measure's result set (JSON, plot): ASCII as "

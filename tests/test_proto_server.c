@@ -548,6 +548,57 @@ static void test_light_color_and_label(void **state)
     assert_int_equal(mh_stop(&srv, SIGTERM), 0);
     mh_cleanup(&srv);
 
+    /* a reference holds under its own colour: one loaded from a file counts as the board's; one
+     * captured under red makes red measurable and white not */
+    snprintf(text, sizeof text, "medium = none\nst_per_mm = 0.0005\ndepth_mm = 50\npixel_mm = 0.1\n"
+             "sensor_width_px = 600\nsensor_height_px = 450\nbeam_radius_mm = 0.2\n"
+             "beam_power_e_per_us = 3.503e+03\nexposure_us = 1000\ngain_dn_per_e = 1\n"
+             "black_level_dn = 256\nread_noise_e = 2.5\nbit_depth = 12\nseed = 5\n"
+             "effects = single_scattering direct_spot shot_noise read_noise black_level "
+             "quantisation clipping\n");
+    char clear[128], ref[128], log[128];
+    snprintf(clear, sizeof clear, "%s", tu_write_file(dir, "clear.scene", text, strlen(text)));
+    /* a bracket short enough for the direct spot of clear water */
+    snprintf(text, sizeof text, "name = sim\nlight = sim\n%sexposures_us = 5,100,1000\n", common);
+    snprintf(board, sizeof board, "%s", tu_write_file(dir, "bracket.conf", text, strlen(text)));
+    snprintf(ref, sizeof ref, "%s/clear.ref", dir);
+    snprintf(log, sizeof log, "%s/ref.log", dir);
+    if (tu_sh("'%s' reference --board '%s' --scene '%s' --out '%s' >'%s' 2>&1", tu_phasecam(), board,
+              clear, ref, log)) {
+        mh_dump_file(log, "reference");
+        fail_msg("phasecam reference failed");
+    }
+    start((const char *const[]){"--board", board, "--scene", clear, "--reference", ref, NULL});
+    fd = mh_connect(srv.port);
+    assert_int_equal(mh_write(fd, MB_LIGHT_COLOR_ADDR, 2, (const uint16_t[]){0x00FF, 0x0000}), 0);
+    assert_int_equal(mh_command(fd, MB_CMD_MEASURE, 1), 0);
+    assert_int_equal(mh_read(fd, 4, 10, 2, v), 0);
+    assert_int_equal(v[1], MB_ERR_SETTINGS);
+    read_fault_text(fd, fault);
+    if (!strstr(fault, "light_color 0xFF0000: the reference was taken under 0xFFFFFF"))
+        fail_msg("fault_text '%s', expected the reference's colour named", fault);
+    assert_int_equal(mh_command(fd, MB_CMD_RESET, 2), 0);
+    assert_int_equal(mh_command(fd, MB_CMD_CAPTURE_REFERENCE, 3), 0);
+    int st = mh_wait_status(fd, MB_STATUS_DONE | MB_STATUS_FAULT, 60000);
+    assert_true(st >= 0 && (st & MB_STATUS_DONE) && (st & MB_STATUS_REFERENCE_VALID));
+    assert_int_equal(mh_command(fd, MB_CMD_MEASURE, 4), 0);
+    st = mh_wait_status(fd, MB_STATUS_DONE | MB_STATUS_FAULT, 60000);
+    assert_int_equal(mh_read(fd, 4, 10, 2, v), 0);
+    print_message("  measure of clear water, red, under the red reference: status 0x%04x, "
+                  "error_code %u\n", (unsigned)st, v[1]);
+    /* taken and captured (red under the red reference); clear water has no halo: no_data */
+    assert_true(st >= 0 && v[1] == MB_ERR_NO_DATA);
+    assert_int_equal(mh_write(fd, MB_LIGHT_COLOR_ADDR, 2, (const uint16_t[]){0x00FF, 0xFFFF}), 0);
+    assert_int_equal(mh_command(fd, MB_CMD_MEASURE, 5), 0);
+    assert_int_equal(mh_read(fd, 4, 10, 2, v), 0);
+    assert_int_equal(v[1], MB_ERR_SETTINGS);
+    read_fault_text(fd, fault);
+    if (!strstr(fault, "light_color 0xFFFFFF: the reference was taken under 0xFF0000"))
+        fail_msg("fault_text '%s', expected the captured reference's colour named", fault);
+    close(fd);
+    assert_int_equal(mh_stop(&srv, SIGTERM), 0);
+    mh_cleanup(&srv);
+
     /* a light of one colour: the board's colour only */
     static const char pgm[] = "P5 4 4 255\n0123456789abcdef";
     tu_write_file(dir, "dark.pgm", pgm, sizeof pgm - 1);
