@@ -190,6 +190,15 @@ static void test_bad_values(void **state)
     refuse("output_dir = a\tb\n", L, "output_dir: byte 0x09 in the value");
     refuse("gpio_chip = 0123456789012345678901234567890123456789012345678901234567890123456789\n", L,
            "gpio_chip: value of 70 bytes is too long");
+    /* label: printable ASCII, at most 64 bytes (serve's label register holds 64) */
+    refuse("label = Milch \xc3\xa4\n", L, "label: byte 0xc3 in the value, expected the sample's name, "
+           "printable ASCII, at most 64 bytes");
+    refuse("label = 0123456789012345678901234567890123456789012345678901234567890123x\n", L,
+           "label: value of 65 bytes is too long");
+    assert_int_equal(parse_with("label = 0123456789012345678901234567890123456789012345678901234567890123\n"), 0);
+    assert_int_equal(strlen(b.label), 64);
+    assert_int_equal(parse_with("label = Milk 2% <tank B>\n"), 0);
+    assert_string_equal(b.label, "Milk 2% <tank B>");
 }
 
 static void test_bad_required_values(void **state)
