@@ -525,7 +525,7 @@ static int spy_light_set(const struct hal_light *l, int on)
 static int spy_light_get(const struct hal_light *l, int *on) { (void)l; return hal_light_get(&spy.light, on); }
 
 static const struct hal_camera_api spy_cam_api = {spy_info, spy_configure, spy_exposure, spy_gain, spy_capture, NULL};
-static const struct hal_light_api spy_light_api = {spy_light_set, spy_light_get, NULL};
+static const struct hal_light_api spy_light_api = {.set = spy_light_set, .get = spy_light_get};
 
 static struct sim_scene scene;
 static struct sim_bench *bench;
