@@ -185,16 +185,16 @@ static void test_tthg_pulls_single_exposure(void **state)
 
 /* make run's protocol (bench_ms_milk_hg09 after bench_clear_water, the board's bracket 5, 100,
  * 1000, 20000 us, multiple scattering simulated and corrected): the correction's model error is
- * a systematic carried in g_err and in p_sys_ms. g must be within 2 sigma of 0.9 in every run
- * (the issue asks 90 %: 8 of 8 here), and the bins' pulls against the truth, with p_err and
+ * a systematic carried in g_err and in p_sys_ms. g must be within 2 sigma of 0.9 in 90 % of the
+ * runs (30 of 30 here), and the bins' pulls against the truth, with p_err and
  * p_sys_ms in quadrature, must spread with std 0.8 to 1.25 (12 seeds gave 0.87, mean -0.36: a
  * residual multiple-scattering bias the systematic covers). */
-#define RUN_SEEDS 8
+#define RUN_SEEDS 30
 static void test_pulls_make_run_protocol(void **state)
 {
     (void)state;
     int within = 0, dominated = 0;
-    double zs[RUN_SEEDS], s1 = 0, s2 = 0, z_inner = 0;
+    double zs[RUN_SEEDS], g[RUN_SEEDS], g_stat[RUN_SEEDS], g_sys[RUN_SEEDS], s1 = 0, s2 = 0, z_inner = 0;
     long nb = 0;
     for (int i = 0; i < RUN_SEEDS; i++) {
         tu_run r;
@@ -212,6 +212,9 @@ static void test_pulls_make_run_protocol(void **state)
         assert_true(res.global_flags & PC_GFLAG_MS_CORRECTED);
         assert_true(res.fit.g_sys_ms > 0 && res.fit.g_err >= res.fit.g_sys_ms);
         zs[i] = (res.fit.g - 0.9) / res.fit.g_err;
+        g[i] = res.fit.g;
+        g_sys[i] = res.fit.g_sys_ms;
+        g_stat[i] = sqrt(res.fit.g_err * res.fit.g_err - g_sys[i] * g_sys[i]);
         within += fabs(zs[i]) < 2.0;
         int inner = 0;
         for (uint32_t k = 0; k < res.bins; k++) {
@@ -230,15 +233,28 @@ static void test_pulls_make_run_protocol(void **state)
             nb++;
         }
     }
-    double zm, zsd;
+    double zm, zsd, gm, gsd, stat_m, stat_sd, sys_m, sys_sd;
     spread(zs, RUN_SEEDS, &zm, &zsd);
+    spread(g, RUN_SEEDS, &gm, &gsd);
+    spread(g_stat, RUN_SEEDS, &stat_m, &stat_sd);
+    spread(g_sys, RUN_SEEDS, &sys_m, &sys_sd);
+    print_message("  g over the seeds: mean %.5f, spread %.5f; stated statistical error %.5f (spread / stated "
+                  "%.2f), systematic %.5f (offset / systematic %.2f)\n", gm, gsd, stat_m, gsd / stat_m, sys_m,
+                  (gm - 0.9) / sys_m);
     double bm = s1 / (double)nb, bsd = sqrt(s2 / (double)nb - bm * bm);
-    print_message("  make run's protocol, %d seeds: g pulls mean %.2f (within 2 sigma: %d); bin pulls "
-                  "mean %.2f, std %.2f over %ld bins\n", RUN_SEEDS, zm, within, bm, bsd, nb);
+    print_message("  make run's protocol, %d seeds: g pulls mean %.2f, std %.2f (within 2 sigma: %d); bin pulls "
+                  "mean %.2f, std %.2f over %ld bins\n", RUN_SEEDS, zm, zsd, within, bm, bsd, nb);
     z_inner /= 2.0 * RUN_SEEDS;
     print_message("  the two innermost valid bins: mean pull %.2f; bins flagged ms_dominated: %.1f a run\n",
                   z_inner, (double)dominated / RUN_SEEDS);
-    assert_int_equal(within, RUN_SEEDS);
+    /* g_err holds the correction's systematic, the same in every run: the pulls against the
+     * truth share its offset (measured: mean 0.92, std 0.06), so their std is not a test of it.
+     * Tested instead: the statistical part against the scatter over seeds (30 seeds: the
+     * sample std lies within 0.75 to 1.25 of the true one in about 95 % of draws), the offset
+     * within the systematic, and 90 % of runs within 2 sigma (the issue's bound) */
+    assert_true(gsd / stat_m > 0.75 && gsd / stat_m < 1.25);
+    assert_true(fabs(gm - 0.9) < sys_m);
+    assert_true(within >= (9 * RUN_SEEDS + 9) / 10);
     assert_true(bsd > 0.8 && bsd < 1.25);
     assert_true(fabs(bm) < 0.5);
     /* the forward end: next to the spot the correction's self-convolution is steep; the bins it

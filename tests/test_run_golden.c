@@ -6,7 +6,8 @@
  * more when the forward end's biases were corrected (the profile's curvature within a bin, the
  * derivative's log-curvature, ms_dominated bins: RMS log error of p against HG 0.9 over the
  * valid bins 3.8 % before, 2.0 % after); and when the bias-variance window became the default
- * (RMS 2.35 % against HG 0.9 before and after, by this golden's own valid bins). It guards every later change that should not move a
+ * (RMS 2.35 % against HG 0.9 before and after, by this golden's own valid bins); and when the
+ * clear-water scene took its own noise seed (it drew the sample's noise: RMS 1.88 %). It guards every later change that should not move a
  * number.
  * Tolerance: the files print 9 significant digits; 1e-7 relative (plus 1e-12 absolute for the
  * zeros of invalid bins) leaves room for libm's last-bit differences on another architecture

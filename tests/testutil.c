@@ -195,12 +195,17 @@ void tu_run_default(tu_run *run, const char *scene)
 static struct sim_scene tu_scene, tu_ref_scene;
 static float tu_f32[2][4056 * 3040 / 4];
 
+/* A reference is taken at another time: its noise must not be the sample's. Sample and
+ * reference scenes given the same seed (as the run's edit does) would draw the same numbers,
+ * and subtracting the reference would cancel part of the sample's noise (the spread of g over
+ * seeds on make run's protocol came out 0.68 of its stated statistical error). */
 static int open_bench(const char *path, struct sim_scene *sc, void (*edit)(struct sim_scene *),
-                      int float_frames, struct sim_bench **b, struct fw_devices *dev)
+                      int float_frames, int reference, struct sim_bench **b, struct fw_devices *dev)
 {
     char err[512];
     if (sim_scene_load(path, sc, err, sizeof err)) { fprintf(stderr, "%s\n", err); return -EINVAL; }
     if (edit) edit(sc);
+    if (reference) sc->seed = sc->seed * 0x9e3779b97f4a7c15ull + 0x7265666572656e63ull;
     if (float_frames) sc->effects &= ~(1u << SIM_FX_QUANTISATION);
     if (sim_bench_create(sc, b, err, sizeof err)) { fprintf(stderr, "%s\n", err); return -EINVAL; }
     memset(dev, 0, sizeof *dev);
@@ -292,7 +297,7 @@ int tu_run_scene(const tu_run *run, pc_result *res, tu_outcome *o)
     memset(o, 0, sizeof *o);
     struct sim_bench *b = NULL;
     struct fw_devices dev;
-    int rc = open_bench(run->scene, &tu_scene, run->edit, run->float_frames, &b, &dev);
+    int rc = open_bench(run->scene, &tu_scene, run->edit, run->float_frames, 0, &b, &dev);
     if (rc) return o->rc = rc;
     pc_settings s = run->settings;
     s.depth_mm = tu_scene.depth_mm;
@@ -313,7 +318,7 @@ int tu_run_scene(const tu_run *run, pc_result *res, tu_outcome *o)
     if (run->reference_scene && !ideal) {
         struct sim_bench *rb = NULL;
         struct fw_devices rdev;
-        if ((rc = open_bench(run->reference_scene, &tu_ref_scene, run->edit, 0, &rb, &rdev))) {
+        if ((rc = open_bench(run->reference_scene, &tu_ref_scene, run->edit, 0, 1, &rb, &rdev))) {
             sim_bench_destroy(b);
             return o->rc = rc;
         }
