@@ -7,6 +7,7 @@
 #include <string.h>
 #include "fw_config.h"
 #include "mb_server.h"
+#include "pc.h"
 #include "pc_config.h"
 #include "pc_limits.h"
 #include "report.h"
@@ -70,6 +71,8 @@ static const struct opt measure_opts[] = {
      offsetof(struct fw_measure_args, st_given), 0, PC_ST_PER_MM_MIN, PC_ST_PER_MM_MAX,
      "the medium's extinction per mm, " STR(PC_ST_PER_MM_MIN) " to " STR(PC_ST_PER_MM_MAX)},
     {"label", O_PATH, offsetof(struct fw_measure_args, label), NO_FLAG, 0, 0, 0, LABEL_EXPECT},
+    {"cfa", O_PATH, offsetof(struct fw_measure_args, cfa_name), NO_FLAG, 0, 0, 0,
+     "the sensor's colour filter order, " FW_CFA_EXPECT},
 };
 
 static const struct opt simulate_opts[] = {
@@ -330,6 +333,13 @@ static int parse(int argc, char *const argv[], const char *cmd, const struct opt
     return 0;
 }
 
+int fw_cfa_parse(const char *name)
+{
+    for (int c = PC_CFA_MONO; name && c <= PC_CFA_LAST; c++)
+        if (!strcmp(name, pc_cfa_name(c))) return c;
+    return -1;
+}
+
 /* --label: text for the plot and the JSON, refused with its reason */
 static int check_label(const char *cmd, const char *label, char *err, size_t err_len)
 {
@@ -348,6 +358,12 @@ int fw_cli_parse_measure(int argc, char *const argv[], struct fw_measure_args *a
                    err, err_len);
     if (rc || a->help) return rc;
     if ((rc = check_label("measure", a->label, err, err_len))) return rc;
+    a->cfa = PC_CFA_MONO;
+    if (a->cfa_name && (a->cfa = fw_cfa_parse(a->cfa_name)) < 0) {
+        char sv[256];
+        return fw_errf(-EINVAL, err, err_len, "phasecam measure: --cfa '%s': not a colour filter "
+                       "order, expected " FW_CFA_EXPECT, shown(sv, sizeof sv, a->cfa_name));
+    }
     a->frame_path = a->frames.item[0].path;
     a->dark_path = a->darks.item[0].path;
     if (a->reference_out && a->references.n == 0)
@@ -430,7 +446,7 @@ static const char usage_measure[] =
     "                 [--center X,Y] [--bins N] [--csv OUT] [--json OUT] [--svg OUT]\n"
     "                 [--st-per-mm S] [--reference W.pgm[:US]]... [--reference-in REF.txt]\n"
     "                 [--reference-out REF.txt] [--tabphase OUT.xml] [--beta-csv OUT]\n"
-    "                 [--label TEXT]\n"
+    "                 [--label TEXT] [--cfa mono|RGGB|BGGR|GRBG|GBRG]\n"
     "  Measures p(theta) from frames (light on) and darks (light off) of the same size: binary\n"
     "  PGM, 8- or 16-bit greyscale PNG or camera raw (DNG; JPEG is not linear and is refused).\n"
     "  A sample at maxval (PNG: 2^sBIT - 1; raw: the white level) counts as saturated.\n"
@@ -438,7 +454,9 @@ static const char usage_measure[] =
     "  the longest exposure where it is unsaturated), the same exposure twice is averaged; each\n"
     "  exposure needs a --dark FILE:US (or one dark without exposure for all). --reference gives\n"
     "  clear-water frames (extinction, glare, absolute scattering). --label names the sample in\n"
-    "  the plot and the JSON. Prints a table; writes the files asked for.\n";
+    "  the plot and the JSON. Prints a table; writes the files asked for. --cfa ORDER (default\n"
+    "  mono) measures a colour sensor's raw Bayer frame per channel r, g, b (the 2x2 cell's colours\n"
+    "  row by row from pixel 0,0): the CSV gets a channel column, the JSON a channels object.\n";
 
 static const char usage_simulate[] =
     "phasecam simulate --scene S --out DIR [--seed N] [--exposure-us US]\n"

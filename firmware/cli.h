@@ -34,8 +34,14 @@ struct fw_measure_args {
     int st_given;
     double st_per_mm;
     const char *label;       /* the sample's name; NULL: none */
+    const char *cfa_name;    /* --cfa as given; NULL: mono */
+    int cfa;                 /* pc_cfa from it (PC_CFA_MONO when not given) */
     int help;                /* --help seen: print usage, nothing else parsed */
 };
+
+/* "mono", "RGGB", "BGGR", "GRBG" or "GBRG" (exactly) to its pc_cfa; -1 for anything else. */
+int fw_cfa_parse(const char *name);
+#define FW_CFA_EXPECT "mono, RGGB, BGGR, GRBG or GBRG"
 
 /* The commands, as error messages list them. */
 #define FW_COMMANDS "measure, simulate, run, reference, serve, light, light-latency"

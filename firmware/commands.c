@@ -28,7 +28,7 @@ static int fail(FILE *errs, int code, const char *msg)
 }
 
 /* Writes the files asked for (NULL paths skipped); reports each; returns the worst exit code. */
-static int write_results(FILE *out, FILE *errs, const pc_result *r, const pc_settings *s,
+static int write_results(FILE *out, FILE *errs, const struct fw_channels *c, const pc_settings *s,
                          const struct fw_report_meta *meta, const char *csv, const char *json,
                          const char *svg)
 {
@@ -39,11 +39,11 @@ static int write_results(FILE *out, FILE *errs, const pc_result *r, const pc_set
         if (!paths[i])
             continue;
         if (i == 0)
-            rc = fw_report_csv(paths[i], r, err, sizeof err);
+            rc = fw_report_csv_channels(paths[i], c, err, sizeof err);
         else if (i == 1)
-            rc = fw_report_json(paths[i], r, s, meta, err, sizeof err);
+            rc = fw_report_json_channels(paths[i], c, s, meta, err, sizeof err);
         else
-            rc = fw_report_svg(paths[i], r, meta, err, sizeof err);
+            rc = fw_report_svg_channels(paths[i], c, meta, err, sizeof err);
         if (rc) {
             fail(errs, fw_exit_status(rc, FW_ORIGIN_INPUT), err);
             if (code == FW_EXIT_OK || fw_exit_status(rc, FW_ORIGIN_INPUT) == FW_EXIT_FAIL)
@@ -58,19 +58,19 @@ static int write_results(FILE *out, FILE *errs, const pc_result *r, const pc_set
 }
 
 /* The Mitsuba tabphase and the absolute-scattering CSV, each when asked for. */
-static int write_extras(FILE *out, FILE *errs, const pc_result *r, const char *tabphase,
+static int write_extras(FILE *out, FILE *errs, const struct fw_channels *c, const char *tabphase,
                         const char *beta)
 {
     char err[FW_ERR_MAX];
     int code = FW_EXIT_OK, rc;
     if (tabphase) {
-        if ((rc = fw_report_tabphase(tabphase, r, err, sizeof err)))
+        if ((rc = fw_report_tabphase_channels(tabphase, c, err, sizeof err)))
             code = fail(errs, fw_exit_status(rc, FW_ORIGIN_INPUT), err);
         else
             fprintf(out, "wrote %s\n", tabphase);
     }
     if (beta) {
-        if ((rc = fw_report_beta_csv(beta, r, err, sizeof err)))
+        if ((rc = fw_report_beta_csv_channels(beta, c, err, sizeof err)))
             code = fail(errs, fw_exit_status(rc, FW_ORIGIN_INPUT), err);
         else
             fprintf(out, "wrote %s\n", beta);
@@ -242,6 +242,7 @@ int fw_cmd_measure(const struct fw_measure_args *a, FILE *out, FILE *errs)
         s.center_x_px = a->center_px[0];
         s.center_y_px = a->center_px[1];
     }
+    s.cfa = a->cfa;
     char msg[256];
     if (pc_settings_check(&s, msg, sizeof msg) != PC_OK) {
         snprintf(err, sizeof err, "settings: %s", msg);
@@ -279,12 +280,14 @@ int fw_cmd_measure(const struct fw_measure_args *a, FILE *out, FILE *errs)
         (rc = add_input_list("reference", &a->references, err, sizeof err)) ||
         (rc = add_input_file("reference_file", a->reference_in, 0, err, sizeof err)))
         return fail(errs, fw_exit_status(rc, FW_ORIGIN_INPUT), err);
-    fw_report_table(out, r, FW_TABLE_MAX_ROWS);
+    struct fw_channels chs;
+    fw_channels_of(r, &chs);
+    fw_report_table_channels(out, &chs, FW_TABLE_MAX_ROWS);
     struct fw_report_meta meta = {"measure", a->frame_path, a->dark_path, NULL, NULL,
                                   fs.shape.width, fs.shape.height, (double)fs.shape.maxval, NULL,
                                   a->label, when, input_files, n_input_files, NULL};
-    int code = write_results(out, errs, r, &s, &meta, a->csv_path, a->json_path, a->svg_path);
-    int code2 = write_extras(out, errs, r, a->tabphase_path, a->beta_path);
+    int code = write_results(out, errs, &chs, &s, &meta, a->csv_path, a->json_path, a->svg_path);
+    int code2 = write_extras(out, errs, &chs, a->tabphase_path, a->beta_path);
     return code ? code : code2;
 }
 

@@ -11,6 +11,10 @@ static uint16_t dark_buf[FW_FRAME_MAX_SAMPLES];
 static pc_measurement measurement;
 static pc_workspace workspace;
 static pc_result result;
+/* a colour measurement's g and b (r goes where a mono result goes) */
+static pc_result channel_results[PC_MAX_CHANNELS - 1];
+static uint32_t last_channels = 1;
+static int last_cfa = PC_CFA_MONO;
 _Static_assert(sizeof frame_buf == (size_t)4056 * 3040 * sizeof(uint16_t),
                "frame buffers hold one 4056x3040 MONO16 frame each");
 _Static_assert(FW_MAX_EXPOSURES == PC_MAX_EXPOSURES, "firmware and pipeline brackets differ");
@@ -294,10 +298,28 @@ int fw_measure_pairs(const struct fw_pair_source *src, const struct fw_capture_p
     if (rc) return rc;
     if (plan->stage) plan->stage(plan->progress_ctx, FW_STAGE_PROCESSING);
     const uint32_t shortest_us = pc_measurement_exposure_us(m, b->n_exposures - 1);
+    last_channels = 1;
+    last_cfa = PC_CFA_MONO;
     pc_status st = ref_out ? pc_measurement_finish_reference(m, ref_out, out)
                            : pc_measurement_finish(m, out);
+    uint32_t failed_ch = 0;
+    /* a colour frame: g and b, each on its own (r was the first) */
+    for (uint32_t ch = 1; st == PC_OK && !ref_out && ch < m->channels; ch++) {
+        st = pc_measurement_finish_channel(m, ch, &channel_results[ch - 1]);
+        if (st != PC_OK) {
+            failed_ch = ch;
+            out = &channel_results[ch - 1];
+        }
+    }
+    if (!ref_out) {
+        last_channels = m->channels;
+        last_cfa = s->cfa;
+    }
     progress(plan, 100);
     if (st == PC_OK) return 0;
+    if (failed_ch)
+        return fw_errf(-ENODATA, err, err_len, "pipeline: channel %s of the %s frame: %s in %u bins",
+                       pc_channel_name(failed_ch), pc_cfa_name(s->cfa), pc_status_str(st), out->bins);
     char flags[256];
     fw_flag_list(flags, sizeof flags, out->global_flags, 1);
     switch (st) {
@@ -379,4 +401,13 @@ int fw_reference_devices(const struct fw_devices *dev, const struct fw_capture_p
                          const pc_settings *s, pc_reference *ref, char *err, size_t err_len)
 {
     return on_devices(dev, plan, s, NULL, ref, &result, err, err_len);
+}
+
+void fw_channels_of(const pc_result *out, struct fw_channels *c)
+{
+    memset(c, 0, sizeof *c);
+    c->n = last_channels;
+    c->cfa = last_cfa;
+    c->r[0] = out;
+    for (uint32_t ch = 1; ch < c->n && ch < PC_MAX_CHANNELS; ch++) c->r[ch] = &channel_results[ch - 1];
 }

@@ -116,6 +116,12 @@ FW_MUST_CHECK int fw_measure_devices(const struct fw_devices *dev,
 FW_MUST_CHECK int fw_reference_devices(const struct fw_devices *dev,
                                        const struct fw_capture_plan *plan, const pc_settings *s,
                                        pc_reference *ref, char *err, size_t err_len);
+/* The channels of the last fw_measure_pairs: 1 (mono, its result in the caller's out) or 3 (a
+ * colour measurement: r in the caller's out, g and b in this file's static results). c->r[ch]
+ * points at each; c->cfa the order. */
+struct fw_channels;
+void fw_channels_of(const pc_result *out, struct fw_channels *c);
+
 /* After a failure: reads the light back; 0 if it is off, else -errno with err saying so. */
 FW_MUST_CHECK int fw_light_confirm_off(const struct fw_devices *dev, char *err, size_t err_len);
 /* A pipeline status as 0 / -errno: bad settings or frames -EINVAL, no beam or data -ENODATA. */

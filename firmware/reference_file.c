@@ -33,6 +33,10 @@ int fw_reference_save(const char *path, const pc_reference *ref, char *err, size
 {
     if (!ref->valid)
         return fw_errf(-EINVAL, err, err_len, "no valid reference to write to %s", path);
+    if (ref->channels > 1)
+        return fw_errf(-EINVAL, err, err_len, "%s: a colour reference (%u channels) has no file "
+                       "format yet (format 1 holds one channel), expected a mono reference; use "
+                       "--reference frames beside the colour measurement", path, ref->channels);
     return fw_atomic_write_file(path, write_ref, (void *)ref, err, err_len);
 }
 

@@ -19,11 +19,11 @@ static const char *const global_flag_names[] = {"no_beam",   "center_outside", "
                                                 "too_clear", "too_turbid",     "ms_thick",
                                                 "ms_corrected", "spot_saturated", "fit_at_bound",
                                                 "fit_poor", "dark_above_frame", "slant_uncorrected",
-                                                "dense_defects"};
+                                                "dense_defects", "looks_like_mosaic"};
 #define N_BIN_FLAGS (sizeof bin_flag_names / sizeof bin_flag_names[0])
 #define N_GLOBAL_FLAGS (sizeof global_flag_names / sizeof global_flag_names[0])
 _Static_assert(PC_FLAG_MS_DOMINATED == 1u << (N_BIN_FLAGS - 1), "bin flag names out of step with pc.h");
-_Static_assert(PC_GFLAG_DENSE_DEFECTS == 1u << (N_GLOBAL_FLAGS - 1),
+_Static_assert(PC_GFLAG_LOOKS_LIKE_MOSAIC == 1u << (N_GLOBAL_FLAGS - 1),
                "global flag names out of step with pc.h");
 
 static const char *flag_name(uint32_t bit, const char *const *names, size_t n)
@@ -69,10 +69,10 @@ static void put_num(FILE *fp, double v, const char *bad)
 static int stream_status(FILE *fp) { return ferror(fp) ? -EIO : 0; }
 
 /* ---- CSV ---- */
-int fw_report_write_csv(FILE *fp, const pc_result *r)
+static void csv_rows(FILE *fp, const pc_result *r, const char *prefix)
 {
-    fputs("theta_deg,p,p_err,valid,resolution_deg\n", fp);
     for (uint32_t i = 0; i < nbins(r); i++) {
+        fputs(prefix, fp);
         put_num(fp, r->theta_deg[i], "0");
         fputc(',', fp);
         put_num(fp, r->p[i], "0");
@@ -81,6 +81,24 @@ int fw_report_write_csv(FILE *fp, const pc_result *r)
         fprintf(fp, ",%d,", fw_bin_valid(r, i));
         put_num(fp, r->resolution_deg[i], "0");
         fputc('\n', fp);
+    }
+}
+
+int fw_report_write_csv(FILE *fp, const pc_result *r)
+{
+    fputs("theta_deg,p,p_err,valid,resolution_deg\n", fp);
+    csv_rows(fp, r, "");
+    return stream_status(fp);
+}
+
+int fw_report_write_csv_channels(FILE *fp, const struct fw_channels *c)
+{
+    if (c->n <= 1) return fw_report_write_csv(fp, c->r[0]);
+    fputs("channel,theta_deg,p,p_err,valid,resolution_deg\n", fp);
+    for (uint32_t ch = 0; ch < c->n; ch++) {
+        char prefix[8];
+        snprintf(prefix, sizeof prefix, "%s,", pc_channel_name(ch));
+        csv_rows(fp, c->r[ch], prefix);
     }
     return stream_status(fp);
 }
@@ -251,17 +269,10 @@ static void put_correlation(FILE *fp, const pc_result *r)
     fputs("\n    ]\n  },\n", fp);
 }
 
-int fw_report_write_json(FILE *fp, const pc_result *r, const pc_settings *s,
-                         const struct fw_report_meta *meta)
+/* The document's head: version, ids, time, label, inputs. */
+static void json_head(FILE *fp, const struct fw_report_meta *meta)
 {
-    static const struct fw_report_meta none = {0};
-    if (!meta)
-        meta = &none;
     const char *I = "  ", *II = "    ";
-    uint32_t n_valid = 0;
-    for (uint32_t i = 0; i < nbins(r); i++)
-        n_valid += (uint32_t)fw_bin_valid(r, i);
-
     fputs("{\n", fp);
     kv_str(fp, I, "phasecam_version", FW_VERSION, 0);
     if (meta->measurement_id)
@@ -299,6 +310,15 @@ int fw_report_write_json(FILE *fp, const pc_result *r, const pc_settings *s,
     kv_uint(fp, II, "height_px", meta->height_px, 0);
     kv_num(fp, II, "saturation_dn", meta->saturation_dn, 1);
     fputs("  },\n", fp);
+}
+
+/* What one measurement (one channel) holds, from normalisation to read_noise_dn; I and II the
+ * indents of its keys and of their objects' keys; last: no comma after it. */
+static void json_measurement(FILE *fp, const pc_result *r, const char *I, const char *II, int last)
+{
+    uint32_t n_valid = 0;
+    for (uint32_t i = 0; i < nbins(r); i++)
+        n_valid += (uint32_t)fw_bin_valid(r, i);
     kv_str(fp, I, "normalisation", fw_report_normalisation(r), 0);
     kv_uint(fp, I, "bins", nbins(r), 0);
     kv_uint(fp, I, "n_valid", n_valid, 0);
@@ -414,8 +434,13 @@ int fw_report_write_json(FILE *fp, const pc_result *r, const pc_settings *s,
     kv_uint(fp, II, "outliers", r->pixels_outlier, 1);
     fputs("  },\n", fp);
     kv_array(fp, r, "outliers_per_bin", A_OUTLIERS);
-    kv_num(fp, I, "read_noise_dn", r->read_noise_dn, 0);
+    kv_num(fp, I, "read_noise_dn", r->read_noise_dn, last);
+}
 
+/* The settings, and the document's end. */
+static int json_settings(FILE *fp, const pc_settings *s)
+{
+    const char *I = "  ", *II = "    ";
     key(fp, I, "settings");
     fputs("{\n", fp);
     kv_num(fp, II, "depth_mm", s->depth_mm, 0);
@@ -438,9 +463,40 @@ int fw_report_write_json(FILE *fp, const pc_result *r, const pc_settings *s,
             0);
     kv_uint(fp, II, "refine_center", s->refine_center ? 1 : 0, 0);
     kv_num(fp, II, "spot_margin_px", s->spot_margin_px, 0);
-    kv_uint(fp, II, "robust_annuli", s->robust_annuli ? 1 : 0, 1);
+    kv_uint(fp, II, "robust_annuli", s->robust_annuli ? 1 : 0, s->cfa == PC_CFA_MONO);
+    if (s->cfa != PC_CFA_MONO)
+        kv_str(fp, II, "cfa", pc_cfa_name(s->cfa), 1);
     fputs("  }\n}\n", fp);
     return stream_status(fp);
+}
+
+int fw_report_write_json(FILE *fp, const pc_result *r, const pc_settings *s,
+                         const struct fw_report_meta *meta)
+{
+    static const struct fw_report_meta none = {0};
+    json_head(fp, meta ? meta : &none);
+    json_measurement(fp, r, "  ", "    ", 0);
+    return json_settings(fp, s);
+}
+
+int fw_report_write_json_channels(FILE *fp, const struct fw_channels *c, const pc_settings *s,
+                                  const struct fw_report_meta *meta)
+{
+    if (c->n <= 1) return fw_report_write_json(fp, c->r[0], s, meta);
+    static const struct fw_report_meta none = {0};
+    json_head(fp, meta ? meta : &none);
+    kv_str(fp, "  ", "cfa", pc_cfa_name(c->cfa), 0);
+    kv_uint(fp, "  ", "n_channels", c->n, 0);
+    key(fp, "  ", "channels");
+    fputs("{\n", fp);
+    for (uint32_t ch = 0; ch < c->n; ch++) {
+        key(fp, "    ", pc_channel_name(ch));
+        fputs("{\n", fp);
+        json_measurement(fp, c->r[ch], "      ", "        ", 1);
+        fputs(ch + 1 < c->n ? "    },\n" : "    }\n", fp);
+    }
+    fputs("  },\n", fp);
+    return json_settings(fp, s);
 }
 
 static const char *fmt(char *buf, size_t n, const char *f, double v)
@@ -960,6 +1016,10 @@ void fw_report_table(FILE *fp, const pc_result *r, unsigned max_rows)
                 "(no ss, no st)\n");
     fw_flag_list(fl, sizeof fl, r->global_flags, 1);
     fprintf(fp, "global flags: %s\n", fl);
+    if (r->global_flags & PC_GFLAG_LOOKS_LIKE_MOSAIC)
+        fprintf(fp, "warning: looks_like_mosaic: the 2x2 cells' pixels differ far beyond the noise, "
+                "as a colour sensor's Bayer mosaic does; measured as mono this is wrong: give the "
+                "order with --cfa RGGB|BGGR|GRBG|GBRG (board file: cfa = ...)\n");
     fprintf(fp, "pixels: %u used, %u saturated, %u outliers\n", r->pixels_used, r->pixels_saturated,
             r->pixels_outlier);
     fprintf(fp, "normalisation: %s\n", fw_report_normalisation(r));
@@ -1060,9 +1120,16 @@ uint32_t fw_tabphase_nodes(const pc_result *r)
     return (uint32_t)n;
 }
 
+static int tabphase_write(FILE *fp, const pc_result *r, const char *id, char *err, size_t err_len);
+
 static int tabphase_writer(FILE *fp, void *ctx, char *err, size_t err_len)
 {
-    const pc_result *r = ((const struct report_ctx *)ctx)->r;
+    return tabphase_write(fp, ((const struct report_ctx *)ctx)->r, NULL, err, err_len);
+}
+
+/* id: the <phase>'s id attribute; NULL: none */
+static int tabphase_write(FILE *fp, const pc_result *r, const char *id, char *err, size_t err_len)
+{
     if (!r->fit.ok)
         return fw_errf(-ENODATA, err, err_len, "no tabphase: the HG fit failed, so nothing can "
                        "fill the unmeasured angles");
@@ -1085,7 +1152,10 @@ static int tabphase_writer(FILE *fp, void *ctx, char *err, size_t err_len)
             model, r->fit.g);
     fprintf(fp, "     Node spacing d(cos) = %.3g: %.3f deg at the forward end, %.3f deg at 90 deg. -->\n",
             dmu, acos(1.0 - dmu) * 180 / M_PI, dmu * 180 / M_PI);
-    fputs("<phase type=\"tabphase\">\n    <string name=\"values\" value=\"", fp);
+    if (id)
+        fprintf(fp, "<phase type=\"tabphase\" id=\"%s\">\n    <string name=\"values\" value=\"", id);
+    else
+        fputs("<phase type=\"tabphase\">\n    <string name=\"values\" value=\"", fp);
     for (uint32_t i = 0; i < n; i++) {
         double mu = -1.0 + dmu * i;
         if (mu > 1) mu = 1;
@@ -1160,4 +1230,290 @@ int fw_report_write_set_file(FILE *fp, enum fw_set_file which, const pc_result *
         return beta_writer(fp, &c, err, err_len);
     }
     return fw_errf(-EINVAL, err, err_len, "no set file %d", (int)which);
+}
+
+/* ---- colour: one measurement per channel ---- */
+static const char *channel_colour(uint32_t ch)
+{
+    return ch == PC_CH_R ? "#d62728" : ch == PC_CH_G ? "#2ca02c" : "#1f77b4";
+}
+
+static void svg_channel_curve(FILE *fp, const pc_result *r, const struct axes *a, const char *colour)
+{
+    fprintf(fp, "<polyline fill=\"none\" stroke=\"%s\" stroke-width=\"1.2\" stroke-opacity=\"0.7\" "
+                "points=\"", colour);
+    const int samples = 400;
+    double y_floor = PLOT_T + PLOT_H + 20.0, y_ceil = PLOT_T - 20.0;
+    for (int k = 0, first = 1; k <= samples; k++) {
+        double t = a->x_max * k / samples, v = pc_hg(r->fit.g, cos(t * M_PI / 180.0));
+        double y = v > 0 ? sy(a, v) : y_floor;
+        if (!isfinite(y))
+            continue;
+        y = fmin(fmax(y, y_ceil), y_floor);
+        fprintf(fp, "%s%.2f,%.2f", first ? "" : " ", sx(a, t), y);
+        first = 0;
+    }
+    fputs("\"/>\n", fp);
+}
+
+static int write_svg_channels(FILE *fp, const struct fw_channels *c, const struct fw_report_meta *meta)
+{
+    struct axes a = {0.0, 0.0, 0.0};
+    double lo = INFINITY, hi = 0.0, t_all = 0.0;
+    uint32_t n = 0;
+    svg_n_boxes = 0;
+    for (uint32_t ch = 0; ch < c->n; ch++) {
+        const pc_result *r = c->r[ch];
+        for (uint32_t i = 0; i < nbins(r); i++) {
+            if (isfinite(r->theta_deg[i]) && r->theta_deg[i] > t_all)
+                t_all = r->theta_deg[i];
+            if (!plotted(r, i))
+                continue;
+            double p = r->p[i], e = fabs(r->p_err[i]);
+            if (r->theta_deg[i] > a.x_max)
+                a.x_max = r->theta_deg[i];
+            lo = fmin(lo, p - e > 0.0 ? p - e : p);
+            hi = fmax(hi, p + e);
+            n++;
+        }
+    }
+    if (n == 0) {
+        a.x_max = t_all;
+        lo = 0.1;
+        hi = 10.0;
+    }
+    if (!(a.x_max > 0.0) || !isfinite(a.x_max))
+        a.x_max = 1.0;
+    double step = nice_step(a.x_max, 6.0);
+    a.x_max = ceil(a.x_max / step * (1.0 - 1e-12)) * step;
+    a.dec_lo = floor(log10(lo));
+    a.dec_hi = ceil(log10(hi));
+    if (a.dec_hi <= a.dec_lo)
+        a.dec_hi = a.dec_lo + 1.0;
+    if (a.dec_hi - a.dec_lo > 12.0)
+        a.dec_lo = a.dec_hi - 12.0;
+    fprintf(fp, "<?xml version=\"1.0\" encoding=\"UTF-8\"?>\n"
+                "<svg xmlns=\"http://www.w3.org/2000/svg\" width=\"%.0f\" height=\"%.0f\" "
+                "viewBox=\"0 0 %.0f %.0f\" font-family=\"sans-serif\" font-size=\"13\">\n",
+            SVG_W, SVG_H, SVG_W, SVG_H);
+    if (meta && meta->measurement_id)
+        fprintf(fp, "<!-- measurement_id %s -->\n", meta->measurement_id);
+    fprintf(fp, "<rect width=\"100%%\" height=\"100%%\" fill=\"#fff\"/>\n");
+    fprintf(fp, "<clipPath id=\"plot\"><rect x=\"%.1f\" y=\"%.1f\" width=\"%.1f\" height=\"%.1f\"/>"
+                "</clipPath>\n", PLOT_L, PLOT_T, PLOT_W, PLOT_H);
+    char title[96];
+    snprintf(title, sizeof title, "phase function p(θ) per channel (%s): %u valid bins",
+             pc_cfa_name(c->cfa), n);
+    svg_text(fp, PLOT_L + PLOT_W / 2, 26, A_MIDDLE, 15, NULL, title);
+    svg_axes(fp, &a);
+    fputs("<g clip-path=\"url(#plot)\">\n", fp);
+    double y_bottom = PLOT_T + PLOT_H + 5.0;
+    for (uint32_t ch = 0; ch < c->n; ch++) {
+        const pc_result *r = c->r[ch];
+        const char *col = channel_colour(ch);
+        if (fit_drawable(r))
+            svg_channel_curve(fp, r, &a, col);
+        fprintf(fp, "<g class=\"channel-%s\" stroke=\"%s\">\n", pc_channel_name(ch), col);
+        for (uint32_t i = 0; i < nbins(r); i++) {
+            if (!plotted(r, i))
+                continue;
+            double p = r->p[i], e = fabs(r->p_err[i]), x = sx(&a, r->theta_deg[i]);
+            double y0 = p - e > 0.0 ? sy(&a, p - e) : y_bottom;
+            fprintf(fp, "<line x1=\"%.2f\" y1=\"%.2f\" x2=\"%.2f\" y2=\"%.2f\"/>\n", x,
+                    fmin(y0, y_bottom), x, sy(&a, p + e));
+        }
+        fprintf(fp, "</g>\n<g fill=\"%s\">\n", col);
+        for (uint32_t i = 0; i < nbins(r); i++)
+            if (plotted(r, i))
+                fprintf(fp, "<circle cx=\"%.2f\" cy=\"%.2f\" r=\"2.0\"/>\n", sx(&a, r->theta_deg[i]),
+                        sy(&a, r->p[i]));
+        fputs("</g>\n", fp);
+    }
+    fputs("</g>\n", fp);
+    if (n == 0)
+        svg_text(fp, PLOT_L + PLOT_W / 2, PLOT_T + PLOT_H / 2, A_MIDDLE, 18, NULL, "no valid bins");
+    struct panel pn = {fp, PLOT_T - 17.0};
+    const char *label = meta && meta->label && meta->label[0] ? meta->label : NULL;
+    panel_row(&pn, 15, "font-weight=\"bold\"", label ? label : "(no label)");
+    char now[32], x[32], y[32], z[32], fl[400];
+    fw_report_utc_now(now, sizeof now);
+    panel_printf(&pn, "measured %s (UTC)", meta && meta->time_utc ? meta->time_utc : now);
+    if (meta && meta->measurement_id)
+        panel_printf(&pn, "measurement %s", meta->measurement_id);
+    for (uint32_t ch = 0; ch < c->n; ch++) {
+        const pc_result *r = c->r[ch];
+        pn.y += 6;
+        const double mid = pn.y + PANEL_ROW - PANEL_FONT * 0.35;
+        fprintf(fp, "<circle cx=\"%.1f\" cy=\"%.1f\" r=\"4\" fill=\"%s\"/>\n", PANEL_X + 4, mid,
+                channel_colour(ch));
+        if (r->fit.ok)
+            panel_printf(&pn, "   %s: HG g = %s ± %s, χ²_red %s", pc_channel_name(ch),
+                         fmt(x, sizeof x, "%.4f", r->fit.g), fmt(y, sizeof y, "%.4f", r->fit.g_err),
+                         fmt(z, sizeof z, "%.3g", r->fit.chi2_red));
+        else
+            panel_printf(&pn, "   %s: HG fit failed", pc_channel_name(ch));
+        panel_value(&pn, "   st", r->st_measured, r->st_per_mm, r->st_err_per_mm, "%.4g", " /mm",
+                    "no reference");
+        panel_value(&pn, "   ss", r->absolute_ok, r->ss_per_mm, r->ss_err_per_mm, "%.4g", " /mm",
+                    "no unsaturated spot");
+        fw_flag_list(fl, sizeof fl, r->global_flags, 1);
+        panel_printf(&pn, "   flags: %s", fl);
+    }
+    fputs("</svg>\n", fp);
+    return stream_status(fp);
+}
+
+int fw_report_write_svg_channels(FILE *fp, const struct fw_channels *c,
+                                 const struct fw_report_meta *meta)
+{
+    return c->n <= 1 ? write_svg(fp, c->r[0], meta) : write_svg_channels(fp, c, meta);
+}
+
+void fw_report_channel_lines(FILE *fp, const struct fw_channels *c)
+{
+    char a[32], b[32], d[32], e[32], fl[400];
+    for (uint32_t ch = 0; ch < c->n && c->n > 1; ch++) {
+        const pc_result *r = c->r[ch];
+        uint32_t n_valid = 0;
+        for (uint32_t i = 0; i < nbins(r); i++) n_valid += (uint32_t)fw_bin_valid(r, i);
+        fw_flag_list(fl, sizeof fl, r->global_flags, 1);
+        if (r->fit.ok)
+            fprintf(fp, "channel %s: g = %s +- %s, chi2_red %s, %u valid bins, ss %s /mm, flags %s\n",
+                    pc_channel_name(ch), fmt(a, sizeof a, "%.4f", r->fit.g),
+                    fmt(b, sizeof b, "%.4f", r->fit.g_err), fmt(d, sizeof d, "%.3g", r->fit.chi2_red),
+                    n_valid, r->absolute_ok ? fmt(e, sizeof e, "%.4g", r->ss_per_mm) : "-", fl);
+        else
+            fprintf(fp, "channel %s: HG fit failed, %u valid bins, flags %s\n", pc_channel_name(ch),
+                    n_valid, fl);
+    }
+}
+
+void fw_report_table_channels(FILE *fp, const struct fw_channels *c, unsigned max_rows)
+{
+    if (c->n <= 1) {
+        fw_report_table(fp, c->r[0], max_rows);
+        return;
+    }
+    fprintf(fp, "phasecam: colour frame (%s), one measurement per channel; the table is channel r's\n",
+            pc_cfa_name(c->cfa));
+    fw_report_table(fp, c->r[0], max_rows);
+    fw_report_channel_lines(fp, c);
+}
+
+struct channels_ctx {
+    const struct fw_channels *c;
+    const pc_settings *s;
+    const struct fw_report_meta *meta;
+};
+
+static int beta_channels_writer(FILE *fp, void *ctx, char *err, size_t err_len)
+{
+    const struct fw_channels *c = ((const struct channels_ctx *)ctx)->c;
+    if (c->n <= 1) {
+        struct report_ctx rc = {c->r[0], NULL, NULL};
+        return beta_writer(fp, &rc, err, err_len);
+    }
+    for (uint32_t ch = 0; ch < c->n; ch++)
+        if (!c->r[ch]->absolute_ok)
+            return fw_errf(-ENODATA, err, err_len, "no absolute scattering in channel %s: its direct "
+                           "spot was not measured unsaturated, expected an exposure short enough "
+                           "for it", pc_channel_name(ch));
+    fputs("channel,theta_deg,beta_per_mm_sr,beta_err_per_mm_sr,valid\n", fp);
+    for (uint32_t ch = 0; ch < c->n; ch++) {
+        const pc_result *r = c->r[ch];
+        for (uint32_t i = 0; i < nbins(r); i++) {
+            fprintf(fp, "%s,", pc_channel_name(ch));
+            put_num(fp, r->theta_deg[i], "0");
+            fputc(',', fp);
+            put_num(fp, r->beta_per_mm_sr[i], "0");
+            fputc(',', fp);
+            put_num(fp, r->beta_err_per_mm_sr[i], "0");
+            fprintf(fp, ",%d\n", fw_bin_valid(r, i));
+        }
+    }
+    return stream_status(fp);
+}
+
+/* Mitsuba 3's tabphase is one table of values (no spectral form): one per channel, each with its
+ * id ("phase_r", ...), for a plugin of each colour or an RGB render per channel. */
+static int tabphase_channels_writer(FILE *fp, void *ctx, char *err, size_t err_len)
+{
+    const struct fw_channels *c = ((const struct channels_ctx *)ctx)->c;
+    if (c->n <= 1) {
+        struct report_ctx rc = {c->r[0], NULL, NULL};
+        return tabphase_writer(fp, &rc, err, err_len);
+    }
+    fprintf(fp, "<!-- phasecam %s: a colour (%s) measurement, one Mitsuba 3 tabphase per channel "
+                "(id phase_r, phase_g, phase_b); tabphase has no spectral form. -->\n<scene "
+                "version=\"3.0.0\">\n", FW_VERSION, pc_cfa_name(c->cfa));
+    for (uint32_t ch = 0; ch < c->n; ch++) {
+        const pc_result *r = c->r[ch];
+        if (!r->fit.ok)
+            return fw_errf(-ENODATA, err, err_len, "no tabphase: channel %s's HG fit failed, so "
+                           "nothing can fill its unmeasured angles", pc_channel_name(ch));
+        char id[16];
+        snprintf(id, sizeof id, "phase_%s", pc_channel_name(ch));
+        fprintf(fp, "<!-- channel %s -->\n", pc_channel_name(ch));
+        int rcode = tabphase_write(fp, r, id, err, err_len);
+        if (rcode) return rcode;
+    }
+    fputs("</scene>\n", fp);
+    return stream_status(fp);
+}
+
+static int csv_channels_writer(FILE *fp, void *ctx, char *err, size_t err_len)
+{
+    (void)err;
+    (void)err_len;
+    return fw_report_write_csv_channels(fp, ((const struct channels_ctx *)ctx)->c);
+}
+
+static int json_channels_writer(FILE *fp, void *ctx, char *err, size_t err_len)
+{
+    const struct channels_ctx *j = ctx;
+    (void)err;
+    (void)err_len;
+    return fw_report_write_json_channels(fp, j->c, j->s, j->meta);
+}
+
+static int svg_channels_writer(FILE *fp, void *ctx, char *err, size_t err_len)
+{
+    const struct channels_ctx *j = ctx;
+    (void)err;
+    (void)err_len;
+    return fw_report_write_svg_channels(fp, j->c, j->meta);
+}
+
+int fw_report_csv_channels(const char *path, const struct fw_channels *c, char *err, size_t err_len)
+{
+    struct channels_ctx x = {c, NULL, NULL};
+    return fw_atomic_write_file(path, csv_channels_writer, &x, err, err_len);
+}
+
+int fw_report_json_channels(const char *path, const struct fw_channels *c, const pc_settings *s,
+                            const struct fw_report_meta *meta, char *err, size_t err_len)
+{
+    struct channels_ctx x = {c, s, meta};
+    return fw_atomic_write_file(path, json_channels_writer, &x, err, err_len);
+}
+
+int fw_report_svg_channels(const char *path, const struct fw_channels *c,
+                           const struct fw_report_meta *meta, char *err, size_t err_len)
+{
+    struct channels_ctx x = {c, NULL, meta};
+    return fw_atomic_write_file(path, svg_channels_writer, &x, err, err_len);
+}
+
+int fw_report_beta_csv_channels(const char *path, const struct fw_channels *c, char *err,
+                                size_t err_len)
+{
+    struct channels_ctx x = {c, NULL, NULL};
+    return fw_atomic_write_file(path, beta_channels_writer, &x, err, err_len);
+}
+
+int fw_report_tabphase_channels(const char *path, const struct fw_channels *c, char *err,
+                                size_t err_len)
+{
+    struct channels_ctx x = {c, NULL, NULL};
+    return fw_atomic_write_file(path, tabphase_channels_writer, &x, err, err_len);
 }

@@ -43,6 +43,15 @@ struct fw_report_meta {
     const char *board_sha256;       /* of board_path's content; NULL: no board */
 };
 
+/* A measurement's results per channel: n 1 (mono, cfa PC_CFA_MONO) or 3 (r, g, b of a Bayer
+ * frame, cfa its order). The _channels writers below write a mono one exactly as the writers
+ * above do; a colour one as README.md "Colour sensors" describes. */
+struct fw_channels {
+    uint32_t n;
+    int cfa;
+    const pc_result *r[PC_MAX_CHANNELS];
+};
+
 /* A bin is valid if the pipeline says so and both p and p_err are finite. */
 int fw_bin_valid(const pc_result *r, uint32_t i);
 /* Name of one flag bit (a power of two), NULL if it has none. */
@@ -88,5 +97,31 @@ int fw_report_write_set_file(FILE *fp, enum fw_set_file which, const pc_result *
                              size_t err_len);
 FW_MUST_CHECK int fw_report_svg(const char *path, const pc_result *r,
                                 const struct fw_report_meta *meta, char *err, size_t err_len);
+
+/* The colour forms (n 1: the mono writers above, byte for byte). CSV: "channel," before the mono
+ * columns, a row per channel and bin; JSON: the mono document with the per-measurement keys
+ * inside "channels": {"r": {...}, "g": {...}, "b": {...}}; SVG: the three p in their colours;
+ * table: r's table, then one summary line per channel; beta CSV: a channel column;
+ * tabphase: one <phase type="tabphase"> per channel, each named by an id. */
+int fw_report_write_csv_channels(FILE *fp, const struct fw_channels *c);
+int fw_report_write_json_channels(FILE *fp, const struct fw_channels *c, const pc_settings *s,
+                                  const struct fw_report_meta *meta);
+int fw_report_write_svg_channels(FILE *fp, const struct fw_channels *c,
+                                 const struct fw_report_meta *meta);
+void fw_report_table_channels(FILE *fp, const struct fw_channels *c, unsigned max_rows);
+FW_MUST_CHECK int fw_report_csv_channels(const char *path, const struct fw_channels *c, char *err,
+                                         size_t err_len);
+FW_MUST_CHECK int fw_report_json_channels(const char *path, const struct fw_channels *c,
+                                          const pc_settings *s, const struct fw_report_meta *meta,
+                                          char *err, size_t err_len);
+FW_MUST_CHECK int fw_report_svg_channels(const char *path, const struct fw_channels *c,
+                                         const struct fw_report_meta *meta, char *err,
+                                         size_t err_len);
+FW_MUST_CHECK int fw_report_beta_csv_channels(const char *path, const struct fw_channels *c,
+                                              char *err, size_t err_len);
+FW_MUST_CHECK int fw_report_tabphase_channels(const char *path, const struct fw_channels *c,
+                                              char *err, size_t err_len);
+/* One line per channel: "channel r: g = ... +- ..., chi2_red ..., n_valid ..., flags ...". */
+void fw_report_channel_lines(FILE *fp, const struct fw_channels *c);
 
 #endif

@@ -37,6 +37,29 @@ typedef struct {
     double saturation_dn;  /* a sample at or above this is saturated and never used */
 } pc_frame;
 
+/* Colour filter array: the 2x2 cell's colours row by row from pixel (0, 0); mono: none. */
+typedef enum { PC_CFA_MONO = 0, PC_CFA_RGGB, PC_CFA_BGGR, PC_CFA_GRBG, PC_CFA_GBRG } pc_cfa;
+#define PC_CFA_LAST PC_CFA_GBRG
+enum { PC_CH_R = 0, PC_CH_G = 1, PC_CH_B = 2 };
+
+/* The channel (PC_CH_*) of the pixel at cell position (x & 1) + 2 (y & 1); 0 for mono. */
+static inline uint32_t pc_cfa_cell_channel(int cfa, uint32_t cell)
+{
+    static const uint8_t tab[PC_CFA_LAST + 1][4] = {
+        {0, 0, 0, 0}, {0, 1, 1, 2}, {2, 1, 1, 0}, {1, 0, 2, 1}, {1, 2, 0, 1}};
+    return cfa >= 0 && cfa <= PC_CFA_LAST ? tab[cfa][cell & 3u] : 0;
+}
+static inline uint32_t pc_cfa_channel(int cfa, uint32_t x, uint32_t y)
+{
+    return pc_cfa_cell_channel(cfa, (x & 1u) + 2u * (y & 1u));
+}
+/* 1 for mono, 3 for a Bayer order. */
+static inline uint32_t pc_cfa_channels(int cfa) { return cfa == PC_CFA_MONO ? 1u : PC_MAX_CHANNELS; }
+/* "mono", "RGGB", ...; NULL out of range. */
+const char *pc_cfa_name(int cfa);
+/* The channel's name: "r", "g", "b". */
+const char *pc_channel_name(uint32_t ch);
+
 /* ---- settings ---- */
 typedef struct {
     double depth_mm;            /* beam path in the medium, > 0 */
@@ -63,6 +86,8 @@ typedef struct {
     int robust_annuli;          /* 1: a first pass finds each annulus's median and spread, the
                                    binning pass rejects what lies outside (pc_bin.c); 0: the
                                    neighbour test alone. Off with outlier_sigma 0 */
+    int cfa;                    /* pc_cfa: PC_CFA_MONO (default) bins every pixel together; a
+                                   Bayer order bins each colour channel on its own (pc_colour.c) */
 } pc_settings;
 
 void pc_settings_default(pc_settings *s);
@@ -82,6 +107,8 @@ typedef struct {
     uint32_t count[PC_MAX_BINS];      /* usable pixels */
     uint32_t saturated[PC_MAX_BINS];  /* rejected: saturated */
     uint32_t outliers[PC_MAX_BINS];   /* rejected: hot or dead */
+    double pixel_share;               /* share of the frame's pixels binned here: 0 or 1 all (mono),
+                                         a Bayer channel 1/4 (r, b) or 1/2 (g) */
 } pc_annuli;
 
 /* The robust annular statistics' working memory (pc_bin_annuli_robust_add): per bin, a histogram
@@ -123,7 +150,8 @@ typedef struct {
     double pull_g[PC_MAX_BINS], pull_scale[PC_MAX_BINS]; /* the fit's sensitivity to each Phi */
     double pull_tthg[4][PC_MAX_BINS]; /* the two-term fit's (scale, w, g1, g2) */
     double p_before_ms[PC_MAX_BINS];  /* p before the multiple-scattering correction */
-    pc_annulus_hist hist;             /* the robust binning's per-bin histograms */
+    pc_annulus_hist hist;             /* the robust binning's per-bin histograms (mono; colour: r) */
+    pc_annulus_hist hist_gb[PC_MAX_CHANNELS - 1]; /* a Bayer frame's g and b histograms */
 } pc_workspace;
 
 /* ---- stages ---- */
@@ -136,6 +164,25 @@ void pc_dark_stats(const pc_frame *dark, double *mean_dn, double *spread_dn);
 /* Beam centre from the direct spot, refined on the halo (docs/PHYSICS.md "Geometry"). */
 PC_MUST_CHECK pc_status pc_find_center(const pc_frame *frame, const pc_frame *dark,
                                        const pc_settings *s, pc_workspace *ws, pc_center *out);
+
+/* The same on a Bayer frame (s->cfa not mono): each pixel of the 2x2 cell times its channel's
+ * scale, so the channels show one level (channel_scale: PC_MAX_CHANNELS values). Mono: as above. */
+PC_MUST_CHECK pc_status pc_find_center_cfa(const pc_frame *frame, const pc_frame *dark,
+                                           const pc_settings *s,
+                                           const double channel_scale[PC_MAX_CHANNELS],
+                                           pc_workspace *ws, pc_center *out);
+
+/* Each channel's mean dark-subtracted unsaturated sample over the frame (mono: out[0] alone). */
+void pc_channel_means(const pc_frame *frame, const pc_frame *dark, int cfa,
+                      double mean_dn[PC_MAX_CHANNELS]);
+
+/* A frame binned as mono that is a Bayer mosaic: over the annulus from r_in_px to r_out_px about
+ * the centre, each pair of the 2x2 cell's four positions compared cell by cell (a sign test, so
+ * gradients cancel around the ring and defects count once); 1 when one pair's larger member
+ * wins far more often than chance allows (|z| > 10) and in more than PC_MOSAIC_SHARE of cells. */
+#define PC_MOSAIC_SHARE 0.65
+int pc_looks_like_mosaic(const pc_frame *frame, const pc_frame *dark, double cx_px, double cy_px,
+                         double r_in_px, double r_out_px);
 
 /* Annular binning: one pass, no division and no sqrt per pixel. Bins of width r_max/bins. */
 void pc_bin_annuli(const pc_frame *frame, const pc_frame *dark, double cx_px, double cy_px,
@@ -158,6 +205,15 @@ void pc_bin_annuli_add(const pc_frame *frame, const pc_frame *dark, double cx_px
 void pc_bin_annuli_robust_add(const pc_frame *frame, const pc_frame *dark, double cx_px,
                               double cy_px, double outlier_sigma, double gain_dn_per_e,
                               double read_noise_dn, pc_annulus_hist *hist, pc_annuli *out);
+
+/* A Bayer frame (cfa a PC_CFA_* order): each channel's pixels into out[PC_CH_*] (all three reset
+ * alike by pc_annuli_reset) in one pass; robust 1: with each channel's robust window (its
+ * histogram in hist[ch]), as pc_bin_annuli_robust_add. Pixels are compared only with their own
+ * colour, two pixels away (pc_bin.c). */
+void pc_bin_annuli_cfa_add(const pc_frame *frame, const pc_frame *dark, int cfa, double cx_px,
+                           double cy_px, double outlier_sigma, double gain_dn_per_e,
+                           double read_noise_dn, int robust, pc_annulus_hist *const *hist,
+                           pc_annuli *const *out);
 
 /* Profile of the annuli, per microsecond of exposure_us (> 0). */
 void pc_profile_from_annuli(const pc_annuli *a, double exposure_us, pc_profile *out);
@@ -191,6 +247,11 @@ typedef struct {
 } pc_spot_sum;
 void pc_spot_total(const pc_frame *frame, const pc_frame *dark, double cx_px, double cy_px,
                    double radius_px, double read_noise_dn, double gain_dn_per_e, pc_spot_sum *out);
+/* pc_spot_total per channel of a Bayer frame: out[PC_CH_*]. */
+void pc_spot_total_cfa(const pc_frame *frame, const pc_frame *dark, int cfa, double cx_px,
+                       double cy_px, double radius_px, double read_noise_dn, double gain_dn_per_e,
+                       pc_spot_sum out[PC_MAX_CHANNELS]);
+
 
 /* Transmission D / D_ref and st = -ln(T) / Z with their uncertainties; flags a transmission
  * outside [PC_T_MIN, PC_T_MAX] in out->global_flags and leaves st_measured 0 then. */

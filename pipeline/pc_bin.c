@@ -316,3 +316,173 @@ void pc_bin_annuli(const pc_frame *frame, const pc_frame *dark, double cx_px, do
     pc_annuli_reset(out, r_max_px, bins);
     pc_bin_annuli_add(frame, dark, cx_px, cy_px, outlier_sigma, gain_dn_per_e, read_noise_dn, out);
 }
+
+/* ---- colour (Bayer) frames: each channel into its own annuli, in the same pass ----
+ * A pixel is compared only with its own colour: the same-colour neighbours two pixels away
+ * (left, right, up, down; for green too, whose diagonal neighbours are green as well), and a
+ * saturated pixel counts as saturation when one of them is saturated too. The geometry (centre,
+ * bins) is one; each channel has its own robust window. */
+typedef struct {
+    bin_ctx base;                              /* geometry, noise; base.win unused */
+    const pc_annulus_hist *win[PC_MAX_CHANNELS]; /* NULL: neighbour test alone */
+    uint8_t cell_ch[4];
+} cfa_ctx;
+
+#define DEFINE_CFA_BIN_ROW(NAME, T)                                                                \
+    static void NAME(const T *f, const T *d, size_t stride, uint32_t width, uint32_t height,       \
+                     uint32_t y, uint32_t x0, uint32_t x1, const cfa_ctx *cc, pc_annuli *const *a)  \
+    {                                                                                              \
+        const bin_ctx *c = &cc->base;                                                              \
+        const T *row = f + (size_t)y * stride, *drow = d ? d + (size_t)y * stride : NULL;          \
+        const size_t up = 2 * stride;                                                              \
+        const int inner_row = y >= 2 && y + 2 < height && c->k2 > 0;                               \
+        const double dy = (double)y + 0.5 - c->cy, dy2 = dy * dy;                                  \
+        const uint32_t row_cell = 2u * (y & 1u);                                                   \
+        uint32_t k = 0;                                                                            \
+        double v_left[2] = {NAN, NAN}; /* per column parity: the previous same-colour sample */    \
+        for (uint32_t x = x0; x < x1; x++) {                                                       \
+            const double dx = (double)x + 0.5 - c->cx, r2 = dx * dx + dy2;                         \
+            if (r2 >= c->r2_max) continue;                                                         \
+            while (k > 0 && r2 < c->edge2[k]) k--;                                                 \
+            while (k + 1 < c->bins && r2 >= c->edge2[k + 1]) k++;                                  \
+            const uint32_t ch = cc->cell_ch[row_cell + (x & 1u)];                                  \
+            pc_annuli *o = a[ch];                                                                  \
+            const pc_annulus_hist *win = cc->win[ch];                                              \
+            const double raw = (double)row[x];                                                     \
+            const double q = r2 - c->edge2[k];                                                     \
+            if (!(raw < c->sat)) {                                                                 \
+                if (win && win->level[k] + win->slope[k] * q + sqrt(win->half_width2[k]) +         \
+                                   (drow ? (double)drow[x] : 0.0) < c->sat) {                      \
+                    o->outliers[k]++;                                                              \
+                    continue;                                                                      \
+                }                                                                                  \
+                int neighbour_sat = (x > 1 && !((double)row[x - 2] < c->sat)) ||                   \
+                                    (x + 2 < width && !((double)row[x + 2] < c->sat)) ||           \
+                                    (y > 1 && !((double)row[x - up] < c->sat)) ||                  \
+                                    (y + 2 < height && !((double)row[x + up] < c->sat));           \
+                if (neighbour_sat) o->saturated[k]++; else o->outliers[k]++;                       \
+                continue;                                                                          \
+            }                                                                                      \
+            const double v = drow ? raw - (double)drow[x] : raw;                                   \
+            if (win) {                                                                             \
+                const double dv = v - (win->level[k] + win->slope[k] * q);                         \
+                if (dv * dv > win->half_width2[k]) { o->outliers[k]++; continue; }                 \
+            }                                                                                      \
+            const double vl = v_left[x & 1u];                                                      \
+            const double dl = v - vl, var_l = c->var_read + c->gain * (vl > 0 ? vl : 0);           \
+            const int near_left = dl * dl <= c->k2 * var_l;                                        \
+            if (inner_row && x > 1 && x + 2 < width && !near_left) {                               \
+                double n0 = (double)row[x - 2], n1 = (double)row[x + 2];                           \
+                double n2 = (double)row[x - up], n3 = (double)row[x + up];                         \
+                if (drow) {                                                                        \
+                    n0 -= (double)drow[x - 2]; n1 -= (double)drow[x + 2];                          \
+                    n2 -= (double)drow[x - up]; n3 -= (double)drow[x + up];                        \
+                }                                                                                  \
+                double lo = n0 < n1 ? n0 : n1, hi = n0 < n1 ? n1 : n0;                             \
+                lo = n2 < lo ? n2 : lo; hi = n2 > hi ? n2 : hi;                                    \
+                lo = n3 < lo ? n3 : lo; hi = n3 > hi ? n3 : hi;                                    \
+                if (stands_out(v, lo, hi, c)) { o->outliers[k]++; continue; }                      \
+            }                                                                                      \
+            if (!isfinite(v)) { o->outliers[k]++; continue; }                                      \
+            v_left[x & 1u] = v;                                                                    \
+            accumulate(o, k, v, q);                                                                \
+        }                                                                                          \
+    }
+
+DEFINE_CFA_BIN_ROW(cfa_bin_row_u16, uint16_t)
+DEFINE_CFA_BIN_ROW(cfa_bin_row_f32, float)
+
+#define DEFINE_CFA_HIST_ROW(NAME, T)                                                               \
+    static void NAME(const T *f, const T *d, size_t stride, uint32_t y, uint32_t x0, uint32_t x1,  \
+                     const cfa_ctx *cc, const hist_ctx *h, pc_annulus_hist *const *o)              \
+    {                                                                                              \
+        const bin_ctx *c = &cc->base;                                                              \
+        const T *row = f + (size_t)y * stride, *drow = d ? d + (size_t)y * stride : NULL;          \
+        const double dy = (double)y + 0.5 - c->cy, dy2 = dy * dy;                                  \
+        const uint32_t row_cell = 2u * (y & 1u);                                                   \
+        uint32_t k = 0;                                                                            \
+        for (uint32_t x = x0; x < x1; x++) {                                                       \
+            const double dx = (double)x + 0.5 - c->cx, r2 = dx * dx + dy2;                         \
+            if (r2 >= c->r2_max) continue;                                                         \
+            while (k > 0 && r2 < c->edge2[k]) k--;                                                 \
+            while (k + 1 < c->bins && r2 >= c->edge2[k + 1]) k++;                                  \
+            const double raw = (double)row[x];                                                     \
+            uint32_t cell = PC_HIST_CELLS - 1;                                                     \
+            if (raw < c->sat) {                                                                    \
+                const double v = drow ? raw - (double)drow[x] : raw;                               \
+                if (!isfinite(v)) continue;                                                        \
+                const double t = (u_of_v(v, h) - h->u_lo) * h->inv_cell_u + 1.0;                   \
+                cell = t < 1.0 ? 0 : t < (double)(PC_HIST_CELLS - 1) ? (uint32_t)t : cell;         \
+            } else if (isnan(raw)) {                                                               \
+                continue;                                                                          \
+            }                                                                                      \
+            o[cc->cell_ch[row_cell + (x & 1u)]]                                                    \
+                ->cells[k][r2 + r2 >= c->edge2[k] + c->edge2[k + 1]][cell]++;                      \
+        }                                                                                          \
+    }
+
+DEFINE_CFA_HIST_ROW(cfa_hist_row_u16, uint16_t)
+DEFINE_CFA_HIST_ROW(cfa_hist_row_f32, float)
+
+/* The histogram pass reads row pairs 0-1, 4-5, ...: half the rows, both colours of each column. */
+static void cfa_for_rows(const pc_frame *frame, const pc_frame *dark, const cfa_ctx *cc,
+                         const hist_ctx *h, pc_annulus_hist *const *hist, pc_annuli *const *out)
+{
+    const bin_ctx *c = &cc->base;
+    const uint32_t w = frame->width, hgt = frame->height;
+    for (uint32_t y = 0; y < hgt; y++) {
+        if (hist && (y & 2u)) continue;
+        double dy = (double)y + 0.5 - c->cy;
+        double span2 = c->r2_max - dy * dy;
+        if (span2 <= 0.0) continue;
+        double span = sqrt(span2);
+        double lo = floor(c->cx - span - 0.5), hi = ceil(c->cx + span + 0.5);
+        if (lo < 0.0) lo = 0.0;
+        if (hi > (double)w) hi = (double)w;
+        if (hi <= lo) continue;
+        uint32_t x0 = (uint32_t)lo, x1 = (uint32_t)hi;
+        const int u16 = frame->format == PC_PIXFMT_U16;
+        const void *fd = frame->data, *dd = dark ? dark->data : NULL;
+        if (hist && u16)
+            cfa_hist_row_u16(fd, dd, frame->stride, y, x0, x1, cc, h, hist);
+        else if (hist)
+            cfa_hist_row_f32(fd, dd, frame->stride, y, x0, x1, cc, h, hist);
+        else if (u16)
+            cfa_bin_row_u16(fd, dd, frame->stride, w, hgt, y, x0, x1, cc, out);
+        else
+            cfa_bin_row_f32(fd, dd, frame->stride, w, hgt, y, x0, x1, cc, out);
+    }
+}
+
+void pc_bin_annuli_cfa_add(const pc_frame *frame, const pc_frame *dark, int cfa, double cx_px,
+                           double cy_px, double outlier_sigma, double gain_dn_per_e,
+                           double read_noise_dn, int robust, pc_annulus_hist *const *hist,
+                           pc_annuli *const *out)
+{
+    double edge2[PC_MAX_BINS + 1];
+    cfa_ctx cc;
+    memset(&cc, 0, sizeof cc);
+    make_ctx(frame, cx_px, cy_px, outlier_sigma, gain_dn_per_e, read_noise_dn, out[0], edge2,
+             &cc.base);
+    for (uint32_t i = 0; i < 4; i++) cc.cell_ch[i] = (uint8_t)pc_cfa_cell_channel(cfa, i);
+    hist_ctx h = {.s0sq = cc.base.var_read, .s0 = sqrt(cc.base.var_read),
+                  .g = gain_dn_per_e > 0 ? gain_dn_per_e : 1.0};
+    h.u_lo = -8.0;
+    h.inv_s0 = 1.0 / h.s0;
+    h.two_over_g = 2.0 / h.g;
+    const double u_hi = isfinite(cc.base.sat) && cc.base.sat > 0 ? u_of_v(cc.base.sat, &h) : INFINITY;
+    h.cell_u = (u_hi - h.u_lo) / (double)(PC_HIST_CELLS - 2);
+    h.inv_cell_u = 1.0 / h.cell_u;
+    for (uint32_t ch = 0; ch < PC_MAX_CHANNELS; ch++) hist[ch]->windows = 0;
+    if (robust && outlier_sigma > 0 && h.cell_u <= HIST_MAX_CELL_U) {
+        for (uint32_t ch = 0; ch < PC_MAX_CHANNELS; ch++)
+            memset(hist[ch]->cells, 0, (size_t)cc.base.bins * sizeof hist[ch]->cells[0]);
+        cfa_for_rows(frame, dark, &cc, &h, hist, out);
+        for (uint32_t ch = 0; ch < PC_MAX_CHANNELS; ch++) {
+            windows_from_hist(hist[ch], &cc.base, &h, outlier_sigma);
+            cc.win[ch] = hist[ch];
+        }
+    }
+    for (uint32_t ch = 0; ch < PC_MAX_CHANNELS; ch++) out[ch]->frames++;
+    cfa_for_rows(frame, dark, &cc, NULL, NULL, out);
+}

@@ -5,25 +5,40 @@
 #include <string.h>
 #include "pc_internal.h"
 
-/* Smallest of a sample and its four neighbours, dark subtracted (interior pixels only). */
-static double eroded(const pc_frame *f, const pc_frame *d, uint32_t x, uint32_t y)
+/* The frame as the centre search sees it: dark subtracted and, for a Bayer frame, each of the
+ * 2x2 cell's pixels times its channel's scale (the channels brought to one level). */
+typedef struct {
+    const pc_frame *f, *d;
+    int colour;
+    double cell_scale[4];
+    uint32_t cell_ch[4];     /* the cell position's channel (colour) */
+} csrc;
+
+static inline double csample(const csrc *c, uint32_t x, uint32_t y)
 {
-    double m = pc_sample_sub(f, d, x, y);
+    const double v = pc_sample_sub(c->f, c->d, x, y);
+    return c->colour ? v * c->cell_scale[(x & 1u) + 2u * (y & 1u)] : v;
+}
+
+/* Smallest of a sample and its four neighbours, dark subtracted (interior pixels only). */
+static double eroded(const csrc *c, uint32_t x, uint32_t y)
+{
+    double m = csample(c, x, y);
     double n;
-    n = pc_sample_sub(f, d, x - 1, y); if (n < m) m = n;
-    n = pc_sample_sub(f, d, x + 1, y); if (n < m) m = n;
-    n = pc_sample_sub(f, d, x, y - 1); if (n < m) m = n;
-    n = pc_sample_sub(f, d, x, y + 1); if (n < m) m = n;
+    n = csample(c, x - 1, y); if (n < m) m = n;
+    n = csample(c, x + 1, y); if (n < m) m = n;
+    n = csample(c, x, y - 1); if (n < m) m = n;
+    n = csample(c, x, y + 1); if (n < m) m = n;
     return m;
 }
 
 /* Whether the cross of radius 2 about (x, y) is at or above level (interior pixels 2 from the
  * edge): a 3x3 cluster of stuck pixels does not pass it. Stops at the first sample below. */
-static int eroded2_above(const pc_frame *f, const pc_frame *d, uint32_t x, uint32_t y, double level)
+static int eroded2_above(const csrc *c, uint32_t x, uint32_t y, double level)
 {
     static const int dx[9] = {0, -1, 1, 0, 0, -2, 2, 0, 0}, dy[9] = {0, 0, 0, -1, 1, 0, 0, -2, 2};
     for (int i = 0; i < 9; i++)
-        if (!(pc_sample_sub(f, d, (uint32_t)((int)x + dx[i]), (uint32_t)((int)y + dy[i])) >= level))
+        if (!(csample(c, (uint32_t)((int)x + dx[i]), (uint32_t)((int)y + dy[i])) >= level))
             return 0;
     return 1;
 }
@@ -41,15 +56,19 @@ typedef struct {
 
 /* One Gauss-Newton step on the ring [r_in, r_out): the residual's dipole about the azimuthal
  * mean profile is -Psi'(r) (u . delta); solve the 2x2 normal equations for delta. */
-static int refine_step(const pc_frame *f, const pc_frame *d, double r_in, double r_out,
-                       pc_workspace *ws, refine_state *st)
+static int refine_step(const csrc *src, double r_in, double r_out, pc_workspace *ws,
+                       refine_state *st)
 {
+    const pc_frame *f = src->f;
     const double dr = 0.5;
     uint32_t nb = (uint32_t)ceil((r_out - r_in) / dr);
-    if (nb < 4 || nb > PC_MAX_BINS) return -1;
+    /* a colour frame: a mean profile per channel (nch of them side by side), so that the
+     * channels' different halos leave no pattern in the residual */
+    const uint32_t nch = src->colour ? PC_MAX_CHANNELS : 1;
+    if (nb < 4 || nb * nch > PC_MAX_BINS) return -1;
     double *sum = ws->scratch_a, *cnt = ws->scratch_b, *grad = ws->scratch_c;
-    memset(sum, 0, sizeof(double) * nb);
-    memset(cnt, 0, sizeof(double) * nb);
+    memset(sum, 0, sizeof(double) * nb * nch);
+    memset(cnt, 0, sizeof(double) * nb * nch);
     double x0 = floor(st->cx - r_out), x1 = ceil(st->cx + r_out);
     double y0 = floor(st->cy - r_out), y1 = ceil(st->cy + r_out);
     if (x0 < 1) x0 = 1;
@@ -65,10 +84,11 @@ static int refine_step(const pc_frame *f, const pc_frame *d, double r_in, double
                 double dx = (double)x + 0.5 - st->cx, dy = (double)y + 0.5 - st->cy;
                 double r = sqrt(dx * dx + dy * dy);
                 if (r < r_in || r >= r_out || is_sat(f, x, y)) continue;
-                double v = pc_sample_sub(f, d, x, y);
+                double v = csample(src, x, y);
                 if (!isfinite(v)) continue;
                 uint32_t k = (uint32_t)((r - r_in) / dr);
                 if (k >= nb) continue;
+                if (src->colour) k += nb * src->cell_ch[(x & 1u) + 2u * (y & 1u)];
                 if (pass == 0) {
                     sum[k] += v;
                     cnt[k] += 1;
@@ -82,13 +102,14 @@ static int refine_step(const pc_frame *f, const pc_frame *d, double r_in, double
                 rss += res * res; n += 1;
             }
         if (pass == 0) {
-            for (uint32_t k = 0; k < nb; k++) sum[k] = cnt[k] > 0 ? sum[k] / cnt[k] : NAN;
-            for (uint32_t k = 0; k < nb; k++) {
-                uint32_t a = k > 0 ? k - 1 : k, b = k + 1 < nb ? k + 1 : k;
-                grad[k] = (isfinite(sum[a]) && isfinite(sum[b]) && b > a)
-                              ? (sum[b] - sum[a]) / ((double)(b - a) * dr) : 0.0;
-            }
-            for (uint32_t k = 0; k < nb; k++) if (!isfinite(sum[k])) { sum[k] = 0; cnt[k] = 0; }
+            for (uint32_t k = 0; k < nb * nch; k++) sum[k] = cnt[k] > 0 ? sum[k] / cnt[k] : NAN;
+            for (uint32_t c0 = 0; c0 < nb * nch; c0 += nb)
+                for (uint32_t k = 0; k < nb; k++) {
+                    uint32_t a = k > 0 ? k - 1 : k, b = k + 1 < nb ? k + 1 : k;
+                    grad[c0 + k] = (isfinite(sum[c0 + a]) && isfinite(sum[c0 + b]) && b > a)
+                                       ? (sum[c0 + b] - sum[c0 + a]) / ((double)(b - a) * dr) : 0.0;
+                }
+            for (uint32_t k = 0; k < nb * nch; k++) if (!isfinite(sum[k])) { sum[k] = 0; cnt[k] = 0; }
             continue;
         }
         double det = a11 * a22 - a12 * a12;
@@ -111,9 +132,10 @@ static int refine_step(const pc_frame *f, const pc_frame *d, double r_in, double
 /* The bright region's centroid, size and spread over a disc (radius INFINITY: the frame). */
 typedef struct { double cx, cy, n, nsat, spread2; } region;
 
-static void bright_region(const pc_frame *f, const pc_frame *d, double level, int radius2,
-                          double cx, double cy, double radius, region *out)
+static void bright_region(const csrc *src, double level, int radius2, double cx, double cy,
+                          double radius, region *out)
 {
+    const pc_frame *f = src->f;
     const uint32_t edge = radius2 ? 2 : 1, w = f->width, h = f->height;
     double sx = 0, sy = 0, sxx = 0, syy = 0, n = 0, nsat = 0;
     double y_lo = isfinite(radius) ? floor(cy - radius) : 0, y_hi = isfinite(radius) ? ceil(cy + radius) : (double)h;
@@ -128,7 +150,7 @@ static void bright_region(const pc_frame *f, const pc_frame *d, double level, in
             double px = xx + 0.5, py = yy + 0.5;
             if (isfinite(radius) && (px - cx) * (px - cx) + (py - cy) * (py - cy) > radius * radius)
                 continue;
-            if (radius2 ? !eroded2_above(f, d, x, y, level) : !(eroded(f, d, x, y) >= level)) continue;
+            if (radius2 ? !eroded2_above(src, x, y, level) : !(eroded(src, x, y) >= level)) continue;
             sx += px; sy += py; sxx += px * px; syy += py * py; n += 1;
             if (is_sat(f, x, y)) nsat += 1;
         }
@@ -152,9 +174,9 @@ static int compact(const region *r, uint32_t w, uint32_t h)
 /* Bright samples scattered over the frame (stuck pixels in clusters, dense defects) spoil the
  * centroid: find the spot as the densest block of the radius-2 eroded image's projections on x
  * and y, its centroid there, then the bright region around it. 0: nothing found. */
-static int locate_dense(const pc_frame *f, const pc_frame *d, double level, pc_workspace *ws,
-                        region *out)
+static int locate_dense(const csrc *src, double level, pc_workspace *ws, region *out)
 {
+    const pc_frame *f = src->f;
     const uint32_t w = f->width, h = f->height;
     const uint32_t nbx = (w + DENSE_BLOCK_PX - 1) / DENSE_BLOCK_PX, nby = (h + DENSE_BLOCK_PX - 1) / DENSE_BLOCK_PX;
     if (w < 5 || h < 5 || nbx > PC_MAX_BINS || nby > PC_MAX_BINS) return 0;
@@ -163,7 +185,7 @@ static int locate_dense(const pc_frame *f, const pc_frame *d, double level, pc_w
     memset(row, 0, nby * sizeof row[0]);
     for (uint32_t y = 2; y + 2 < h; y++)
         for (uint32_t x = 2; x + 2 < w; x++)
-            if (eroded2_above(f, d, x, y, level)) {
+            if (eroded2_above(src, x, y, level)) {
                 col[x / DENSE_BLOCK_PX] += 1;
                 row[y / DENSE_BLOCK_PX] += 1;
             }
@@ -175,19 +197,20 @@ static int locate_dense(const pc_frame *f, const pc_frame *d, double level, pc_w
     double cx = ((double)bx + 0.5) * DENSE_BLOCK_PX, cy = ((double)by + 0.5) * DENSE_BLOCK_PX;
     double radius = 3.0 * DENSE_BLOCK_PX;
     for (int it = 0; it < 3; it++) {
-        bright_region(f, d, level, 1, cx, cy, radius, &core);
+        bright_region(src, level, 1, cx, cy, radius, &core);
         if (!(core.n > 0)) return 0;
         cx = core.cx;
         cy = core.cy;
         radius = 2.0 * (sqrt(core.n / M_PI) + 2.0) + 8.0; /* the erosion took 2 px off its radius */
     }
-    bright_region(f, d, level, 0, cx, cy, radius, out);
+    bright_region(src, level, 0, cx, cy, radius, out);
     return out->n > 0;
 }
 
-pc_status pc_find_center(const pc_frame *frame, const pc_frame *dark, const pc_settings *s,
-                         pc_workspace *ws, pc_center *out)
+static pc_status find_center(const csrc *src, const pc_settings *s, pc_workspace *ws,
+                             pc_center *out)
 {
+    const pc_frame *frame = src->f;
     memset(out, 0, sizeof *out);
     const uint32_t w = frame->width, h = frame->height;
     out->x_px = 0.5 * (double)w;
@@ -199,7 +222,7 @@ pc_status pc_find_center(const pc_frame *frame, const pc_frame *dark, const pc_s
     double emax = -INFINITY, esum = 0, esq = 0, en = 0;
     for (uint32_t y = 1; y + 1 < h; y++)
         for (uint32_t x = 1; x + 1 < w; x++) {
-            double e = eroded(frame, dark, x, y);
+            double e = eroded(src, x, y);
             if (!isfinite(e)) continue;
             if (e > emax) emax = e;
             esum += e; esq += e * e; en += 1;
@@ -211,8 +234,8 @@ pc_status pc_find_center(const pc_frame *frame, const pc_frame *dark, const pc_s
 
     /* pass 2: centroid and size of the bright region */
     region rg;
-    bright_region(frame, dark, level, 0, 0.5 * (double)w, 0.5 * (double)h, INFINITY, &rg);
-    if (!compact(&rg, w, h) && !(locate_dense(frame, dark, level, ws, &rg) && compact(&rg, w, h)))
+    bright_region(src, level, 0, 0.5 * (double)w, 0.5 * (double)h, INFINITY, &rg);
+    if (!compact(&rg, w, h) && !(locate_dense(src, level, ws, &rg) && compact(&rg, w, h)))
         return PC_ERR_NO_BEAM;
     const double n = rg.n, nsat = rg.nsat, cx = rg.cx, cy = rg.cy;
     out->found = 1;
@@ -231,7 +254,7 @@ pc_status pc_find_center(const pc_frame *frame, const pc_frame *dark, const pc_s
         if (fabs(dy) > rt) continue;
         for (uint32_t x = 0; x < w; x++) {
             double dx = (double)x + 0.5 - cx;
-            if (dx * dx + dy * dy <= rt * rt) tot += pc_sample_sub(frame, dark, x, y);
+            if (dx * dx + dy * dy <= rt * rt) tot += csample(src, x, y);
         }
     }
     out->spot_total_dn = tot;
@@ -242,7 +265,7 @@ pc_status pc_find_center(const pc_frame *frame, const pc_frame *dark, const pc_s
     double r_out = 2.0 * r_in + 10.0;
     for (int it = 0; it < 12 && st.moved; it++) {
         refine_state prev = st;
-        if (refine_step(frame, dark, r_in, r_out, ws, &st) != 0) { st = prev; break; }
+        if (refine_step(src, r_in, r_out, ws, &st) != 0) { st = prev; break; }
     }
     if (isfinite(st.cx) && isfinite(st.cy) && fabs(st.cx - cx) < r_in && fabs(st.cy - cy) < r_in) {
         out->x_px = st.cx;
@@ -250,4 +273,24 @@ pc_status pc_find_center(const pc_frame *frame, const pc_frame *dark, const pc_s
         out->err_px = st.err;
     }
     return PC_OK;
+}
+
+pc_status pc_find_center(const pc_frame *frame, const pc_frame *dark, const pc_settings *s,
+                         pc_workspace *ws, pc_center *out)
+{
+    const csrc src = {frame, dark, 0, {1, 1, 1, 1}, {0, 0, 0, 0}};
+    return find_center(&src, s, ws, out);
+}
+
+pc_status pc_find_center_cfa(const pc_frame *frame, const pc_frame *dark, const pc_settings *s,
+                             const double channel_scale[PC_MAX_CHANNELS], pc_workspace *ws,
+                             pc_center *out)
+{
+    csrc src = {frame, dark, s->cfa != PC_CFA_MONO, {1, 1, 1, 1}, {0, 0, 0, 0}};
+    if (src.colour)
+        for (uint32_t i = 0; i < 4; i++) {
+            src.cell_ch[i] = pc_cfa_cell_channel(s->cfa, i);
+            src.cell_scale[i] = channel_scale[src.cell_ch[i]];
+        }
+    return find_center(&src, s, ws, out);
 }

@@ -18,6 +18,9 @@
 /* Largest number of frames averaged at one exposure. */
 #define PC_MAX_FRAMES_PER_EXPOSURE 64
 
+/* Colour channels of a Bayer frame (r, g, b); a mono frame has one. */
+#define PC_MAX_CHANNELS 3
+
 /* Largest frame side, in pixels: bounds the integer arithmetic of the binning. */
 #define PC_MAX_FRAME_SIDE 16384
 

@@ -20,8 +20,23 @@ void pc_bracket_single(pc_bracket *b, uint32_t exposure_us)
     b->ms_correction = 1;
 }
 
-static pc_status check_reference(const pc_reference *r, char *msg, size_t msg_len)
+static uint32_t ref_channels(const pc_reference *r) { return r->channels ? r->channels : 1; }
+
+static pc_status check_reference(const pc_reference *r, uint32_t channels, char *msg, size_t msg_len)
 {
+    if (ref_channels(r) != channels)
+        FAIL("reference has %u channel%s, the measurement %u (cfa): expected a reference captured "
+             "with the same cfa", ref_channels(r), ref_channels(r) == 1 ? "" : "s", channels);
+    for (uint32_t ch = 1; ch < channels; ch++) {
+        const pc_reference_channel *c = &r->colour[ch - 1];
+        if (c->profile.bins != r->bins)
+            FAIL("reference channel %s has %u bins, expected %u as channel r", pc_channel_name(ch),
+                 c->profile.bins, r->bins);
+        if (!(c->spot_dn_per_us > 0) || !isfinite(c->spot_dn_per_us) ||
+            !(c->spot_err_dn_per_us >= 0) || !isfinite(c->spot_err_dn_per_us))
+            FAIL("reference channel %s spot is %g +- %g DN/us, expected a positive total with a "
+                 "finite error", pc_channel_name(ch), c->spot_dn_per_us, c->spot_err_dn_per_us);
+    }
     if (r->bins < PC_MIN_BINS || r->bins > PC_MAX_BINS || r->profile.bins != r->bins)
         FAIL("reference has %u bins (profile %u), expected %d to %d in both", r->bins,
              r->profile.bins, PC_MIN_BINS, PC_MAX_BINS);
@@ -46,8 +61,11 @@ pc_status pc_measurement_init(pc_measurement *m, const pc_settings *s, const pc_
         FAIL("%u frames per exposure, expected 1 to %d", b->frames_per_exposure,
              PC_MAX_FRAMES_PER_EXPOSURE);
     if (ref && !ref->valid) ref = NULL;
-    if (ref && check_reference(ref, msg, msg_len) != PC_OK) return PC_ERR_ARGUMENT;
+    if (ref && check_reference(ref, pc_cfa_channels(s->cfa), msg, msg_len) != PC_OK)
+        return PC_ERR_ARGUMENT;
     memset(m, 0, offsetof(pc_measurement, annuli));
+    m->channels = pc_cfa_channels(s->cfa);
+    for (uint32_t ch = 0; ch < PC_MAX_CHANNELS; ch++) m->channel_scale[ch] = 1.0;
     m->settings = *s;
     m->bracket = *b;
     m->reference = ref;
@@ -77,14 +95,22 @@ uint32_t pc_measurement_pairs_left(const pc_measurement *m)
     return m->bracket.n_exposures * m->bracket.frames_per_exposure - m->pairs_added;
 }
 
+/* The centre search, on a Bayer frame with the channels brought to one level. */
+static pc_status find_center(const pc_measurement *m, const pc_frame *f, const pc_frame *d,
+                             const pc_settings *s, pc_center *c)
+{
+    if (m->channels == 1) return pc_find_center(f, d, s, m->ws, c);
+    return pc_find_center_cfa(f, d, s, m->channel_scale, m->ws, c);
+}
+
 /* Spot aperture: twice the unsaturated spot's half-maximum radius plus 3 px; 0 if saturated. */
-static double aperture_from(const pc_frame *f, const pc_frame *d, const pc_settings *s,
-                            pc_workspace *ws)
+static double aperture_from(const pc_measurement *m, const pc_frame *f, const pc_frame *d,
+                            const pc_settings *s)
 {
     pc_settings q = *s;
     q.refine_center = 0;
     pc_center c;
-    if (pc_find_center(f, d, &q, ws, &c) != PC_OK || c.spot_saturated_px > 0) return 0;
+    if (find_center(m, f, d, &q, &c) != PC_OK || c.spot_saturated_px > 0) return 0;
     return 2.0 * c.spot_radius_px + 3.0;
 }
 
@@ -100,8 +126,15 @@ static pc_status first_pair(pc_measurement *m, const pc_frame *f, const pc_frame
         if (d) pc_dark_stats(d, &mean, &spread);
         m->read_noise_dn = d ? spread : 2.0;
     }
+    if (m->channels > 1) { /* each channel to the brightest's level */
+        double mean[PC_MAX_CHANNELS], top = 0;
+        pc_channel_means(f, d, s->cfa, mean);
+        for (uint32_t ch = 0; ch < m->channels; ch++) top = mean[ch] > top ? mean[ch] : top;
+        for (uint32_t ch = 0; ch < m->channels; ch++)
+            m->channel_scale[ch] = mean[ch] > 0 && top > 0 ? top / mean[ch] : 1.0;
+    }
     pc_center *c = &m->center;
-    pc_status st = pc_find_center(f, d, s, m->ws, c);
+    pc_status st = find_center(m, f, d, s, c);
     if (st != PC_OK) m->global_flags |= PC_GFLAG_NO_BEAM;
     if (s->center_given) {
         /* keep the found spot's size only if it is where the caller says the beam is */
@@ -127,6 +160,11 @@ static pc_status first_pair(pc_measurement *m, const pc_frame *f, const pc_frame
     m->r_max_px = r_max;
     if (r_max < (double)s->bins) m->global_flags |= PC_GFLAG_TOO_FEW_RADII;
     m->aperture_px = m->reference ? m->reference->aperture_px : 0;
+    /* a Bayer frame taken as mono: outside the spot, over the largest full circle */
+    if (m->channels == 1 && c->found && m->r_full_circle_px > 0 &&
+        pc_looks_like_mosaic(f, d, c->x_px, c->y_px, 2.0 * c->spot_radius_px + s->spot_margin_px,
+                             m->r_full_circle_px))
+        m->global_flags |= PC_GFLAG_LOOKS_LIKE_MOSAIC;
     return PC_OK;
 }
 
@@ -151,28 +189,44 @@ pc_status pc_measurement_add_pair(pc_measurement *m, const pc_frame *f, const pc
         pc_settings q = *s;
         q.refine_center = 0;
         pc_center c2;
-        if (pc_find_center(f, d, &q, m->ws, &c2) == PC_OK &&
+        if (find_center(m, f, d, &q, &c2) == PC_OK &&
             c2.spot_radius_px < m->center.spot_radius_px)
             m->center.spot_radius_px = c2.spot_radius_px;
     }
-    pc_annuli *a = &m->annuli[e];
-    if (first_of_exposure) pc_annuli_reset(a, m->r_max_px, s->bins);
-    if (s->robust_annuli && s->outlier_sigma > 0)
+    pc_annuli *a = &m->annuli[0][e];
+    if (first_of_exposure)
+        for (uint32_t ch = 0; ch < m->channels; ch++) {
+            pc_annuli_reset(&m->annuli[ch][e], m->r_max_px, s->bins);
+            if (m->channels > 1) m->annuli[ch][e].pixel_share = ch == PC_CH_G ? 0.5 : 0.25;
+        }
+    if (m->channels > 1) {
+        pc_annulus_hist *const hist[PC_MAX_CHANNELS] = {&m->ws->hist, &m->ws->hist_gb[0],
+                                                        &m->ws->hist_gb[1]};
+        pc_annuli *const out[PC_MAX_CHANNELS] = {&m->annuli[0][e], &m->annuli[1][e], &m->annuli[2][e]};
+        pc_bin_annuli_cfa_add(f, d, s->cfa, m->center.x_px, m->center.y_px, s->outlier_sigma,
+                              s->gain_dn_per_e, m->read_noise_dn, s->robust_annuli, hist, out);
+    } else if (s->robust_annuli && s->outlier_sigma > 0)
         pc_bin_annuli_robust_add(f, d, m->center.x_px, m->center.y_px, s->outlier_sigma,
                                  s->gain_dn_per_e, m->read_noise_dn, &m->ws->hist, a);
     else
         pc_bin_annuli_add(f, d, m->center.x_px, m->center.y_px, s->outlier_sigma,
                           s->gain_dn_per_e, m->read_noise_dn, a);
     if (e + 1 == m->bracket.n_exposures) { /* the shortest exposure: the direct spot */
-        if (m->aperture_px <= 0) m->aperture_px = aperture_from(f, d, s, m->ws);
+        if (m->aperture_px <= 0) m->aperture_px = aperture_from(m, f, d, s);
         if (m->aperture_px > 0) {
-            pc_spot_sum sp;
-            pc_spot_total(f, d, m->center.x_px, m->center.y_px, m->aperture_px, m->read_noise_dn,
-                          s->gain_dn_per_e, &sp);
+            pc_spot_sum sp[PC_MAX_CHANNELS];
+            if (m->channels > 1)
+                pc_spot_total_cfa(f, d, s->cfa, m->center.x_px, m->center.y_px, m->aperture_px,
+                                  m->read_noise_dn, s->gain_dn_per_e, sp);
+            else
+                pc_spot_total(f, d, m->center.x_px, m->center.y_px, m->aperture_px,
+                              m->read_noise_dn, s->gain_dn_per_e, &sp[0]);
             double t = (double)exposure_us;
-            m->spot_sum_dn_per_us += sp.total_dn / t;
-            m->spot_var += (sp.err_dn / t) * (sp.err_dn / t);
-            m->spot_saturated_px += sp.saturated;
+            for (uint32_t ch = 0; ch < m->channels; ch++) {
+                m->spot_sum_dn_per_us[ch] += sp[ch].total_dn / t;
+                m->spot_var[ch] += (sp[ch].err_dn / t) * (sp[ch].err_dn / t);
+                m->spot_saturated_px[ch] += sp[ch].saturated;
+            }
             m->spot_frames++;
         }
     }
@@ -184,13 +238,13 @@ pc_status pc_measurement_add_pair(pc_measurement *m, const pc_frame *f, const pc
 static uint32_t clamp_u32(uint64_t v) { return v < UINT32_MAX ? (uint32_t)v : UINT32_MAX; }
 
 /* Each exposure's profile, merged per bin into ws->merged; pixel counts and all_saturated. */
-static void merge_exposures(pc_measurement *m, pc_result *out)
+static void merge_exposures(pc_measurement *m, uint32_t ch, pc_result *out)
 {
     pc_workspace *ws = m->ws;
     uint64_t used = 0, sat = 0, outl = 0;
     int all_saturated = 1;
     for (uint32_t i = 0; i < m->bracket.n_exposures; i++) {
-        const pc_annuli *a = &m->annuli[i];
+        const pc_annuli *a = &m->annuli[ch][i];
         uint64_t u = 0, st = 0, o = 0;
         for (uint32_t k = 0; k < a->bins; k++) {
             u += a->count[k];
@@ -217,7 +271,7 @@ static void merge_exposures(pc_measurement *m, pc_result *out)
         uint32_t e = 0;
         while (e + 1 < m->bracket.n_exposures && m->bracket.exposures_us[e] != ws->merged.exposure_us[k]) e++;
         if (m->bracket.exposures_us[e] != ws->merged.exposure_us[k]) e = 0;
-        out->outliers[k] = m->annuli[e].outliers[k];
+        out->outliers[k] = m->annuli[ch][e].outliers[k];
     }
 }
 
@@ -323,12 +377,26 @@ static pc_status ready(const pc_measurement *m, pc_result *out)
 }
 
 /* The direct spot, D per microsecond; 0 if it saturated or was never summed. */
-static int spot(const pc_measurement *m, double *d_us, double *d_err)
+static int spot(const pc_measurement *m, uint32_t ch, double *d_us, double *d_err)
 {
-    const int ok = m->spot_frames > 0 && m->spot_saturated_px == 0;
-    *d_us = ok ? m->spot_sum_dn_per_us / m->spot_frames : 0;
-    *d_err = ok ? sqrt(m->spot_var) / m->spot_frames : 0;
+    const int ok = m->spot_frames > 0 && m->spot_saturated_px[ch] == 0;
+    *d_us = ok ? m->spot_sum_dn_per_us[ch] / m->spot_frames : 0;
+    *d_err = ok ? sqrt(m->spot_var[ch]) / m->spot_frames : 0;
     return ok;
+}
+
+/* The reference's profile and spot for channel ch. */
+static const pc_profile *ref_profile(const pc_reference *r, uint32_t ch)
+{
+    return ch == 0 ? &r->profile : &r->colour[ch - 1].profile;
+}
+static double ref_spot(const pc_reference *r, uint32_t ch)
+{
+    return ch == 0 ? r->spot_dn_per_us : r->colour[ch - 1].spot_dn_per_us;
+}
+static double ref_spot_err(const pc_reference *r, uint32_t ch)
+{
+    return ch == 0 ? r->spot_err_dn_per_us : r->colour[ch - 1].spot_err_dn_per_us;
 }
 
 pc_status pc_measurement_finish_reference(pc_measurement *m, pc_reference *ref, pc_result *out)
@@ -336,9 +404,19 @@ pc_status pc_measurement_finish_reference(pc_measurement *m, pc_reference *ref, 
     memset(ref, 0, sizeof *ref);
     pc_status st = ready(m, out);
     if (st != PC_OK) return st;
-    merge_exposures(m, out);
+    int all_ok = 1;
+    ref->channels = m->channels;
+    for (uint32_t ch = m->channels; ch-- > 1;) { /* g and b first: out keeps r's */
+        merge_exposures(m, ch, out);
+        double du, de;
+        all_ok &= spot(m, ch, &du, &de);
+        ref->colour[ch - 1].profile = m->ws->merged;
+        ref->colour[ch - 1].spot_dn_per_us = du;
+        ref->colour[ch - 1].spot_err_dn_per_us = de;
+    }
+    merge_exposures(m, 0, out);
     double d_us, d_err;
-    const int spot_ok = spot(m, &d_us, &d_err);
+    const int spot_ok = spot(m, 0, &d_us, &d_err) && all_ok;
     ref->profile = m->ws->merged;
     ref->spot_dn_per_us = d_us;
     ref->spot_err_dn_per_us = d_err;
@@ -360,9 +438,18 @@ pc_status pc_measurement_finish_reference(pc_measurement *m, pc_reference *ref, 
 
 pc_status pc_measurement_finish(pc_measurement *m, pc_result *out)
 {
+    return pc_measurement_finish_channel(m, 0, out);
+}
+
+pc_status pc_measurement_finish_channel(pc_measurement *m, uint32_t ch, pc_result *out)
+{
+    if (ch >= m->channels) {
+        memset(out, 0, sizeof *out);
+        return PC_ERR_ARGUMENT;
+    }
     pc_status st = ready(m, out);
     if (st != PC_OK) return st;
-    merge_exposures(m, out);
+    merge_exposures(m, ch, out);
     out->global_flags |= m->global_flags;
     pc_workspace *ws = m->ws;
     const pc_reference *ref = m->reference;
@@ -370,15 +457,15 @@ pc_status pc_measurement_finish(pc_measurement *m, pc_result *out)
     const double r_full = m->r_full_circle_px;
     pc_settings s = m->settings;
     double d_us, d_err;
-    const int spot_ok = spot(m, &d_us, &d_err);
+    const int spot_ok = spot(m, ch, &d_us, &d_err);
 
     if (dark_above_frame(&ws->merged, c, s.spot_margin_px)) out->global_flags |= PC_GFLAG_DARK_ABOVE_FRAME;
     /* a saturated spot says nothing of the transmission: no st, no glare scale (spot_saturated) */
     if (ref && spot_ok) {
-        pc_extinction(d_us, d_err, ref->spot_dn_per_us, ref->spot_err_dn_per_us, s.depth_mm, out);
+        pc_extinction(d_us, d_err, ref_spot(ref, ch), ref_spot_err(ref, ch), s.depth_mm, out);
         if (out->st_measured && s.st_per_mm < 0) s.st_per_mm = out->st_per_mm;
         if (m->bracket.reference_subtraction)
-            pc_profile_subtract(&ws->merged, &ref->profile, out->transmission,
+            pc_profile_subtract(&ws->merged, ref_profile(ref, ch), out->transmission,
                                 out->transmission_err);
     }
     st = pc_invert(&ws->merged, &s, c, r_full, ws, out);
@@ -392,7 +479,7 @@ pc_status pc_measurement_finish(pc_measurement *m, pc_result *out)
             d_err = sqrt(d_err * d_err + halo_err * halo_err);
             if (ref) {
                 out->global_flags &= ~(uint32_t)(PC_GFLAG_TOO_CLEAR | PC_GFLAG_TOO_TURBID);
-                pc_extinction(d_us, d_err, ref->spot_dn_per_us, ref->spot_err_dn_per_us, s.depth_mm,
+                pc_extinction(d_us, d_err, ref_spot(ref, ch), ref_spot_err(ref, ch), s.depth_mm,
                               out);
                 if (out->st_measured && m->settings.st_per_mm < 0) {
                     s.st_per_mm = out->st_per_mm;

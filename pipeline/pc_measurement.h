@@ -26,8 +26,15 @@ typedef struct {
 /* One exposure of exposure_us, one frame, glare and multiple-scattering corrections on. */
 void pc_bracket_single(pc_bracket *b, uint32_t exposure_us);
 
+/* One more colour channel of a reference (g or b; r is in the reference's own fields). */
+typedef struct {
+    pc_profile profile;
+    double spot_dn_per_us, spot_err_dn_per_us;
+} pc_reference_channel;
+
 /* The clear-water reference: its merged profile per microsecond, the direct-spot total and
- * the aperture it was summed in, and the bins it was made with (a measurement uses them). */
+ * the aperture it was summed in, and the bins it was made with (a measurement uses them). A
+ * colour reference (channels 3) has r in profile and spot_*, g and b in colour[0] and [1]. */
 typedef struct {
     int valid;                       /* 0: not captured, or the spot saturated in every exposure */
     uint32_t bins;
@@ -37,6 +44,8 @@ typedef struct {
     double aperture_px;              /* radius the spot was summed in; measurements reuse it */
     uint32_t spot_exposure_us;       /* the exposure the spot was measured in */
     double center_x_px, center_y_px; /* where the beam was */
+    uint32_t channels;               /* 1 (mono; 0 is read as 1) or 3 (colour, r g b) */
+    pc_reference_channel colour[PC_MAX_CHANNELS - 1];
 } pc_reference;
 
 /* The instance: about PC_MAX_EXPOSURES annuli (bins-sized), whatever the frame size. */
@@ -53,10 +62,14 @@ typedef struct {
     pc_center center;
     double read_noise_dn, r_full_circle_px, r_max_px;
     uint32_t global_flags;
-    /* the direct spot, from the shortest exposure */
-    double aperture_px, spot_sum_dn_per_us, spot_var;
-    uint32_t spot_frames, spot_saturated_px;
-    pc_annuli annuli[PC_MAX_EXPOSURES]; /* one per exposure, frames summed in */
+    uint32_t channels;               /* 1 (mono) or 3 (settings.cfa a Bayer order: r, g, b) */
+    double channel_scale[PC_MAX_CHANNELS]; /* colour: each channel's factor to the brightest's
+                                              level, for the centre search */
+    /* the direct spot, from the shortest exposure, per channel */
+    double aperture_px, spot_sum_dn_per_us[PC_MAX_CHANNELS], spot_var[PC_MAX_CHANNELS];
+    uint32_t spot_frames, spot_saturated_px[PC_MAX_CHANNELS];
+    /* one per channel and exposure, frames summed in (mono: channel 0 alone) */
+    pc_annuli annuli[PC_MAX_CHANNELS][PC_MAX_EXPOSURES];
 } pc_measurement;
 
 /* PC_OK, or PC_ERR_ARGUMENT with msg naming the setting, exposure or reference field that is
@@ -81,7 +94,14 @@ PC_MUST_CHECK pc_status pc_measurement_add_pair(pc_measurement *m, const pc_fram
  * bins); PC_ERR_NO_DATA (no valid bin: flag no_halo); PC_ERR_ARGUMENT if pairs are missing. */
 PC_MUST_CHECK pc_status pc_measurement_finish(pc_measurement *m, pc_result *out);
 
-/* The pairs were clear water: the reference, and in out the centre and the spot. PC_OK;
+/* A colour measurement's channel ch (PC_CH_*) alone, as pc_measurement_finish gives a mono one
+ * (which is channel 0): call it for each of m->channels; each call overwrites the workspace. A
+ * channel past m->channels: PC_ERR_ARGUMENT. */
+PC_MUST_CHECK pc_status pc_measurement_finish_channel(pc_measurement *m, uint32_t ch,
+                                                      pc_result *out);
+
+/* The pairs were clear water: the reference (colour: every channel), and in out the centre and
+ * the spot (colour: r's; spot_saturated if any channel's saturated). PC_OK;
  * PC_ERR_NO_BEAM (no direct spot: a reference needs one); PC_ERR_NO_DATA when the spot
  * saturated in the shortest exposure (reference not valid); PC_ERR_ARGUMENT as above. */
 PC_MUST_CHECK pc_status pc_measurement_finish_reference(pc_measurement *m, pc_reference *ref,

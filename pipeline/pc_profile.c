@@ -388,7 +388,8 @@ void pc_profile_from_annuli(const pc_annuli *a, double exposure_us, pc_profile *
 {
     const uint32_t n = a->bins;
     const double dr = a->dr_px, inv_t = exposure_us > 0 ? 1.0 / exposure_us : 0.0;
-    const double frames = a->frames > 0 ? (double)a->frames : 1.0;
+    const double frames = (a->frames > 0 ? (double)a->frames : 1.0) *
+                          (a->pixel_share > 0 ? a->pixel_share : 1.0); /* a colour channel's share */
     out->bins = n;
     out->dr_px = dr;
     for (uint32_t k = 0; k < n; k++) {

@@ -41,9 +41,11 @@ enum {
     PC_GFLAG_FIT_POOR = 1u << 12,       /* neither HG nor two-term HG fits within the noise */
     PC_GFLAG_DARK_ABOVE_FRAME = 1u << 13, /* the dark brighter than the frame in the halo */
     PC_GFLAG_SLANT_UNCORRECTED = 1u << 14, /* st unknown: the slant attenuation left in p */
-    PC_GFLAG_DENSE_DEFECTS = 1u << 15   /* more than PC_DENSE_DEFECTS_SHARE of the binned pixels
+    PC_GFLAG_DENSE_DEFECTS = 1u << 15,  /* more than PC_DENSE_DEFECTS_SHARE of the binned pixels
                                            rejected as hot, dead or stuck: beyond what the robust
                                            annular statistics were shown to hold for */
+    PC_GFLAG_LOOKS_LIKE_MOSAIC = 1u << 16 /* measured as mono, but the 2x2 cells' four pixels
+                                             differ far beyond the noise: a Bayer frame (cfa) */
 };
 
 typedef struct {

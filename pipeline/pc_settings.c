@@ -42,6 +42,25 @@ void pc_settings_default(pc_settings *s)
     s->refine_center = 1;
     s->spot_margin_px = 3.0;
     s->robust_annuli = 1;
+    s->cfa = PC_CFA_MONO;
+}
+
+/* switches, not tables of pointers: those are writable data to the loader (make check-nomalloc) */
+const char *pc_cfa_name(int cfa)
+{
+    switch (cfa) {
+    case PC_CFA_MONO: return "mono";
+    case PC_CFA_RGGB: return "RGGB";
+    case PC_CFA_BGGR: return "BGGR";
+    case PC_CFA_GRBG: return "GRBG";
+    case PC_CFA_GBRG: return "GBRG";
+    }
+    return NULL;
+}
+
+const char *pc_channel_name(uint32_t ch)
+{
+    return ch == PC_CH_R ? "r" : ch == PC_CH_G ? "g" : ch == PC_CH_B ? "b" : "?";
 }
 
 #define CHECK(cond, ...)                                                                           \
@@ -101,5 +120,7 @@ pc_status pc_settings_check(const pc_settings *s, char *msg, size_t msg_len)
           "spot_margin_px is %g, expected 0 to 1000", s->spot_margin_px);
     CHECK(s->robust_annuli == 0 || s->robust_annuli == 1, "robust_annuli is %d, expected 0 or 1",
           s->robust_annuli);
+    CHECK(s->cfa >= PC_CFA_MONO && s->cfa <= PC_CFA_LAST,
+          "cfa is %d, expected 0 (mono) to %d (1 RGGB, 2 BGGR, 3 GRBG, 4 GBRG)", s->cfa, PC_CFA_LAST);
     return PC_OK;
 }
