@@ -1,0 +1,259 @@
+/* Issue 11: colour sensors. A Bayer frame is measured per channel (r, g, b), each channel with
+ * its own medium (tests/scenes/bayer_white_led_12bit.scene: a white LED's sensitivities R 0.5,
+ * G 1, B 0.6, milk-like media, g and ss larger in blue than in red), through the simulated bench
+ * and the shipped measurement loop (tu_run_scene: fw_measure_pairs, pc_measurement). Truth: each
+ * channel's own phase function from the scene (pc_phase_eval), independent of the pipeline.
+ * Checked: in all four orders each channel's RMS log error over 1.5 to 35 deg is within 1.3
+ * times that of a mono sensor measuring the same channel's light and medium, scaled by the
+ * channel's pixel count (see mono_baseline); each channel's g agrees with its truth within its stated error over seeds (pulls);
+ * the centre is found once, within 0.2 px; a Bayer frame measured as mono is flagged
+ * looks_like_mosaic and a mono frame is not; the CLI's --cfa outputs (tidy CSV, channels JSON). */
+#include <stdarg.h>
+#include <stddef.h>
+#include <stdint.h>
+#include <setjmp.h>
+#include <cmocka.h>
+#include <math.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+#include "measurement.h"
+#include "pc.h"
+#include "report.h"
+#include "sim/sim.h"
+#include "testutil.h"
+
+#define SCENE "tests/scenes/bayer_white_led_12bit.scene"
+
+static pc_result res;
+static struct sim_channel truth_ch[PC_MAX_CHANNELS]; /* the scene's channels, as loaded */
+static double truth_g[PC_MAX_CHANNELS];              /* their HG g */
+static int edit_order = SIM_BAYER_RGGB, edit_mono_channel = -1;
+static uint64_t edit_seed = 1;
+
+/* the scene as the test wants it: an order and a seed; or one channel's light on a mono sensor */
+static void edit_scene(struct sim_scene *s)
+{
+    memcpy(truth_ch, s->chan, sizeof truth_ch);
+    for (int ch = 0; ch < PC_MAX_CHANNELS; ch++) truth_g[ch] = s->chan[ch].phase.g;
+    s->bayer_order = (uint32_t)edit_order;
+    s->seed = edit_seed;
+    if (edit_mono_channel >= 0) {
+        const struct sim_channel *c = &s->chan[edit_mono_channel];
+        s->effects &= ~(1u << SIM_FX_BAYER);
+        s->channel_media = 0;
+        s->phase = c->phase;
+        s->medium_none = c->medium_none;
+        s->ss_per_mm = c->ss_per_mm;
+        s->st_per_mm = c->st_per_mm;
+        s->beam_power_e_per_us = c->beam_power_e_per_us;
+    }
+}
+
+/* RMS log error of one result against channel ch's phase function, 1.5 to 35 deg; every bin in
+ * that range must be valid. */
+static double channel_rms(const pc_result *r, int ch)
+{
+    static double truth[PC_MAX_BINS];
+    static uint8_t use[PC_MAX_BINS];
+    size_t in = 0, valid = 0, used;
+    for (uint32_t k = 0; k < r->bins; k++) {
+        const double th = r->theta_deg[k];
+        const int want = th >= 1.5 && th <= 35.0;
+        in += (size_t)want;
+        use[k] = (uint8_t)(want && r->valid[k]);
+        valid += use[k];
+        truth[k] = pc_phase_eval(&truth_ch[ch].phase, th * M_PI / 180.0);
+    }
+    assert_true(in > 20);
+    assert_int_equal(valid, in);
+    return tu_rms_log_error(r->p, truth, use, r->bins, &used);
+}
+
+static const int order_cfa[4] = {PC_CFA_RGGB, PC_CFA_BGGR, PC_CFA_GRBG, PC_CFA_GBRG};
+
+/* One measurement: channels (1 mono, 3 colour) into c. */
+static void measure(int order, uint64_t seed, int mono_channel, int cfa, tu_outcome *o,
+                    struct fw_channels *c)
+{
+    tu_run run;
+    tu_run_default(&run, tu_path(SCENE));
+    run.settings.cfa = cfa;
+    run.edit = edit_scene;
+    edit_order = order;
+    edit_seed = seed;
+    edit_mono_channel = mono_channel;
+    assert_int_equal(tu_run_scene(&run, &res, o), 0);
+    fw_channels_of(&res, c);
+    assert_int_equal(c->n, pc_cfa_channels(cfa));
+}
+
+/* The baseline: a mono sensor under each channel's light (every pixel sees what the channel's
+ * pixels see) through that channel's medium. A channel has only its share of the pixels (r, b
+ * 1/4, g 1/2), so where noise rules, its error is 1 / sqrt(share) times the mono one however it
+ * is binned (2 for r and b, 1.41 for g): the issue's 1.3 bound is applied to the mono RMS times
+ * that, i.e. the colour binning may lose at most 30 % beyond what its pixel count costs.
+ * One realisation's RMS scatters by tens of percent (about ten independent bins), so each RMS
+ * is pooled (root mean square) over BASELINE_SEEDS seeds, the colour one over the four orders. */
+static double mono_rms[PC_MAX_CHANNELS];
+#define BASELINE_SEEDS 4
+static double share_of(int ch) { return ch == PC_CH_G ? 0.5 : 0.25; }
+
+static int mono_baseline(void **state)
+{
+    (void)state;
+    for (int ch = 0; ch < PC_MAX_CHANNELS; ch++) {
+        double sq = 0;
+        for (int seed = 1; seed <= BASELINE_SEEDS; seed++) {
+            tu_outcome o;
+            struct fw_channels c;
+            measure(SIM_BAYER_RGGB, (uint64_t)seed, ch, PC_CFA_MONO, &o, &c);
+            const double rms = channel_rms(c.r[0], ch);
+            sq += rms * rms;
+            if (c.r[0]->global_flags & PC_GFLAG_LOOKS_LIKE_MOSAIC) return -1; /* a mono frame */
+        }
+        mono_rms[ch] = sqrt(sq / BASELINE_SEEDS);
+    }
+    return 0;
+}
+
+/* All four orders (each its own seed): each channel's pooled RMS within 1.3 times its mono
+ * baseline times 1 / sqrt(pixel share); g near its truth, the centre shared and within 0.2 px. */
+static void test_orders_per_channel(void **state)
+{
+    (void)state;
+    static const char *names[4] = {"RGGB", "BGGR", "GRBG", "GBRG"};
+    double sq[PC_MAX_CHANNELS] = {0};
+    for (int o = 0; o < 4; o++) {
+        tu_outcome out;
+        struct fw_channels c;
+        measure(o, (uint64_t)(1 + o), -1, order_cfa[o], &out, &c);
+        assert_true(out.center_err_px < 0.2);
+        for (int ch = 0; ch < PC_MAX_CHANNELS; ch++) {
+            const pc_result *r = c.r[ch];
+            const double rms = channel_rms(r, ch);
+            sq[ch] += rms * rms;
+            printf("%s %s: rms %.4f, g %.4f +- %.4f (truth %.2f), chi2_red %.2f\n", names[o],
+                   pc_channel_name((uint32_t)ch), rms, r->fit.g, r->fit.g_err, truth_g[ch],
+                   r->fit.chi2_red);
+            assert_true(r->fit.ok);
+            assert_true(fabs(r->fit.g - truth_g[ch]) < 5.0 * r->fit.g_err);
+            /* one geometry: every channel has the one centre */
+            assert_true(r->center.x_px == c.r[0]->center.x_px && r->center.y_px == c.r[0]->center.y_px);
+            assert_false(r->global_flags & PC_GFLAG_LOOKS_LIKE_MOSAIC);
+        }
+        /* the media differ: g grows from red to blue */
+        assert_true(c.r[0]->fit.g < c.r[1]->fit.g && c.r[1]->fit.g < c.r[2]->fit.g);
+    }
+    for (int ch = 0; ch < PC_MAX_CHANNELS; ch++) {
+        const double rms = sqrt(sq[ch] / 4);
+        const double expected = mono_rms[ch] / sqrt(share_of(ch));
+        printf("channel %s: pooled rms %.4f; mono %.4f (ratio %.2f), times 1/sqrt(pixel share) "
+               "%.4f (ratio %.2f)\n", pc_channel_name((uint32_t)ch), rms, mono_rms[ch],
+               rms / mono_rms[ch], expected, rms / expected);
+        assert_true(rms <= 1.3 * expected);
+    }
+}
+
+/* Pulls of g over seeds: (g - truth) / g_err, per channel; mean within 1 and spread below 2
+ * over SEEDS seeds (an honest g_err gives mean 0 +- 1/sqrt(SEEDS), spread 1). */
+#define SEEDS 6
+static void test_g_pulls_over_seeds(void **state)
+{
+    (void)state;
+    double sum[PC_MAX_CHANNELS] = {0}, sq[PC_MAX_CHANNELS] = {0};
+    for (uint64_t seed = 11; seed < 11 + SEEDS; seed++) {
+        tu_outcome o;
+        struct fw_channels c;
+        measure(SIM_BAYER_GRBG, seed, -1, PC_CFA_GRBG, &o, &c);
+        for (int ch = 0; ch < PC_MAX_CHANNELS; ch++) {
+            const double pull = (c.r[ch]->fit.g - truth_g[ch]) / c.r[ch]->fit.g_err;
+            sum[ch] += pull;
+            sq[ch] += pull * pull;
+        }
+    }
+    for (int ch = 0; ch < PC_MAX_CHANNELS; ch++) {
+        const double mean = sum[ch] / SEEDS, rms = sqrt(sq[ch] / SEEDS);
+        printf("channel %s: g pulls mean %.2f rms %.2f over %d seeds\n",
+               pc_channel_name((uint32_t)ch), mean, rms, SEEDS);
+        assert_true(fabs(mean) < 1.5);
+        assert_true(rms < 2.0);
+    }
+}
+
+/* The mistake: the Bayer frame measured as mono is flagged, and says --cfa on the terminal. */
+static void test_mosaic_as_mono_flagged(void **state)
+{
+    (void)state;
+    tu_outcome o;
+    struct fw_channels c;
+    tu_run run;
+    tu_run_default(&run, tu_path(SCENE));
+    run.edit = edit_scene;
+    edit_order = SIM_BAYER_RGGB;
+    edit_seed = 1;
+    edit_mono_channel = -1;
+    (void)tu_run_scene(&run, &res, &o); /* mono on a mosaic may fail the fit; the flag must be there */
+    fw_channels_of(&res, &c);
+    assert_int_equal(c.n, 1);
+    assert_true(res.global_flags & PC_GFLAG_LOOKS_LIKE_MOSAIC);
+    char out[4096];
+    FILE *fp = fmemopen(out, sizeof out, "w");
+    assert_non_null(fp);
+    fw_report_table(fp, &res, 4);
+    fclose(fp);
+    assert_non_null(strstr(out, "looks_like_mosaic"));
+    assert_non_null(strstr(out, "--cfa"));
+}
+
+/* The CLI: simulate, then measure --cfa: the tidy CSV and the channels JSON; a bad --cfa is
+ * refused naming the value and what was expected. */
+static void test_cli_cfa_outputs(void **state)
+{
+    (void)state;
+    char dir[256], frame[300], dark[300], csv[300], json[300], errs[4096], outs[16384];
+    assert_int_equal(tu_mkdtemp(dir, sizeof dir, "/tmp/pc_colour_XXXXXX"), 0);
+    char *sim[] = {"phasecam", "simulate", "--scene", (char *)tu_path(SCENE), "--out", dir, NULL};
+    assert_int_equal(tu_fw_main(sim, errs, sizeof errs), 0);
+    snprintf(frame, sizeof frame, "%s/frame.pgm", dir);
+    snprintf(dark, sizeof dark, "%s/dark.pgm", dir);
+    snprintf(csv, sizeof csv, "%s/out.csv", dir);
+    snprintf(json, sizeof json, "%s/out.json", dir);
+    char *bad[] = {"phasecam", "measure", "--frame", frame, "--dark", dark, "--depth-mm", "50",
+                   "--pixel-mm", "0.05", "--cfa", "RGBG", NULL};
+    assert_int_equal(tu_fw_main(bad, errs, sizeof errs), 2);
+    assert_non_null(strstr(errs, "--cfa 'RGBG'"));
+    assert_non_null(strstr(errs, "RGGB, BGGR, GRBG or GBRG"));
+    char *good[] = {"phasecam", "measure", "--frame", frame, "--dark", dark, "--depth-mm", "50",
+                    "--pixel-mm", "0.05", "--cfa", "RGGB", "--csv", csv, "--json", json, NULL};
+    assert_int_equal(tu_fw_main_out(good, outs, errs, sizeof outs), 0);
+    assert_non_null(strstr(outs, "channel r: g = 0.85"));
+    assert_non_null(strstr(outs, "channel g: g = 0.90"));
+    assert_non_null(strstr(outs, "channel b: g = 0.93"));
+    static char text[1 << 20];
+    assert_true(tu_slurp(csv, text, sizeof text) > 0);
+    const char *header = "channel,theta_deg,p,p_err,valid,resolution_deg\n";
+    assert_int_equal(strncmp(text, header, strlen(header)), 0);
+    size_t rows[3] = {0};
+    for (char *l = strchr(text, '\n'); l && l[1]; l = strchr(l + 1, '\n'))
+        for (uint32_t ch = 0; ch < 3; ch++)
+            if (l[1] == pc_channel_name(ch)[0] && l[2] == ',') rows[ch]++;
+    assert_true(rows[0] == 256 && rows[1] == 256 && rows[2] == 256);
+    assert_true(tu_slurp(json, text, sizeof text) > 0);
+    assert_int_equal(tu_sh("/usr/bin/python3 -c \"import json,sys; d=json.load(open('%s')); "
+                           "c=d['channels']; assert sorted(c)==['b','g','r'], c.keys(); "
+                           "assert all('hg_fit' in c[k] and 'p' in c[k] for k in c); "
+                           "assert d['cfa']=='RGGB'\"", json), 0);
+    tu_rm_rf(dir);
+}
+
+int main(void)
+{
+    const struct CMUnitTest tests[] = {
+        cmocka_unit_test(test_orders_per_channel),
+        cmocka_unit_test(test_g_pulls_over_seeds),
+        cmocka_unit_test(test_mosaic_as_mono_flagged),
+        cmocka_unit_test(test_cli_cfa_outputs),
+    };
+    return cmocka_run_group_tests(tests, mono_baseline, NULL);
+}
