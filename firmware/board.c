@@ -20,6 +20,8 @@ _Static_assert(FW_MAX_WIDTH_PX <= PC_SENSOR_PX_MAX && FW_MAX_HEIGHT_PX <= PC_SEN
 static const char *const camera_names[] = {"sim", "libcamera", "replay", NULL};
 static const char *const light_names[] = {"sim", "gpiod", "record", "drm", NULL};
 static const char *const clock_names[] = {"sim", "system", NULL};
+/* cfa: auto, then 1 + pc_cfa (measurement.h FW_CFA_AUTO) */
+static const char *const cfa_names[] = {"auto", "mono", "RGGB", "BGGR", "GRBG", "GBRG", NULL};
 
 const char *fw_camera_kind_name(int k) { return k >= 0 && k < FW_CAMERA_KINDS ? camera_names[k] : "?"; }
 const char *fw_light_kind_name(int k) { return k >= 0 && k < FW_LIGHT_KINDS ? light_names[k] : "?"; }
@@ -87,6 +89,8 @@ static const struct key keys[] = {
     {"drm_connector", V_STR, F(drm_connector), 0, 0, 0, NULL, 0, "a connector name (HDMI-A-1)"},
     {"light_color", V_STR, F(light_color), 0, 0, 0, NULL, 0, HAL_LIGHT_COLOR_EXPECT},
     {"light_spot_px", V_STR, F(light_spot_px), 0, 0, 0, NULL, 0, HAL_LIGHT_SPOT_EXPECT},
+    {"cfa", V_ENUM, F(cfa), 0, 0, 0, cfa_names, 0,
+     "auto (the camera's raw format), mono, RGGB, BGGR, GRBG or GBRG"},
 };
 #define NKEYS (sizeof keys / sizeof keys[0])
 _Static_assert(NKEYS <= FW_BOARD_KEYS_MAX, "raise FW_BOARD_KEYS_MAX");
@@ -469,6 +473,8 @@ void fw_board_settings(const struct fw_board *b, pc_settings *s)
     s->depth_mm = b->depth_mm;
     s->pixel_mm = b->pixel_mm;
     s->bins = b->bins;
+    /* auto: mono until the camera's first frame says otherwise (measurement.c) */
+    s->cfa = b->cfa > 0 && b->cfa - 1 <= PC_CFA_LAST ? b->cfa - 1 : PC_CFA_MONO;
     if (b->gain_dn_per_e > 0.0)
         s->gain_dn_per_e = b->gain_dn_per_e * b->analogue_gain;
 }

@@ -52,6 +52,7 @@ struct fw_board {
     char drm_connector[32];              /* "" = the first connected */
     char light_color[16];                /* white, red, green, blue or #RRGGBB */
     char light_spot_px[40];              /* "X,Y,R": a lit disc on black; "" = the whole frame */
+    int cfa;                             /* cfa: FW_CFA_AUTO (0, the camera's), or 1 + a pc_cfa */
     uint32_t key_line[FW_BOARD_KEYS_MAX]; /* line each key was set on, 0 = default */
 };
 

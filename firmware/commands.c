@@ -254,7 +254,7 @@ int fw_cmd_measure(const struct fw_measure_args *a, FILE *out, FILE *errs)
     pc_bracket b;
     if (a->references.n > 0) {
         struct file_source rs = {&a->references, &a->darks, {0}, NULL, 0};
-        struct fw_pair_source src = {file_pair, &rs};
+        struct fw_pair_source src = {file_pair, &rs, NULL};
         if ((rc = bracket_from_inputs(&a->references, "reference", &b, err, sizeof err)) ||
             (rc = fw_measure_pairs(&src, &no_hooks, &b, &s, NULL, &ref, fw_result(), err, sizeof err)))
             return fail(errs, fw_exit_status(rc, FW_ORIGIN_INPUT), err);
@@ -265,7 +265,7 @@ int fw_cmd_measure(const struct fw_measure_args *a, FILE *out, FILE *errs)
         return fail(errs, fw_exit_status(rc, FW_ORIGIN_INPUT), err);
     }
     struct file_source fs = {&a->frames, &a->darks, {0}, NULL, 0};
-    struct fw_pair_source src = {file_pair, &fs};
+    struct fw_pair_source src = {file_pair, &fs, NULL};
     if ((rc = bracket_from_inputs(&a->frames, "frame", &b, err, sizeof err)))
         return fail(errs, FW_EXIT_USAGE, err);
     pc_result *r = fw_result();
@@ -442,8 +442,8 @@ int fw_cmd_run(const struct fw_run_args *a, FILE *out, FILE *errs)
         if (rc)
             return fail(errs, fw_exit_status(rc, FW_ORIGIN_DEVICE),
                         fw_session_explain(&rses, err, sizeof err));
-        fprintf(out, "reference: clear water from %s, direct spot %.6g DN/us\n", a->reference_scene,
-                ref.spot_dn_per_us);
+        fprintf(out, "reference: clear water from %s, direct spot %.6g DN/us%s\n", a->reference_scene,
+                ref.spot_dn_per_us, ref.channels > 1 ? " (channel r; g and b kept too)" : "");
     }
     struct fw_backend_env env = {a->board_path, a->scene_path, 0, 0};
     struct fw_session ses;
@@ -490,7 +490,14 @@ int fw_cmd_run(const struct fw_run_args *a, FILE *out, FILE *errs)
         (rc = add_input_file("reference_scene", a->reference_scene, 0, err, sizeof err)) ||
         (rc = add_input_file("reference_file", a->reference_in, 0, err, sizeof err)))
         return fail(errs, fw_exit_status(rc, FW_ORIGIN_INPUT), err);
-    fw_report_table(out, r, FW_TABLE_MAX_ROWS);
+    struct fw_channels chs;
+    fw_channels_of(r, &chs);
+    fw_report_table_channels(out, &chs, FW_TABLE_MAX_ROWS);
+    int all_fit = 1, all_absolute = 1;
+    for (uint32_t ch = 0; ch < chs.n; ch++) {
+        all_fit &= chs.r[ch]->fit.ok != 0;
+        all_absolute &= chs.r[ch]->absolute_ok != 0;
+    }
     struct fw_set_content set = {
         .r = r, .s = &s,
         .report = {"run", NULL, NULL, a->board_path, a->scene_path, plan.width_px, plan.height_px,
@@ -499,9 +506,9 @@ int fw_cmd_run(const struct fw_run_args *a, FILE *out, FILE *errs)
                    n_input_files, board_hash},
         .reference_used = ref.valid, .duration_ms = ms > 0 && ms < 4e9 ? (uint32_t)ms : 0,
         /* a flagged result is still a result: the exports that need a fit or D are left out */
-        .tabphase = r->fit.ok, .beta = r->absolute_ok,
+        .tabphase = all_fit, .beta = all_absolute, .channels = &chs,
     };
-    if (!r->fit.ok)
+    if (!all_fit)
         fprintf(errs, "phasecam: note: no result.tabphase.xml: the HG fit failed (fit_failed), and "
                 "the renderer export needs it outside the valid bins\n");
     char id[FW_SET_ID_MAX];

@@ -18,6 +18,10 @@ static int last_cfa = PC_CFA_MONO;
 _Static_assert(sizeof frame_buf == (size_t)4056 * 3040 * sizeof(uint16_t),
                "frame buffers hold one 4056x3040 MONO16 frame each");
 _Static_assert(FW_MAX_EXPOSURES == PC_MAX_EXPOSURES, "firmware and pipeline brackets differ");
+_Static_assert((int)HAL_CFA_NONE == (int)PC_CFA_MONO && (int)HAL_CFA_RGGB == (int)PC_CFA_RGGB &&
+               (int)HAL_CFA_BGGR == (int)PC_CFA_BGGR && (int)HAL_CFA_GRBG == (int)PC_CFA_GRBG &&
+               (int)HAL_CFA_GBRG == (int)PC_CFA_GBRG,
+               "hal.h's CFA orders are numbered as pc.h's");
 _Static_assert(FW_MAX_FRAMES_PER_EXPOSURE == PC_MAX_FRAMES_PER_EXPOSURE,
                "firmware and pipeline frame averaging differ");
 _Static_assert(FW_MAX_WIDTH_PX <= PC_MAX_FRAME_SIDE && FW_MAX_HEIGHT_PX <= PC_MAX_FRAME_SIDE,
@@ -42,6 +46,7 @@ void fw_capture_plan_from_board(const struct fw_board *b, struct fw_capture_plan
     plan->analogue_gain = b->analogue_gain;
     plan->timeout_ms = b->capture_timeout_ms;
     plan->light_settle_us = b->light_settle_us;
+    plan->cfa_auto = b->cfa == FW_CFA_AUTO;
 }
 
 int fw_errno_from_pc(pc_status st)
@@ -256,6 +261,7 @@ static int pairs_into(const struct fw_pair_source *src, const struct fw_capture_
                       const pc_bracket *b, pc_measurement *m, uint32_t total, uint32_t *done,
                       char *err, size_t err_len)
 {
+    static pc_settings auto_settings;
     for (uint32_t i = 0; i < b->n_exposures; i++) {
         const uint32_t exposure_us = pc_measurement_exposure_us(m, i);
         for (uint32_t j = 0; j < b->frames_per_exposure; j++) {
@@ -266,6 +272,19 @@ static int pairs_into(const struct fw_pair_source *src, const struct fw_capture_
             int rc = src->get(src->ctx, exposure_us, j, &f, &d, err, err_len);
             if (rc) return rc;
             steps_reach(plan, 3u * *done + 2u); /* dark and frame in (any source) */
+            /* cfa = auto: the camera says with its first frame what its raw frames hold */
+            if (*done == 0 && plan->cfa_auto && src->cfa) {
+                const int cfa = src->cfa(src->ctx);
+                if (cfa >= PC_CFA_MONO && cfa <= PC_CFA_LAST && cfa != m->settings.cfa) {
+                    char msg[256];
+                    auto_settings = m->settings;
+                    auto_settings.cfa = cfa;
+                    if (pc_measurement_init(m, &auto_settings, b, m->reference, m->ws, msg,
+                                            sizeof msg) != PC_OK)
+                        return fw_errf(-EINVAL, err, err_len, "camera's colour filter %s: %s",
+                                       pc_cfa_name(cfa), msg);
+                }
+            }
             pc_status st = pc_measurement_add_pair(m, &f, &d, exposure_us);
             if (st == PC_ERR_NO_BEAM) return 0;
             if (st != PC_OK)
@@ -313,13 +332,14 @@ int fw_measure_pairs(const struct fw_pair_source *src, const struct fw_capture_p
     }
     if (!ref_out) {
         last_channels = m->channels;
-        last_cfa = s->cfa;
+        last_cfa = m->settings.cfa;
     }
     progress(plan, 100);
     if (st == PC_OK) return 0;
     if (failed_ch)
         return fw_errf(-ENODATA, err, err_len, "pipeline: channel %s of the %s frame: %s in %u bins",
-                       pc_channel_name(failed_ch), pc_cfa_name(s->cfa), pc_status_str(st), out->bins);
+                       pc_channel_name(failed_ch), pc_cfa_name(m->settings.cfa), pc_status_str(st),
+                       out->bins);
     char flags[256];
     fw_flag_list(flags, sizeof flags, out->global_flags, 1);
     switch (st) {
@@ -346,13 +366,16 @@ int fw_measure_pairs(const struct fw_pair_source *src, const struct fw_capture_p
 struct hal_source {
     const struct fw_devices *dev;
     const struct fw_capture_plan *plan;
+    uint32_t cfa; /* the last frame's, as the camera reported it */
 };
+
+static int hal_cfa(void *ctx) { return (int)((const struct hal_source *)ctx)->cfa; }
 
 static int hal_pair(void *ctx, uint32_t exposure_us, uint32_t index, pc_frame *frame,
                     pc_frame *dark, char *err, size_t err_len)
 {
     (void)index;
-    const struct hal_source *h = ctx;
+    struct hal_source *h = ctx;
     struct fw_capture_plan p = *h->plan;
     p.exposure_us = exposure_us;
     struct fw_capture cap;
@@ -360,6 +383,7 @@ static int hal_pair(void *ctx, uint32_t exposure_us, uint32_t index, pc_frame *f
     if (rc) return rc;
     *frame = cap.frame;
     *dark = cap.dark;
+    h->cfa = cap.frame_info.cfa <= HAL_CFA_GBRG ? cap.frame_info.cfa : HAL_CFA_NONE;
     return 0;
 }
 
@@ -369,8 +393,8 @@ static int on_devices(const struct fw_devices *dev, const struct fw_capture_plan
 {
     if (plan->fault)
         *plan->fault = FW_FAULT_NONE;
-    struct hal_source h = {dev, plan};
-    struct fw_pair_source src = {hal_pair, &h};
+    struct hal_source h = {dev, plan, HAL_CFA_NONE};
+    struct fw_pair_source src = {hal_pair, &h, hal_cfa};
     pc_bracket b;
     fw_bracket_from_plan(plan, &b);
     int rc = fw_measure_pairs(&src, plan, &b, s, ref, ref_out, out, err, err_len);

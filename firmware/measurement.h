@@ -62,6 +62,9 @@ struct fw_capture_plan {
     const atomic_int *abort_flag;
     /* non-NULL: the device fault that ended the capture (FW_FAULT_NONE if none did) */
     enum fw_fault *fault;
+    /* 1 (board cfa = auto): the settings' cfa is replaced by the one the camera reports with the
+     * first frame (a Bayer sensor's raw order; mono when it reports none) */
+    int cfa_auto;
 };
 
 /* A captured pair: views into the static buffers plus what the camera reported. */
@@ -89,7 +92,12 @@ struct fw_pair_source {
     int (*get)(void *ctx, uint32_t exposure_us, uint32_t index, pc_frame *frame, pc_frame *dark,
                char *err, size_t err_len);
     void *ctx;
+    /* may be NULL: the colour filter order (pc_cfa) of the last pair got, as its camera says */
+    int (*cfa)(void *ctx);
 };
+
+/* The board's cfa setting: FW_CFA_AUTO, or 1 + a pc_cfa (1 mono, 2 RGGB, ...). */
+#define FW_CFA_AUTO 0
 
 /* The plan's bracket for the pipeline: its exposures (or the single one), its frames averaged,
  * glare subtraction and the multiple-scattering correction on. */

@@ -1517,3 +1517,28 @@ int fw_report_tabphase_channels(const char *path, const struct fw_channels *c, c
     struct channels_ctx x = {c, NULL, NULL};
     return fw_atomic_write_file(path, tabphase_channels_writer, &x, err, err_len);
 }
+
+int fw_report_write_set_file_channels(FILE *fp, enum fw_set_file which, const struct fw_channels *c,
+                                      const pc_settings *s, const struct fw_report_meta *meta,
+                                      char *err, size_t err_len)
+{
+    if (c->n <= 1) return fw_report_write_set_file(fp, which, c->r[0], s, meta, err, err_len);
+    const char *id = meta && meta->measurement_id ? meta->measurement_id : "none";
+    struct channels_ctx x = {c, s, meta};
+    switch (which) {
+    case FW_SET_CSV:
+        fprintf(fp, "# measurement_id=%s\n", id);
+        return fw_report_write_csv_channels(fp, c);
+    case FW_SET_JSON:
+        return fw_report_write_json_channels(fp, c, s, meta);
+    case FW_SET_SVG:
+        return write_svg_channels(fp, c, meta);
+    case FW_SET_TABPHASE:
+        fprintf(fp, "<!-- measurement_id %s -->\n", id);
+        return tabphase_channels_writer(fp, &x, err, err_len);
+    case FW_SET_BETA:
+        fprintf(fp, "# measurement_id=%s\n", id);
+        return beta_channels_writer(fp, &x, err, err_len);
+    }
+    return fw_errf(-EINVAL, err, err_len, "no set file %d", (int)which);
+}

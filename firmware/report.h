@@ -121,6 +121,10 @@ FW_MUST_CHECK int fw_report_beta_csv_channels(const char *path, const struct fw_
                                               char *err, size_t err_len);
 FW_MUST_CHECK int fw_report_tabphase_channels(const char *path, const struct fw_channels *c,
                                               char *err, size_t err_len);
+/* fw_report_write_set_file for a colour measurement (the _channels forms). */
+int fw_report_write_set_file_channels(FILE *fp, enum fw_set_file which, const struct fw_channels *c,
+                                      const pc_settings *s, const struct fw_report_meta *meta,
+                                      char *err, size_t err_len);
 /* One line per channel: "channel r: g = ... +- ..., chi2_red ..., n_valid ..., flags ...". */
 void fw_report_channel_lines(FILE *fp, const struct fw_channels *c);
 

@@ -31,6 +31,7 @@ struct fw_set_content {
     int reference_used;
     uint32_t duration_ms;
     int tabphase, beta;             /* write result.tabphase.xml, result_beta.csv */
+    const struct fw_channels *channels; /* a colour measurement's (r is r above); NULL: mono */
 };
 
 /* Removes what interrupted writes left in dir (.building-* folders, .latest.* links, files

@@ -27,6 +27,21 @@ struct hal_camera_info {
     double black_level_dn;
 };
 
+/* A raw frame's colour filter array, the 2x2 cell's colours row by row from pixel (0, 0):
+ * numbered as the pipeline's pc_cfa (firmware/measurement.c checks). NONE: mono or not known. */
+enum hal_cfa { HAL_CFA_NONE = 0, HAL_CFA_RGGB, HAL_CFA_BGGR, HAL_CFA_GRBG, HAL_CFA_GBRG };
+/* "RGGB", "BGGR", "GRBG" or "GBRG" (a Bayer order's letters) to its HAL_CFA_*; NONE otherwise. */
+static inline uint32_t hal_cfa_from_order(const char *o)
+{
+    static const char *const names[4] = {"RGGB", "BGGR", "GRBG", "GBRG"};
+    for (uint32_t i = 0; o && i < 4; i++) {
+        const char *a = names[i], *b = o;
+        while (*a && *a == *b) a++, b++;
+        if (!*a && !*b) return i + 1;
+    }
+    return HAL_CFA_NONE;
+}
+
 struct hal_frame_info {
     uint64_t timestamp_ns;
     uint32_t sequence;
@@ -36,6 +51,7 @@ struct hal_frame_info {
     double analogue_gain;
     double saturation_dn;           /* a sample at or above this is clipped */
     double black_level_dn;
+    uint32_t cfa;                   /* enum hal_cfa: a MONO16 frame that holds a Bayer mosaic */
 };
 
 struct hal_camera;

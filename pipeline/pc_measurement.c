@@ -222,9 +222,17 @@ pc_status pc_measurement_add_pair(pc_measurement *m, const pc_frame *f, const pc
                 pc_spot_total(f, d, m->center.x_px, m->center.y_px, m->aperture_px,
                               m->read_noise_dn, s->gain_dn_per_e, &sp[0]);
             double t = (double)exposure_us;
+            uint32_t all_px = 0;
+            for (uint32_t ch = 0; ch < m->channels; ch++) all_px += sp[ch].pixels;
             for (uint32_t ch = 0; ch < m->channels; ch++) {
-                m->spot_sum_dn_per_us[ch] += sp[ch].total_dn / t;
-                m->spot_var[ch] += (sp[ch].err_dn / t) * (sp[ch].err_dn / t);
+                /* a channel sees the spot through its share of the aperture's pixels: D as if
+                 * every pixel were of its colour, in the units of the profile's per-pixel means
+                 * (the halo-in-aperture correction and ss need that; T does not mind) */
+                const double scale = m->channels > 1 && sp[ch].pixels > 0
+                                         ? (double)all_px / (double)sp[ch].pixels : 1.0;
+                const double tot = sp[ch].total_dn * scale, err = sp[ch].err_dn * scale;
+                m->spot_sum_dn_per_us[ch] += tot / t;
+                m->spot_var[ch] += (err / t) * (err / t);
                 m->spot_saturated_px[ch] += sp[ch].saturated;
             }
             m->spot_frames++;

@@ -32,10 +32,15 @@ static int edit_order = SIM_BAYER_RGGB, edit_mono_channel = -1;
 static uint64_t edit_seed = 1;
 
 /* the scene as the test wants it: an order and a seed; or one channel's light on a mono sensor */
+static int edit_bits16; /* a 16-bit sensor: the direct spot unsaturated at 1 us */
+
 static void edit_scene(struct sim_scene *s)
 {
-    memcpy(truth_ch, s->chan, sizeof truth_ch);
-    for (int ch = 0; ch < PC_MAX_CHANNELS; ch++) truth_g[ch] = s->chan[ch].phase.g;
+    if (!s->chan[0].medium_none) { /* not the clear-water reference */
+        memcpy(truth_ch, s->chan, sizeof truth_ch);
+        for (int ch = 0; ch < PC_MAX_CHANNELS; ch++) truth_g[ch] = s->chan[ch].phase.g;
+    }
+    if (edit_bits16) s->bit_depth = 16;
     s->bayer_order = (uint32_t)edit_order;
     s->seed = edit_seed;
     if (edit_mono_channel >= 0) {
@@ -181,6 +186,63 @@ static void test_g_pulls_over_seeds(void **state)
     }
 }
 
+/* With a clear-water reference (a bracket of 1 and 1000 us on a 16-bit sensor, so that the
+ * direct spot is unsaturated): each channel its own transmission, st and ss, each near its
+ * truth; the reference itself has three channels. */
+static void test_reference_per_channel(void **state)
+{
+    (void)state;
+    static char clear_path[300];
+    char dir[256];
+    assert_int_equal(tu_mkdtemp(dir, sizeof dir, "/tmp/pc_colour_ref_XXXXXX"), 0);
+    static char text[8192];
+    assert_true(tu_slurp(tu_path(SCENE), text, sizeof text) > 0);
+    /* the same bench with clear water in every channel */
+    static char clear[8192];
+    size_t n = 0;
+    for (char *line = strtok(text, "\n"); line && n + 200 < sizeof clear; line = strtok(NULL, "\n")) {
+        if (!strncmp(line, "ss_", 3) || !strncmp(line, "st_", 3)) continue;
+        if (!strncmp(line, "medium", 6)) {
+            char key[32];
+            sscanf(line, "%31s", key);
+            n += (size_t)snprintf(clear + n, sizeof clear - n, "%s = none\n", key);
+            continue;
+        }
+        n += (size_t)snprintf(clear + n, sizeof clear - n, "%s\n", line);
+    }
+    snprintf(clear_path, sizeof clear_path, "%s", tu_write_file(dir, "clear.scene", clear, n));
+    tu_run run;
+    tu_run_default(&run, tu_path(SCENE));
+    run.settings.cfa = PC_CFA_BGGR;
+    run.reference_scene = clear_path;
+    run.exposures_us[0] = 1;
+    run.exposures_us[1] = 1000;
+    run.n_exposures = 2;
+    run.edit = edit_scene;
+    edit_order = SIM_BAYER_BGGR;
+    edit_seed = 3;
+    edit_mono_channel = -1;
+    edit_bits16 = 1;
+    tu_outcome o;
+    int rc = tu_run_scene(&run, &res, &o);
+    edit_bits16 = 0;
+    assert_int_equal(rc, 0);
+    struct fw_channels c;
+    fw_channels_of(&res, &c);
+    assert_int_equal(c.n, 3);
+    static const double st_truth[3] = {0.0035, 0.0045, 0.0055}, ss_truth[3] = {0.003, 0.004, 0.005};
+    for (int ch = 0; ch < 3; ch++) {
+        const pc_result *r = c.r[ch];
+        printf("channel %s: T %.4f +- %.4f, st %.5f +- %.5f (truth %.4f), ss %.5f +- %.5f (truth %.3f)\n",
+               pc_channel_name((uint32_t)ch), r->transmission, r->transmission_err, r->st_per_mm,
+               r->st_err_per_mm, st_truth[ch], r->ss_per_mm, r->ss_err_per_mm, ss_truth[ch]);
+        assert_true(r->st_measured && r->absolute_ok);
+        assert_true(fabs(r->st_per_mm - st_truth[ch]) < 4.0 * r->st_err_per_mm + 0.05 * st_truth[ch]);
+        assert_true(fabs(r->ss_per_mm - ss_truth[ch]) < 4.0 * r->ss_err_per_mm + 0.05 * ss_truth[ch]);
+    }
+    tu_rm_rf(dir);
+}
+
 /* The mistake: the Bayer frame measured as mono is flagged, and says --cfa on the terminal. */
 static void test_mosaic_as_mono_flagged(void **state)
 {
@@ -252,6 +314,7 @@ int main(void)
     const struct CMUnitTest tests[] = {
         cmocka_unit_test(test_orders_per_channel),
         cmocka_unit_test(test_g_pulls_over_seeds),
+        cmocka_unit_test(test_reference_per_channel),
         cmocka_unit_test(test_mosaic_as_mono_flagged),
         cmocka_unit_test(test_cli_cfa_outputs),
     };

@@ -257,7 +257,7 @@ static int run_measurement(struct trace *t, int reference)
     s.center_given = 1; /* the synthetic spot need not be found */
     s.center_x_px = W / 2.0;
     s.center_y_px = H / 2.0;
-    struct fw_pair_source src = {get_pair, t};
+    struct fw_pair_source src = {get_pair, t, NULL};
     static pc_reference ref;
     char err[256] = "";
     return fw_measure_pairs(&src, &plan, &b, &s, NULL, reference ? &ref : NULL, fw_result(), err,

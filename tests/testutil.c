@@ -275,8 +275,8 @@ static int measure_on(const tu_run *run, const struct fw_devices *dev, const str
 {
     struct hal_source_ctx h = {dev, plan};
     struct float_source_ctx fh = {dev, float_scene};
-    struct fw_pair_source src = {tu_pair, &h};
-    if (float_scene) src = (struct fw_pair_source){tu_float_pair, &fh};
+    struct fw_pair_source src = {tu_pair, &h, NULL};
+    if (float_scene) src = (struct fw_pair_source){tu_float_pair, &fh, NULL};
     pc_bracket b;
     fw_bracket_from_plan(plan, &b);
     b.reference_subtraction = run->reference_subtraction;

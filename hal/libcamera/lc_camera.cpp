@@ -129,6 +129,7 @@ private:
     std::vector<Mapping> maps_;
     std::unique_ptr<lc::ControlList> start_controls_;
     lc_layout layout_ = {};
+    uint32_t cfa_ = HAL_CFA_NONE; /* the returned raw format's Bayer order */
     uint32_t width_ = 0, height_ = 0, stride_ = 0, bit_depth_ = 12;
     uint32_t max_w_ = 0, max_h_ = 0;
     int64_t exposure_min_ = 0, exposure_max_ = 0;   /* after configure(), for the mode */
@@ -291,6 +292,8 @@ int LcCamera::validate_and_configure(uint32_t w, uint32_t h, char *err, size_t n
     rc = lc_format_layout(id, asked.c_str(), got.c_str(), bit_depth_, &layout_, why, sizeof why);
     if (rc)
         return hal_errf(rc, err, n, "%s", why);
+    lc_format_info fi;
+    cfa_ = lc_format_parse(got.c_str(), &fi) == 0 ? hal_cfa_from_order(fi.order) : uint32_t{HAL_CFA_NONE};
     rc = cam_->configure(config_.get());
     if (rc)
         return hal_errf(rc < 0 ? rc : -EIO, err, n, "camera '%s': configure %s failed: %s", id,
@@ -568,6 +571,9 @@ int LcCamera::copy_out(lc::Request *r, const lc::FrameBuffer *fb, void *buf, siz
         auto g = md.get(lc::controls::AnalogueGain);
         info->analogue_gain = g ? *g : gain_;
         info->saturation_dn = std::ldexp(1.0, static_cast<int>(layout_.bits)) - 1.0;
+        /* the order of the raw format validate() returned: a sensor mounted rotated 180 degrees
+         * (the HQ camera's overlay) turns RGGB into BGGR, and the format says so */
+        info->cfa = cfa_;
         /* libcamera states black levels on a 16-bit scale */
         if (auto bl = md.get(lc::controls::SensorBlackLevels)) {
             double s = 0.0;

@@ -81,6 +81,7 @@ struct hal_image_info {
     double black_level_dn;  /* what the file states (raw); a dark frame removes it anyway */
     int has_exposure;       /* the file states its exposure */
     uint32_t exposure_us;
+    uint32_t cfa;           /* enum hal_cfa: a camera raw file's Bayer order; NONE: mono, PGM, PNG */
 };
 /* Which format path holds: 0, -EINVAL (a JPEG, a PNG or PGM of another kind, too short) with
  * the reason and what to give instead in err, or -errno when it cannot be read. */

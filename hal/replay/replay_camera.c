@@ -40,6 +40,8 @@ struct replay_state {
     double gain;
     uint64_t t_ns;
     uint32_t sequence;
+    uint32_t cfa;          /* the index's "cfa ORDER" line (HAL_CFA_*); NONE: the files' own */
+    unsigned cfa_line;     /* its line; 0: none */
     char last_error[640];
 };
 
@@ -209,6 +211,24 @@ static int load_index(const char *dir, char *err, size_t n)
         if (!*s)
             continue;
         s[strcspn(s, "\n")] = '\0';
+        if (!strncmp(s, "cfa", 3) && (s[3] == ' ' || s[3] == '\t')) { /* cfa ORDER */
+            char *v = s + 4;
+            while (*v == ' ' || *v == '\t') v++;
+            v[strcspn(v, " \t\r")] = '\0';
+            rs.cfa = hal_cfa_from_order(v);
+            if (rs.cfa == HAL_CFA_NONE && strcmp(v, "mono")) {
+                rc = hal_errf(-EINVAL, err, n, "%s:%u: cfa '%.20s', expected mono, RGGB, BGGR, GRBG "
+                              "or GBRG", rs.index_path, lineno, v);
+                break;
+            }
+            if (rs.cfa_line) {
+                rc = hal_errf(-EINVAL, err, n, "%s:%u: a second cfa line (the first is line %u), "
+                              "expected one", rs.index_path, lineno, rs.cfa_line);
+                break;
+            }
+            rs.cfa_line = lineno;
+            continue;
+        }
         if (rs.n == HAL_REPLAY_MAX_FRAMES) {
             rc = hal_errf(-E2BIG, err, n, "%s:%u: more than %d frames", rs.index_path, lineno,
                          HAL_REPLAY_MAX_FRAMES);
@@ -326,6 +346,8 @@ static int cam_capture(const struct hal_camera *cam, void *buf, size_t buf_bytes
         info->analogue_gain = e->gain;
         info->saturation_dn = img.saturation_dn;
         info->black_level_dn = img.black_level_dn;
+        /* the index's cfa line wins (PGM and PNG frames cannot say), else a raw file's pattern */
+        info->cfa = rs.cfa_line ? rs.cfa : img.cfa;
     }
     rs.t_ns += (uint64_t)e->exposure_us * 1000u;
     rs.sequence++;

@@ -87,6 +87,6 @@ int hal_image_read(const char *path, uint16_t *buf, size_t cap_samples, struct h
     if (rc)
         return rc;
     *info = (struct hal_image_info){f, img.width, img.height, img.saturation_dn, img.black_level_dn,
-                                    img.has_exposure, img.exposure_us};
+                                    img.has_exposure, img.exposure_us, img.cfa};
     return 0;
 }

@@ -16,6 +16,7 @@ struct rp_image {
     uint32_t exposure_us;
     int has_gain;
     double gain;
+    uint32_t cfa;           /* enum hal_cfa: a raw file's 2x2 colour filter pattern; NONE: mono */
 };
 
 /* Binary PGM (P5), strictly: one image, nothing after the raster, no sample above maxval.

@@ -74,6 +74,17 @@ int rp_raw_read(const char *path, uint16_t *buf, size_t cap_samples, struct rp_i
         goto out;
     }
     uint32_t w = lr->sizes.width, h = lr->sizes.height;
+    /* the CFA pattern of the visible area's first 2x2 cell (LibRaw: 0 R, 1 G, 2 B, 3 G2); a
+     * pattern that is no 2x2 Bayer cell (X-Trans, four colours) is left NONE */
+    if (lr->idata.filters >= 1000 && lr->idata.colors == 3) {
+        static const char letter[4] = {'R', 'G', 'B', 'G'};
+        char order[5] = {0};
+        for (int i = 0; i < 4; i++) {
+            int c = libraw_COLOR(lr, i >> 1, i & 1);
+            order[i] = c >= 0 && c < 4 ? letter[c] : '?';
+        }
+        img->cfa = hal_cfa_from_order(order);
+    }
     img->width = w;
     img->height = h;
     if (lr->other.shutter > 0.0f) {

@@ -581,6 +581,9 @@ static int cam_capture(const struct hal_camera *cam, void *buf, size_t buf_bytes
         info->analogue_gain = b->analogue_gain;
         info->saturation_dn = sim_scene_has(s, SIM_FX_CLIPPING) ? ldexp(1.0, (int)s->bit_depth) - 1.0 : 1e30;
         info->black_level_dn = sim_scene_has(s, SIM_FX_BLACK_LEVEL) ? s->black_level_dn : 0.0;
+        /* the mosaic: sim_bayer's orders are HAL_CFA_*'s less one */
+        info->cfa = sim_scene_has(s, SIM_FX_BAYER) && b->format == HAL_PIXFMT_MONO16
+                        ? HAL_CFA_RGGB + s->bayer_order : HAL_CFA_NONE;
         if (short_frame)
             info->height = s->height_px / 2; /* the transfer ended halfway */
     }
