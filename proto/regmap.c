@@ -73,7 +73,8 @@ const struct mb_reg mb_regs[MB_R_COUNT] = {
       "the pipeline's global flags (PC_GFLAG_*): 1 no_beam, 2 center_outside, 4 all_saturated, "
       "8 no_halo, 16 fit_failed, 32 too_few_radii, 64 too_clear, 128 too_turbid, 256 ms_thick, "
       "512 ms_corrected, 1024 spot_saturated, 2048 fit_at_bound, 4096 fit_poor, "
-      "8192 dark_above_frame, 16384 slant_uncorrected, 32768 dense_defects"),
+      "8192 dark_above_frame, 16384 slant_uncorrected, 32768 dense_defects, "
+      "65536 looks_like_mosaic"),
     R(MB_R_HG_G, "hg_g", MB_INPUT, 106, 1, MB_F32, MB_RO, "",
       "fitted Henyey-Greenstein asymmetry g; NaN when the fit failed"),
     R(MB_R_HG_G_ERR, "hg_g_err", MB_INPUT, 108, 1, MB_F32, MB_RO, "",

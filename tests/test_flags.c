@@ -669,10 +669,18 @@ static void test_fit_poor_measure(void **state)
                   "independent bins\n", json_num("\"hg_fit\"", "chi2_red"), json_num("\"tthg_fit\"", "chi2_red"),
                   json_num("\"tthg_fit\"", "determined"), json_num("\"independent_bins\"", "independent_bins"));
     expect_flag("fit_poor");
+    /* issue 11: the mistake is named (looks_like_mosaic, a line naming --cfa), and --cfa RGGB
+     * measures each channel on its own: no flag, a fit within the noise */
+    expect_flag("looks_like_mosaic");
+    assert_non_null(strstr(out_txt, "give the order with --cfa RGGB|BGGR|GRBG|GBRG"));
+    assert_int_equal(measure("bayer", bracket_us, 2, NULL, "--cfa RGGB"), 0);
+    expect_no_flag("looks_like_mosaic");
+    expect_no_flag("fit_poor");
     write_scene("milk", &MILK);
     assert_int_equal(measure("milk", bracket_us, 2, NULL, ""), 0);
     print_message("  mono: chi2_red %.3g\n", json_num("\"hg_fit\"", "chi2_red"));
     expect_no_flag("fit_poor");
+    expect_no_flag("looks_like_mosaic");
 }
 
 /* A copy of a 16-bit PGM with offset added to every sample (clipped to maxval). */
@@ -790,7 +798,7 @@ static void test_docs_list_every_flag(void **state)
         n_global += global;
         n_bin += !global;
     }
-    assert_int_equal(n_global, 16);
+    assert_int_equal(n_global, 17);
     assert_int_equal(n_bin, 9);
     /* and the report names no flag the header lacks */
     for (uint32_t i = 0; i < 32; i++) {
