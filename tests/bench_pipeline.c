@@ -124,6 +124,87 @@ static int robust_rows(struct sim_bench *b, const struct sim_scene *sc, const pc
     return 0;
 }
 
+/* The colour pass (issue 11) against mono on one Bayer frame (bayer_white_led_12bit, RGGB):
+ * the robust binning into three channels' annuli in one pass against the mono robust binning,
+ * and the whole measurement (three inversions and fits) against a mono one, CPU time, medians
+ * of interleaved runs in this process. */
+static pc_annuli colour_annuli[PC_MAX_CHANNELS];
+static pc_result colour_res[PC_MAX_CHANNELS];
+static int colour_rows(void)
+{
+    char err[512];
+    static struct sim_scene sc;
+    static uint16_t cf[2028 * 1520], cd[2028 * 1520];
+    if (sim_scene_load("tests/scenes/bayer_white_led_12bit.scene", &sc, err, sizeof err)) {
+        fprintf(stderr, "%s\n", err);
+        return 1;
+    }
+    struct sim_bench *b;
+    if (sim_bench_create(&sc, &b, err, sizeof err)) { fprintf(stderr, "%s\n", err); return 1; }
+    struct hal_camera cam;
+    struct hal_light light;
+    struct hal_frame_info fi;
+    sim_camera_init(&cam, b);
+    sim_light_init(&light, b);
+    if (hal_camera_configure(&cam, sc.width_px, sc.height_px, HAL_PIXFMT_MONO16) ||
+        hal_camera_set_exposure_us(&cam, sc.exposure_us) || hal_light_set(&light, 0) ||
+        hal_camera_capture(&cam, cd, sizeof cd, 0, &fi) || hal_light_set(&light, 1) ||
+        hal_camera_capture(&cam, cf, sizeof cf, 0, &fi)) {
+        fprintf(stderr, "bench: simulated capture failed\n");
+        return 1;
+    }
+    sim_bench_destroy(b);
+    pc_frame f = {cf, PC_PIXFMT_U16, sc.width_px, sc.height_px, sc.width_px, fi.saturation_dn};
+    pc_frame d = f;
+    d.data = cd;
+    pc_settings mono, colour;
+    pc_settings_default(&mono);
+    mono.st_per_mm = sc.st_per_mm;
+    mono.read_noise_dn = 2.5;
+    colour = mono;
+    colour.cfa = PC_CFA_RGGB;
+    pc_annulus_hist *const hist[PC_MAX_CHANNELS] = {&ws.hist, &ws.hist_gb[0], &ws.hist_gb[1]};
+    pc_annuli *const out[PC_MAX_CHANNELS] = {&colour_annuli[0], &colour_annuli[1], &colour_annuli[2]};
+    const double cx = sc.beam_x_px, cy = sc.beam_y_px, r_max = 747.0;
+    double t_mb[RUNS], t_cb[RUNS], t_mm[RUNS], t_cm[RUNS];
+    pc_bracket br;
+    pc_bracket_single(&br, 1);
+    br.ms_correction = 0;
+    for (int r = 0; r < RUNS; r++) {
+        double t0 = cpu_s();
+        pc_annuli_reset(&tu_annuli, r_max, 256);
+        pc_bin_annuli_robust_add(&f, &d, cx, cy, 6.0, 1.0, 2.5, &ws.hist, &tu_annuli);
+        double t1 = cpu_s();
+        for (int ch = 0; ch < PC_MAX_CHANNELS; ch++) pc_annuli_reset(out[ch], r_max, 256);
+        pc_bin_annuli_cfa_add(&f, &d, PC_CFA_RGGB, cx, cy, 6.0, 1.0, 2.5, 1, hist, out);
+        double t2 = cpu_s();
+        /* the mosaic as mono: a result it may not fit well; its cost is what is compared */
+        const pc_status mono_st = pc_measure(tu_measurement(), &f, &d, &mono, &ws, &res);
+        if (mono_st != PC_OK && mono_st != PC_ERR_NO_DATA) return 1;
+        double t3 = cpu_s();
+        pc_measurement *m = tu_measurement();
+        if (pc_measurement_init(m, &colour, &br, NULL, &ws, NULL, 0) != PC_OK ||
+            pc_measurement_add_pair(m, &f, &d, 1) != PC_OK)
+            return 1;
+        for (uint32_t ch = 0; ch < PC_MAX_CHANNELS; ch++)
+            if (pc_measurement_finish_channel(m, ch, &colour_res[ch]) != PC_OK) return 1;
+        double t4 = cpu_s();
+        t_mb[r] = t1 - t0; t_cb[r] = t2 - t1; t_mm[r] = t3 - t2; t_cm[r] = t4 - t3;
+    }
+    double mb = bu_median(t_mb, RUNS), cb = bu_median(t_cb, RUNS);
+    double mm = bu_median(t_mm, RUNS), cm = bu_median(t_cm, RUNS);
+    printf("\ncolour pass against mono on one %ux%u RGGB frame (bayer_white_led_12bit), CPU time, "
+           "medians of %d interleaved runs\n", sc.width_px, sc.height_px, RUNS);
+    printf("| stage | mono ms | colour ms | ratio |\n|---|---|---|---|\n");
+    printf("| robust binning (histogram pass + binning pass) | %.1f | %.1f | %.2f |\n", 1e3 * mb,
+           1e3 * cb, cb / mb);
+    printf("| one pair, whole (colour: three inversions and fits) | %.1f | %.1f | %.2f |\n", 1e3 * mm,
+           1e3 * cm, cm / mm);
+    printf("(colour: g r %.4f, g %.4f, b %.4f; mono on the mosaic: g %.4f, chi2_red %.3g)\n",
+           colour_res[0].fit.g, colour_res[1].fit.g, colour_res[2].fit.g, res.fit.g, res.fit.chi2_red);
+    return 0;
+}
+
 int main(void)
 {
     char err[512];
@@ -182,5 +263,6 @@ int main(void)
     printf("(result: g = %.4f +- %.4f, %u valid bins)\n", res.fit.g, res.fit.g_err, res.n_valid);
     if (robust_rows(b, &scene, &f, &d, &s) != 0) return 1;
     sim_bench_destroy(b);
+    if (colour_rows() != 0) return 1;
     return 0;
 }

@@ -108,11 +108,15 @@ static void put_values(FILE *fp, const struct tiff_tag *t)
 
 /* One IFD at offset 8, values that do not fit in 4 bytes after it, then the raster. Tags must
  * come sorted; the strip offset (tag 273) is filled in here. */
+/* The CFA pattern write_dng writes (TIFF/EP: 0 red, 1 green, 2 blue, row by row): RGGB. */
+static uint8_t dng_cfa_pattern[4] = {0, 1, 1, 2};
+
 static void write_dng(const char *path, const uint16_t *px, uint32_t w, uint32_t h,
                       uint32_t exposure_den, uint16_t black, uint16_t white)
 {
     static const uint16_t one16[] = {1}, bps[] = {16}, cfa_photo[] = {32803}, cfa_dim[] = {2, 2};
-    static const uint8_t cfa[] = {0, 1, 1, 2}, dng_ver[] = {1, 4, 0, 0};
+    static const uint8_t dng_ver[] = {1, 4, 0, 0};
+    const uint8_t *cfa = dng_cfa_pattern;
     static const int32_t identity[18] = {1, 1, 0, 1, 0, 1, 0, 1, 1, 1, 0, 1, 0, 1, 0, 1, 1, 1};
     uint32_t zero32[] = {0}, width[] = {w}, height[] = {h}, strip[] = {0}, bytes[] = {w * h * 2u};
     uint32_t exposure[] = {1, exposure_den};

@@ -17,8 +17,15 @@
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
+#include "hal.h"
+#pragma GCC diagnostic push
+#pragma GCC diagnostic ignored "-Wunused-function" /* its PNG writer: this suite writes DNGs */
+#include "image_writers.h"
+#pragma GCC diagnostic pop
 #include "measurement.h"
 #include "pc.h"
+#include "pgm.h"
+#include "replay/replay.h"
 #include "report.h"
 #include "sim/sim.h"
 #include "testutil.h"
@@ -309,6 +316,72 @@ static void test_cli_cfa_outputs(void **state)
     tu_rm_rf(dir);
 }
 
+/* A DNG of a Bayer sensor through the replay backend (LibRaw): the simulator's RGGB frame and
+ * dark written as DNGs with CFAPattern RGGB, an index, a board with camera = replay and no cfa
+ * key (auto): run measures per channel, the order from the file. The index's "cfa mono" line
+ * forces mono: the mosaic is then flagged. A pattern of another order reads as that order. */
+static void test_dng_replay_per_channel(void **state)
+{
+    (void)state;
+    char dir[256], path[400], errs[4096], err[512];
+    static char outs[32768];
+    assert_int_equal(tu_mkdtemp(dir, sizeof dir, "/tmp/pc_colour_dng_XXXXXX"), 0);
+    char *sim[] = {"phasecam", "simulate", "--scene", (char *)tu_path(SCENE), "--out", dir, NULL};
+    assert_int_equal(tu_fw_main(sim, errs, sizeof errs), 0);
+    static uint16_t px[2028 * 1520];
+    const char *names[2][2] = {{"dark.pgm", "dark.dng"}, {"frame.pgm", "frame.dng"}};
+    for (int i = 0; i < 2; i++) {
+        struct fw_pgm_info pi;
+        snprintf(path, sizeof path, "%s/%s", dir, names[i][0]);
+        assert_int_equal(fw_pgm_read(path, px, sizeof px / sizeof px[0], &pi, err, sizeof err), 0);
+        snprintf(path, sizeof path, "%s/%s", dir, names[i][1]);
+        write_dng(path, px, pi.width, pi.height, 1000, 256, (uint16_t)pi.maxval); /* 1/1000 s */
+    }
+    const char *index = "dark.dng off file\nframe.dng on file\n";
+    assert_non_null(tu_write_file(dir, "index.txt", index, strlen(index)));
+    char board[1024];
+    int n = snprintf(board, sizeof board,
+                     "name = dng\ncamera = replay\ncamera_id = %s\nlight = record\nclock = system\n"
+                     "light_log = %s/light.log\nsensor_width_px = 2028\nsensor_height_px = 1520\n"
+                     "bit_depth = 12\ndepth_mm = 50\npixel_mm = 0.05\nexposure_us = 1000\n"
+                     "capture_timeout_ms = 5000\nbins = 256\noutput_dir = %s/out\n", dir, dir, dir);
+    const char *conf = tu_write_file(dir, "dng.conf", board, (size_t)n);
+    assert_non_null(conf);
+    static char conf_path[400];
+    snprintf(conf_path, sizeof conf_path, "%s", conf);
+    char *run[] = {"phasecam", "run", "--board", conf_path, NULL};
+    assert_int_equal(tu_fw_main_out(run, outs, errs, sizeof outs), 0);
+    assert_non_null(strstr(outs, "colour frame (RGGB)"));
+    assert_non_null(strstr(outs, "channel r: g = 0.85"));
+    assert_non_null(strstr(outs, "channel g: g = 0.90"));
+    assert_non_null(strstr(outs, "channel b: g = 0.93"));
+    static char text[1 << 20];
+    snprintf(path, sizeof path, "%s/out/latest/result.csv", dir);
+    assert_true(tu_slurp(path, text, sizeof text) > 0);
+    assert_non_null(strstr(text, "channel,theta_deg,p,p_err,valid,resolution_deg\n"));
+    /* the index forces mono: one channel, and the mosaic is named */
+    const char *mono_index = "cfa mono\ndark.dng off file\nframe.dng on file\n";
+    assert_non_null(tu_write_file(dir, "index.txt", mono_index, strlen(mono_index)));
+    (void)tu_fw_main_out(run, outs, errs, sizeof outs); /* the mosaic as mono may fit poorly */
+    assert_null(strstr(outs, "colour frame"));
+    assert_non_null(strstr(outs, "looks_like_mosaic"));
+    /* a bad cfa line is refused naming the line and what was expected */
+    const char *bad_index = "cfa RGBG\ndark.dng off file\nframe.dng on file\n";
+    assert_non_null(tu_write_file(dir, "index.txt", bad_index, strlen(bad_index)));
+    assert_int_not_equal(tu_fw_main_out(run, outs, errs, sizeof outs), 0);
+    assert_non_null(strstr(errs, "index.txt:1: cfa 'RGBG', expected mono, RGGB, BGGR, GRBG or GBRG"));
+    /* LibRaw's pattern of another order: BGGR */
+    static const uint8_t bggr[4] = {2, 1, 1, 0};
+    memcpy(dng_cfa_pattern, bggr, 4);
+    snprintf(path, sizeof path, "%s/bggr.dng", dir);
+    write_dng(path, px, 64, 48, 1000, 256, 4095);
+    memcpy(dng_cfa_pattern, (const uint8_t[4]){0, 1, 1, 2}, 4);
+    struct hal_image_info hi;
+    assert_int_equal(hal_image_read(path, NULL, 0, &hi, err, sizeof err), 0);
+    assert_int_equal(hi.cfa, HAL_CFA_BGGR);
+    tu_rm_rf(dir);
+}
+
 int main(void)
 {
     const struct CMUnitTest tests[] = {
@@ -317,6 +390,7 @@ int main(void)
         cmocka_unit_test(test_reference_per_channel),
         cmocka_unit_test(test_mosaic_as_mono_flagged),
         cmocka_unit_test(test_cli_cfa_outputs),
+        cmocka_unit_test(test_dng_replay_per_channel),
     };
     return cmocka_run_group_tests(tests, mono_baseline, NULL);
 }

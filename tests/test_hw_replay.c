@@ -460,6 +460,7 @@ static void test_raw_reader(void **state)
     assert_int_equal(rp_raw_read(p, buf, W * H, &img, err, sizeof err), 0);
     assert_memory_equal(buf, px, sizeof px);
     assert_true(img.black_level_dn == 64.0);
+    assert_int_equal(img.cfa, HAL_CFA_RGGB); /* the DNG's CFAPattern 0 1 1 2 */
     /* too small a buffer: refused before unpacking */
     assert_int_equal(rp_raw_read(p, buf, W * H - 1, &img, err, sizeof err), -E2BIG);
     assert_non_null(strstr(err, "32x24 is larger than the frame buffer (767 samples)"));
@@ -492,6 +493,7 @@ static void test_raw_reader(void **state)
     assert_int_equal(fi.exposure_us, 4000);
     assert_true(fi.black_level_dn == 64.0);
     assert_true(fi.saturation_dn == 4095.0);
+    assert_int_equal(fi.cfa, HAL_CFA_RGGB);
     assert_memory_equal(buf, px, sizeof px);
     /* the second is at 1 ms: asked 4 ms, the recording says where it differs */
     assert_int_equal(hal_camera_capture(&cam, buf, sizeof buf, 1000, &fi), -EPROTO);
