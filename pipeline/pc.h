@@ -177,7 +177,8 @@ void pc_channel_means(const pc_frame *frame, const pc_frame *dark, int cfa,
                       double mean_dn[PC_MAX_CHANNELS]);
 
 /* A frame binned as mono that is a Bayer mosaic: over the annulus from r_in_px to r_out_px about
- * the centre, each pair of the 2x2 cell's four positions compared cell by cell (a sign test, so
+ * the centre, each pair of the 2x2 cell's four positions compared cell by cell, in every other
+ * row of cells (a sign test, so
  * gradients cancel around the ring and defects count once); 1 when one pair's larger member
  * wins far more often than chance allows (|z| > 10) and in more than PC_MOSAIC_SHARE of cells. */
 #define PC_MOSAIC_SHARE 0.65

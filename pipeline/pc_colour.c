@@ -54,7 +54,7 @@ int pc_looks_like_mosaic(const pc_frame *f, const pc_frame *d, double cx, double
     /* wins[i][j]: cells where position i is above position j (i < j), of n cells */
     double wins[4][4] = {{0}}, n = 0;
     const double ri2 = r_in * r_in, ro2 = r_out * r_out;
-    for (uint32_t y = 0; y + 1 < f->height; y += 2) {
+    for (uint32_t y = 0; y + 1 < f->height; y += 4) { /* every other row of cells: plenty */
         for (uint32_t x = 0; x + 1 < f->width; x += 2) {
             const double dx = (double)x + 1.0 - cx, dy = (double)y + 1.0 - cy, r2 = dx * dx + dy * dy;
             if (r2 < ri2 || r2 >= ro2) continue;
