@@ -33,6 +33,7 @@
 #include "measurement.h"
 #include "reference_file.h"
 #include "regmap.h"
+#include "report.h"
 #include "result_set.h"
 #include "sd_notify.h"
 #include "status_page.h"
@@ -80,6 +81,7 @@ struct serve {
     /* the loop's own */
     uint64_t encoded_seq;
     int encoded;
+    uint16_t encoded_channel;        /* the channel the registers hold */
     uint16_t command_ack;
     int read_only;
     const struct fw_board *board;
@@ -90,6 +92,9 @@ struct serve {
 };
 
 static pc_result results[2];
+/* a colour result's g and b beside results[] (r), and each buffer's channel count */
+static pc_result results_gb[2][PC_MAX_CHANNELS - 1];
+static uint32_t result_channels[2] = {1, 1};
 static pc_reference refs[2];
 static struct mb_server server;
 static struct fw_session session;
@@ -208,9 +213,20 @@ static void *worker_main(void *arg)
         atomic_store(&s->capture_beat_ms, t0);
         int rc;
         err[0] = '\0';
+        struct fw_channels chs = {1, PC_CFA_MONO, {&results[back], NULL, NULL}};
         if (job.command == MB_CMD_MEASURE) {
             rc = fw_measure_devices(&s->ses->dev, &job.plan, &job.settings, ref, &results[back],
                                     err, sizeof err);
+            /* a colour result: g and b into this buffer too (the worker owns the back one) */
+            struct fw_channels got;
+            fw_channels_of(&results[back], &got);
+            result_channels[back] = !rc && got.n > 1 ? got.n : 1;
+            for (uint32_t ch = 1; ch < result_channels[back]; ch++) {
+                results_gb[back][ch - 1] = *got.r[ch];
+                chs.r[ch] = &results_gb[back][ch - 1];
+            }
+            chs.n = result_channels[back];
+            chs.cfa = got.cfa;
         } else {
             memset(&refs[ref_back], 0, sizeof refs[ref_back]);
             rc = fw_reference_devices(&s->ses->dev, &job.plan, &job.settings, &refs[ref_back], err,
@@ -240,7 +256,12 @@ static void *worker_main(void *arg)
                            .saturation_dn = (double)((1u << job.plan.bit_depth) - 1u)},
                 .reference_used = ref != NULL, .duration_ms = dt_ms,
                 .tabphase = results[back].fit.ok, .beta = results[back].absolute_ok,
+                .channels = &chs,
             };
+            for (uint32_t ch = 1; ch < chs.n; ch++) {
+                c.tabphase = c.tabphase && chs.r[ch]->fit.ok;
+                c.beta = c.beta && chs.r[ch]->absolute_ok;
+            }
             uint64_t written;
             store_tried = 1;
             stored = fw_set_write(s->out_dir, next_seq, &c, set_id, sizeof set_id, &written,
@@ -383,11 +404,19 @@ static void hook_refresh(void *ctx, struct mb_image *img)
     if (s->have_result)
         flags |= MB_STATUS_RESULT_VALID;
     mb_image_set_text(img, MB_R_FAULT_TEXT, s->fault_text);
-    if (s->have_result && (!s->encoded || s->encoded_seq != s->result_seq)) {
+    /* a colour result shows the channel result_channel asks for (a mono one its one) */
+    const uint32_t chans = result_channels[s->front];
+    const uint16_t asked = mb_image_get_u16(img, MB_R_RESULT_CHANNEL, 0);
+    const uint16_t channel = chans > 1 && asked < chans ? asked : 0;
+    if (s->have_result && (!s->encoded || s->encoded_seq != s->result_seq ||
+                           s->encoded_channel != channel)) {
         /* the worker never writes the front buffer: encoding it under the lock is brief */
-        struct mb_result_meta m = {(uint16_t)s->result_seq, s->reference_used, s->duration_ms};
-        mb_image_put_result(img, &results[s->front], &m);
+        struct mb_result_meta m = {(uint16_t)s->result_seq, s->reference_used, s->duration_ms,
+                                   (uint16_t)chans, channel};
+        mb_image_put_result(img, channel ? &results_gb[s->front][channel - 1] : &results[s->front],
+                            &m);
         s->encoded_seq = s->result_seq;
+        s->encoded_channel = channel;
         s->encoded = 1;
     }
     pthread_mutex_unlock(&s->lock);
@@ -490,6 +519,7 @@ static void reload_newest(struct serve *s, FILE *log)
     if (fw_sets_newest(s->out_dir, id, sizeof id, &seq))
         return; /* no set yet */
     struct fw_set_meta m;
+    result_channels[0] = 1; /* result.state holds channel r (or mono) */
     int rc = fw_set_load(s->out_dir, id, &results[0], &m, err, sizeof err);
     if (rc) {
         /* numbering goes on above it; the registers start without a result */

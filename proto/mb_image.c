@@ -173,6 +173,8 @@ void mb_image_put_result(struct mb_image *img, const pc_result *r, const struct 
     mb_image_set_f32(img, MB_R_CENTER_X_PX, 0, r->center.found ? r->center.x_px : NAN);
     mb_image_set_f32(img, MB_R_CENTER_Y_PX, 0, r->center.found ? r->center.y_px : NAN);
     mb_image_set_u32(img, MB_R_DURATION_MS, 0, m->duration_ms);
+    mb_image_set_u16(img, MB_R_CHANNELS, 0, m->channels > 1 ? m->channels : 1);
+    mb_image_set_u16(img, MB_R_CHANNEL, 0, m->channels > 1 ? m->channel : 0);
     for (uint32_t i = 0; i < MB_MAX_BINS; i++) {
         int in = i < bins;
         mb_image_set_f32(img, MB_R_THETA_DEG, i, in ? r->theta_deg[i] : NAN);

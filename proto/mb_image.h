@@ -45,6 +45,8 @@ struct mb_result_meta {
     uint16_t result_seq;
     int reference_used;
     uint32_t duration_ms;
+    uint16_t channels;      /* 0 or 1: mono; 3: colour */
+    uint16_t channel;       /* the channel r holds (0 r, 1 g, 2 b) */
 };
 
 /* The result header, the per-bin tables and the valid bits; entries past r->bins are NaN / 0. */

@@ -93,6 +93,14 @@ const struct mb_reg mb_regs[MB_R_COUNT] = {
       "time the measurement took, capture and processing"),
     R(MB_R_SS_PER_MM, "ss_per_mm", MB_INPUT, 120, 1, MB_F32, MB_RO, "1/mm",
       "scattering coefficient from the absolute scale (result_info bit 3), else NaN"),
+    /* colour (issue 11): one result per channel of a Bayer sensor; the header and the tables
+     * above show one channel at a time, chosen by result_channel (three sets of tables would
+     * triple the map, and a mono client would have to learn new addresses) */
+    R(MB_R_CHANNELS, "channels", MB_INPUT, 122, 1, MB_U16, MB_RO, "",
+      "channels in the result: 1 (mono) or 3 (a colour sensor: 0 r, 1 g, 2 b)"),
+    R(MB_R_CHANNEL, "channel", MB_INPUT, 123, 1, MB_U16, MB_RO, "",
+      "the channel the result header (100-121) and the tables hold now: result_channel when "
+      "channels is 3, else 0"),
     R(MB_R_THETA_DEG, "theta_deg", MB_INPUT, TABLE_THETA, MB_MAX_BINS, MB_F32, MB_RO, "deg",
       "scattering angle of each bin centre; NaN past bins"),
     R(MB_R_P, "p", MB_INPUT, TABLE_P, MB_MAX_BINS, MB_F32, MB_RO, "",
@@ -140,6 +148,12 @@ const struct mb_reg mb_regs[MB_R_COUNT] = {
       PC_EXPOSURE_US_MAX, 0, "us",
       "exposure bracket, each " STR(PC_EXPOSURE_US_MIN) " to " STR(PC_EXPOSURE_US_MAX)
       " us; the ones used must differ"),
+
+    W(MB_R_RESULT_CHANNEL, "result_channel", 33, 1, MB_U16, 0, 2, 0, "",
+      "which channel of a colour result the header and tables show (0 r, 1 g, 2 b); takes effect "
+      "at once, result_seq unchanged: read channel with the tables to know which one came; a mono "
+      "result shows its one channel whatever this says. A selector rather than three sets of "
+      "tables: the map keeps its size and a mono PLC's addresses do not move"),
 };
 
 unsigned mb_type_words(enum mb_type t) { return t == MB_U32 || t == MB_F32 ? 2u : 1u; }

@@ -19,7 +19,7 @@
  * checks them against mb_table_end(). */
 #define MB_IMAGE_DISCRETE (MB_TABLE_VALID_ADDR + MB_MAX_BINS)
 #define MB_IMAGE_INPUT (MB_TABLE_FLAGS_ADDR + MB_MAX_BINS)
-#define MB_IMAGE_HOLDING 33u
+#define MB_IMAGE_HOLDING 34u
 /* fault_text (input 20-83): registers, and the characters they hold */
 #define MB_FAULT_TEXT_ADDR 20u
 #define MB_FAULT_TEXT_REGS 64u
@@ -67,6 +67,8 @@ enum mb_reg_id {
     MB_R_CENTER_Y_PX,
     MB_R_DURATION_MS,
     MB_R_SS_PER_MM,
+    MB_R_CHANNELS,       /* colour (issue 11): new addresses, a mono client's unchanged */
+    MB_R_CHANNEL,
     MB_R_THETA_DEG,
     MB_R_P,
     MB_R_P_ERR,
@@ -89,6 +91,7 @@ enum mb_reg_id {
     MB_R_FRAMES_AVERAGED,
     MB_R_EXPOSURE_COUNT,
     MB_R_EXPOSURES_US,
+    MB_R_RESULT_CHANNEL, /* colour (issue 11), after the settings */
     MB_R_COUNT
 };
 

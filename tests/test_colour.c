@@ -23,8 +23,10 @@
 #include "image_writers.h"
 #pragma GCC diagnostic pop
 #include "measurement.h"
+#include "modbus/harness.h"
 #include "pc.h"
 #include "pgm.h"
+#include "regmap.h"
 #include "replay/replay.h"
 #include "report.h"
 #include "sim/sim.h"
@@ -382,6 +384,49 @@ static void test_dng_replay_per_channel(void **state)
     tu_rm_rf(dir);
 }
 
+/* Over Modbus (serve on the simulated board, cfa auto): a colour result says channels 3; the
+ * header and tables show channel r, and result_channel (holding 33) switches them to g or b,
+ * channel (input 123) saying which; out of range is refused (exception 03). A mono result:
+ * channels 1, channel 0 whatever result_channel says, and its registers as before. */
+static void test_modbus_channels(void **state)
+{
+    (void)state;
+    static struct mh_server srv;
+    const char *const colour_args[] = {"--board", MH_BOARD, "--scene", SCENE, NULL};
+    if (mh_start(&srv, colour_args) != 0) fail_msg("server did not start");
+    int fd = mh_connect(srv.port);
+    uint16_t v[4];
+    assert_int_equal(mh_command(fd, MB_CMD_MEASURE, 1), 0);
+    int st = mh_wait_status(fd, MB_STATUS_DONE | MB_STATUS_FAULT, 60000);
+    assert_true(st >= 0 && (st & MB_STATUS_DONE));
+    static const double g_truth[3] = {0.85, 0.90, 0.93};
+    for (uint16_t ch = 0; ch < 3; ch++) {
+        if (ch) assert_int_equal(mh_write1(fd, 33, ch), 0);
+        assert_int_equal(mh_read(fd, 4, 122, 2, v), 0);
+        assert_int_equal(v[0], 3);
+        assert_int_equal(v[1], ch);
+        assert_int_equal(mh_read(fd, 4, 106, 2, v), 0);
+        printf("modbus channel %u: hg_g %.4f\n", ch, mh_f32(v));
+        assert_true(fabs(mh_f32(v) - g_truth[ch]) < 0.01);
+    }
+    assert_int_equal(mh_write1(fd, 33, 3), 3); /* 0 to 2 */
+    close(fd);
+    mh_cleanup(&srv);
+    const char *const mono_args[] = {"--board", MH_BOARD, "--scene", MH_SCENE, NULL};
+    if (mh_start(&srv, mono_args) != 0) fail_msg("server did not start");
+    fd = mh_connect(srv.port);
+    assert_int_equal(mh_write1(fd, 33, 2), 0);
+    assert_int_equal(mh_command(fd, MB_CMD_MEASURE, 1), 0);
+    st = mh_wait_status(fd, MB_STATUS_DONE | MB_STATUS_FAULT, 60000);
+    assert_true(st >= 0 && (st & MB_STATUS_DONE));
+    assert_int_equal(mh_read(fd, 4, 122, 2, v), 0);
+    assert_true(v[0] == 1 && v[1] == 0);
+    assert_int_equal(mh_read(fd, 4, 106, 2, v), 0);
+    assert_true(fabs(mh_f32(v) - 0.9) < 0.01);
+    close(fd);
+    mh_cleanup(&srv);
+}
+
 int main(void)
 {
     const struct CMUnitTest tests[] = {
@@ -391,6 +436,7 @@ int main(void)
         cmocka_unit_test(test_mosaic_as_mono_flagged),
         cmocka_unit_test(test_cli_cfa_outputs),
         cmocka_unit_test(test_dng_replay_per_channel),
+        cmocka_unit_test(test_modbus_channels),
     };
     return cmocka_run_group_tests(tests, mono_baseline, NULL);
 }

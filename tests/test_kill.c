@@ -213,7 +213,7 @@ static int compare_registers(const char *out, char *why, size_t n)
     }
     static struct mb_image want;
     mb_image_init(&want, 0);
-    struct mb_result_meta meta = {(uint16_t)m.seq, m.reference_used, m.duration_ms};
+    struct mb_result_meta meta = {(uint16_t)m.seq, m.reference_used, m.duration_ms, 1, 0};
     mb_image_put_result(&want, &r, &meta);
     static uint16_t got[2 * MB_MAX_BINS];
     const unsigned bins = r.bins;

@@ -161,7 +161,7 @@ static void test_image_result(void **state)
     mb_image_init(&img, 0x000100);
     assert_int_equal(mb_image_get_u32(&img, MB_R_MAGIC, 0), MB_MAGIC);
     assert_true(isnan(mb_image_get_f32(&img, MB_R_P, 0)));
-    struct mb_result_meta m = {7, 1, 812};
+    struct mb_result_meta m = {7, 1, 812, 1, 0};
     mb_image_put_result(&img, &r, &m);
     assert_int_equal(mb_image_get_u16(&img, MB_R_RESULT_SEQ, 0), 7);
     assert_int_equal(mb_image_get_u16(&img, MB_R_BINS, 0), 3);
@@ -241,7 +241,9 @@ static void test_validate_exceptions(void **state)
     assert_int_equal(CHECK(0x04, 0, 6, 0, 1), MB_EX_ILLEGAL_ADDRESS);    /* gap 6-9 */
     assert_int_equal(CHECK(0x04, 0, 0, 0, 10), MB_EX_ILLEGAL_ADDRESS);   /* runs into the gap */
     assert_int_equal(CHECK(0x04, 0xFF, 0xFF, 0, 2), MB_EX_ILLEGAL_ADDRESS); /* past 65535 */
-    assert_int_equal(CHECK(0x03, 0, 33, 0, 1), MB_EX_ILLEGAL_ADDRESS);   /* past the settings */
+    assert_int_equal(CHECK(0x03, 0, 34, 0, 1), MB_EX_ILLEGAL_ADDRESS);   /* past result_channel */
+    assert_int_equal(CHECK(0x06, 0, 33, 0, 3), MB_EX_ILLEGAL_VALUE);     /* result_channel 0 to 2 */
+    assert_int_equal(CHECK(0x06, 0, 33, 0, 2), MB_EX_NONE);
     assert_int_equal(CHECK(0x02, 0, 5, 0, 1), MB_EX_ILLEGAL_ADDRESS);
     assert_int_equal(CHECK(0x06, 0, 2, 0, 1), MB_EX_ILLEGAL_ADDRESS);    /* command_ack_h: r */
     assert_int_equal(CHECK(0x06, 0, 10, 0x42, 0x48), MB_EX_ILLEGAL_ADDRESS); /* half a float */
