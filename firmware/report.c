@@ -1344,20 +1344,20 @@ static int write_svg_channels(FILE *fp, const struct fw_channels *c, const struc
         const pc_result *r = c->r[ch];
         pn.y += 6;
         const double mid = pn.y + PANEL_ROW - PANEL_FONT * 0.35;
-        fprintf(fp, "<circle cx=\"%.1f\" cy=\"%.1f\" r=\"4\" fill=\"%s\"/>\n", PANEL_X + 4, mid,
+        fprintf(fp, "<circle cx=\"%.1f\" cy=\"%.1f\" r=\"4\" fill=\"%s\"/>\n", PANEL_X - 9, mid,
                 channel_colour(ch));
         if (r->fit.ok)
-            panel_printf(&pn, "   %s: HG g = %s ± %s, χ²_red %s", pc_channel_name(ch),
+            panel_printf(&pn, "%s: HG g = %s ± %s, χ²_red %s", pc_channel_name(ch),
                          fmt(x, sizeof x, "%.4f", r->fit.g), fmt(y, sizeof y, "%.4f", r->fit.g_err),
                          fmt(z, sizeof z, "%.3g", r->fit.chi2_red));
         else
-            panel_printf(&pn, "   %s: HG fit failed", pc_channel_name(ch));
-        panel_value(&pn, "   st", r->st_measured, r->st_per_mm, r->st_err_per_mm, "%.4g", " /mm",
+            panel_printf(&pn, "%s: HG fit failed", pc_channel_name(ch));
+        panel_value(&pn, "st", r->st_measured, r->st_per_mm, r->st_err_per_mm, "%.4g", " /mm",
                     "no reference");
-        panel_value(&pn, "   ss", r->absolute_ok, r->ss_per_mm, r->ss_err_per_mm, "%.4g", " /mm",
+        panel_value(&pn, "ss", r->absolute_ok, r->ss_per_mm, r->ss_err_per_mm, "%.4g", " /mm",
                     "no unsaturated spot");
         fw_flag_list(fl, sizeof fl, r->global_flags, 1);
-        panel_printf(&pn, "   flags: %s", fl);
+        panel_printf(&pn, "flags: %s", fl);
     }
     fputs("</svg>\n", fp);
     return stream_status(fp);

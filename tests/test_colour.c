@@ -22,6 +22,7 @@
 #pragma GCC diagnostic ignored "-Wunused-function" /* its PNG writer: this suite writes DNGs */
 #include "image_writers.h"
 #pragma GCC diagnostic pop
+#include "libcamera/lc_format.h"
 #include "measurement.h"
 #include "modbus/harness.h"
 #include "pc.h"
@@ -249,6 +250,18 @@ static void test_reference_per_channel(void **state)
         assert_true(fabs(r->st_per_mm - st_truth[ch]) < 4.0 * r->st_err_per_mm + 0.05 * st_truth[ch]);
         assert_true(fabs(r->ss_per_mm - ss_truth[ch]) < 4.0 * r->ss_err_per_mm + 0.05 * ss_truth[ch]);
     }
+    /* result_beta.csv with its channel column, a row per channel and bin */
+    char beta[320], e[512];
+    snprintf(beta, sizeof beta, "%s/beta.csv", dir);
+    assert_int_equal(fw_report_beta_csv_channels(beta, &c, e, sizeof e), 0);
+    static char csv[1 << 18];
+    assert_true(tu_slurp(beta, csv, sizeof csv) > 0);
+    assert_int_equal(strncmp(csv, "channel,theta_deg,beta_per_mm_sr,beta_err_per_mm_sr,valid\n", 56), 0);
+    size_t rows[3] = {0};
+    for (char *l = strchr(csv, '\n'); l && l[1]; l = strchr(l + 1, '\n'))
+        for (uint32_t ch = 0; ch < 3; ch++)
+            rows[ch] += l[1] == pc_channel_name(ch)[0] && l[2] == ',';
+    assert_true(rows[0] == res.bins && rows[1] == res.bins && rows[2] == res.bins);
     tu_rm_rf(dir);
 }
 
@@ -295,8 +308,12 @@ static void test_cli_cfa_outputs(void **state)
     assert_int_equal(tu_fw_main(bad, errs, sizeof errs), 2);
     assert_non_null(strstr(errs, "--cfa 'RGBG'"));
     assert_non_null(strstr(errs, "RGGB, BGGR, GRBG or GBRG"));
+    char svg[300], xml[300];
+    snprintf(svg, sizeof svg, "%s/out.svg", dir);
+    snprintf(xml, sizeof xml, "%s/out.xml", dir);
     char *good[] = {"phasecam", "measure", "--frame", frame, "--dark", dark, "--depth-mm", "50",
-                    "--pixel-mm", "0.05", "--cfa", "RGGB", "--csv", csv, "--json", json, NULL};
+                    "--pixel-mm", "0.05", "--cfa", "RGGB", "--csv", csv, "--json", json,
+                    "--svg", svg, "--tabphase", xml, NULL};
     assert_int_equal(tu_fw_main_out(good, outs, errs, sizeof outs), 0);
     assert_non_null(strstr(outs, "channel r: g = 0.85"));
     assert_non_null(strstr(outs, "channel g: g = 0.90"));
@@ -315,6 +332,19 @@ static void test_cli_cfa_outputs(void **state)
                            "c=d['channels']; assert sorted(c)==['b','g','r'], c.keys(); "
                            "assert all('hg_fit' in c[k] and 'p' in c[k] for k in c); "
                            "assert d['cfa']=='RGGB'\"", json), 0);
+    /* the plot: three channels in their colours; Mitsuba: one tabphase per channel */
+    assert_true(tu_slurp(svg, text, sizeof text) > 0);
+    assert_non_null(strstr(text, "<g class=\"channel-r\" stroke=\"#d62728\">"));
+    assert_non_null(strstr(text, "<g class=\"channel-g\" stroke=\"#2ca02c\">"));
+    assert_non_null(strstr(text, "<g class=\"channel-b\" stroke=\"#1f77b4\">"));
+    assert_true(tu_slurp(xml, text, sizeof text) > 0);
+    for (uint32_t ch = 0; ch < 3; ch++) {
+        char tag[64];
+        snprintf(tag, sizeof tag, "<phase type=\"tabphase\" id=\"phase_%s\">", pc_channel_name(ch));
+        assert_non_null(strstr(text, tag));
+    }
+    assert_int_equal(tu_sh("/usr/bin/python3 -c \"import xml.dom.minidom as m; m.parse('%s'); "
+                           "m.parse('%s')\"", svg, xml), 0);
     tu_rm_rf(dir);
 }
 
@@ -427,6 +457,28 @@ static void test_modbus_channels(void **state)
     mh_cleanup(&srv);
 }
 
+/* The libcamera backend's order: the raw format validate() returns, by name (lc_camera.cpp
+ * takes lc_format_parse's order through hal_cfa_from_order). The HQ camera mounted rotated 180
+ * degrees returns SBGGR12 for the SRGGB12 asked: BGGR. A mono sensor's R12: none. */
+static void test_libcamera_order(void **state)
+{
+    (void)state;
+    static const struct { const char *format; uint32_t cfa; } cases[] = {
+        {"SRGGB12", HAL_CFA_RGGB}, {"SBGGR12", HAL_CFA_BGGR}, {"SGRBG10_CSI2P", HAL_CFA_GRBG},
+        {"SGBRG16", HAL_CFA_GBRG}, {"R12", HAL_CFA_NONE}, {"R8", HAL_CFA_NONE},
+    };
+    for (size_t i = 0; i < sizeof cases / sizeof cases[0]; i++) {
+        struct lc_format_info fi;
+        assert_int_equal(lc_format_parse(cases[i].format, &fi), 0);
+        if (hal_cfa_from_order(fi.order) != cases[i].cfa)
+            fail_msg("%s: order %s, cfa %u, expected %u", cases[i].format, fi.order,
+                     hal_cfa_from_order(fi.order), cases[i].cfa);
+    }
+    assert_int_equal(hal_cfa_from_order("MONO"), HAL_CFA_NONE);
+    assert_int_equal(hal_cfa_from_order("RGGBX"), HAL_CFA_NONE);
+    assert_int_equal(hal_cfa_from_order(NULL), HAL_CFA_NONE);
+}
+
 int main(void)
 {
     const struct CMUnitTest tests[] = {
@@ -437,6 +489,7 @@ int main(void)
         cmocka_unit_test(test_cli_cfa_outputs),
         cmocka_unit_test(test_dng_replay_per_channel),
         cmocka_unit_test(test_modbus_channels),
+        cmocka_unit_test(test_libcamera_order),
     };
     return cmocka_run_group_tests(tests, mono_baseline, NULL);
 }
