@@ -345,6 +345,20 @@ static void test_cli_cfa_outputs(void **state)
     }
     assert_int_equal(tu_sh("/usr/bin/python3 -c \"import xml.dom.minidom as m; m.parse('%s'); "
                            "m.parse('%s')\"", svg, xml), 0);
+    /* run on the simulated board (cfa auto: the sim camera's mosaic order): a colour result set */
+    char out_dir[300], set_csv[340], set_json[340];
+    snprintf(out_dir, sizeof out_dir, "%s/run", dir);
+    char *run[] = {"phasecam", "run", "--board", (char *)tu_path("board/sim.conf"), "--scene",
+                   (char *)tu_path(SCENE), "--out", out_dir, NULL};
+    assert_int_equal(tu_fw_main_out(run, outs, errs, sizeof outs), 0);
+    assert_non_null(strstr(outs, "colour frame (RGGB)"));
+    assert_non_null(strstr(outs, "channel b: g = 0.93"));
+    snprintf(set_csv, sizeof set_csv, "%s/latest/result.csv", out_dir);
+    snprintf(set_json, sizeof set_json, "%s/latest/result.json", out_dir);
+    assert_true(tu_slurp(set_csv, text, sizeof text) > 0);
+    assert_non_null(strstr(text, "\nchannel,theta_deg,p,p_err,valid,resolution_deg\n"));
+    assert_int_equal(tu_sh("/usr/bin/python3 -c \"import json; d=json.load(open('%s')); "
+                           "assert sorted(d['channels'])==['b','g','r']\"", set_json), 0);
     tu_rm_rf(dir);
 }
 
