@@ -17,6 +17,7 @@
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
+#include "board.h"
 #include "hal.h"
 #pragma GCC diagnostic push
 #pragma GCC diagnostic ignored "-Wunused-function" /* its PNG writer: this suite writes DNGs */
@@ -493,6 +494,36 @@ static void test_libcamera_order(void **state)
     assert_int_equal(hal_cfa_from_order(NULL), HAL_CFA_NONE);
 }
 
+/* The board's cfa key: auto by default, each order and mono taken, anything else refused naming
+ * the line and what was expected; the settings get the forced order (auto: mono until the camera
+ * says, measurement.c). */
+static void test_board_cfa_key(void **state)
+{
+    (void)state;
+    const char *base = "name = t\ncamera = sim\nlight = sim\nclock = sim\nsensor_width_px = 64\n"
+                       "sensor_height_px = 48\nbit_depth = 12\ndepth_mm = 50\npixel_mm = 0.05\n";
+    char text[1024], err[512];
+    struct fw_board b;
+    pc_settings s;
+    struct fw_capture_plan plan;
+    assert_int_equal(fw_board_parse(base, strlen(base), "t.conf", &b, err, sizeof err), 0);
+    fw_board_settings(&b, &s);
+    fw_capture_plan_from_board(&b, &plan);
+    assert_true(b.cfa == FW_CFA_AUTO && s.cfa == PC_CFA_MONO && plan.cfa_auto);
+    static const char *names[] = {"mono", "RGGB", "BGGR", "GRBG", "GBRG"};
+    for (int c = PC_CFA_MONO; c <= PC_CFA_LAST; c++) {
+        snprintf(text, sizeof text, "%scfa = %s\n", base, names[c]);
+        assert_int_equal(fw_board_parse(text, strlen(text), "t.conf", &b, err, sizeof err), 0);
+        fw_board_settings(&b, &s);
+        fw_capture_plan_from_board(&b, &plan);
+        assert_true(s.cfa == c && !plan.cfa_auto);
+    }
+    snprintf(text, sizeof text, "%scfa = rggb\n", base);
+    assert_int_equal(fw_board_parse(text, strlen(text), "t.conf", &b, err, sizeof err), -EINVAL);
+    assert_non_null(strstr(err, "t.conf:10"));
+    assert_non_null(strstr(err, "auto (the camera's raw format), mono, RGGB, BGGR, GRBG or GBRG"));
+}
+
 int main(void)
 {
     const struct CMUnitTest tests[] = {
@@ -504,6 +535,7 @@ int main(void)
         cmocka_unit_test(test_dng_replay_per_channel),
         cmocka_unit_test(test_modbus_channels),
         cmocka_unit_test(test_libcamera_order),
+        cmocka_unit_test(test_board_cfa_key),
     };
     return cmocka_run_group_tests(tests, mono_baseline, NULL);
 }
