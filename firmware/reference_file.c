@@ -1,6 +1,7 @@
 /* The clear-water reference as a text file, format 1 (README "The measurement: bracket, reference, absolute scale"): a
- * header of `key = value` lines, then one CSV row per bin of its merged profile. Written whole or
- * not at all; read back with every value checked. */
+ * header of `key = value` lines, then one CSV row per bin of its merged profile; format 2 (a
+ * colour sensor's, README "Colour sensors"): the geometry once, then each channel's spot and
+ * rows. Written whole or not at all; read back with every value checked. */
 #include "reference_file.h"
 
 #include <errno.h>
@@ -29,14 +30,44 @@ static int write_ref(FILE *fp, void *ctx, char *err, size_t err_len)
     return 0;
 }
 
+static void write_rows(FILE *fp, const pc_profile *p, uint32_t bins)
+{
+    fprintf(fp, "bin,psi_dn_per_us,psi_err_dn_per_us,exposure_us,count,flags\n");
+    for (uint32_t k = 0; k < bins; k++)
+        fprintf(fp, "%u,%.17g,%.17g,%u,%u,%u\n", k, p->psi[k], p->psi_err[k], p->exposure_us[k],
+                p->count[k], (unsigned)p->flags[k]);
+}
+
+/* Format 2, a colour reference: the geometry once, then per channel (r, g, b) its spot and rows. */
+static int write_ref_colour(FILE *fp, void *ctx, char *err, size_t err_len)
+{
+    (void)err;
+    (void)err_len;
+    const pc_reference *r = ctx;
+    fprintf(fp, "# phasecam clear-water reference, format 2\nchannels = %u\n", r->channels);
+    fprintf(fp, "bins = %u\nr_max_px = %.17g\naperture_px = %.17g\nspot_exposure_us = %u\n",
+            r->bins, r->r_max_px, r->aperture_px, r->spot_exposure_us);
+    fprintf(fp, "center_x_px = %.17g\ncenter_y_px = %.17g\n", r->center_x_px, r->center_y_px);
+    for (uint32_t ch = 0; ch < r->channels && ch < PC_MAX_CHANNELS; ch++) {
+        const pc_profile *p = ch ? &r->colour[ch - 1].profile : &r->profile;
+        double d = ch ? r->colour[ch - 1].spot_dn_per_us : r->spot_dn_per_us;
+        double e = ch ? r->colour[ch - 1].spot_err_dn_per_us : r->spot_err_dn_per_us;
+        fprintf(fp, "channel = %s\nspot_total_dn_per_us = %.17g\nspot_total_err = %.17g\n",
+                pc_channel_name(ch), d, e);
+        write_rows(fp, p, r->bins);
+    }
+    return 0;
+}
+
 int fw_reference_save(const char *path, const pc_reference *ref, char *err, size_t err_len)
 {
     if (!ref->valid)
         return fw_errf(-EINVAL, err, err_len, "no valid reference to write to %s", path);
+    if (ref->channels > 1 && ref->channels != PC_MAX_CHANNELS)
+        return fw_errf(-EINVAL, err, err_len, "%s: a reference of %u channels, expected 1 or %d",
+                       path, ref->channels, PC_MAX_CHANNELS);
     if (ref->channels > 1)
-        return fw_errf(-EINVAL, err, err_len, "%s: a colour reference (%u channels) has no file "
-                       "format yet (format 1 holds one channel), expected a mono reference; use "
-                       "--reference frames beside the colour measurement", path, ref->channels);
+        return fw_atomic_write_file(path, write_ref_colour, (void *)ref, err, err_len);
     return fw_atomic_write_file(path, write_ref, (void *)ref, err, err_len);
 }
 
@@ -101,6 +132,93 @@ static int bin_row(FILE *fp, const char *path, unsigned line, uint32_t k, char *
     return 0;
 }
 
+/* "KEY = WORD" on the next line, WORD into val (at most n - 1 bytes). */
+static int header_word(FILE *fp, const char *path, unsigned *line, const char *key,
+                       const char *expect, char *val, size_t n, char *err, size_t err_len)
+{
+    char buf[256], name[64], v[64];
+    if (!fgets(buf, sizeof buf, fp))
+        return fw_errf(-EINVAL, err, err_len, "%s:%u: file ends before '%s'", path, *line + 1, key);
+    (*line)++;
+    if (sscanf(buf, "%63s = %63s", name, v) != 2 || strcmp(name, key) != 0)
+        return fw_errf(-EINVAL, err, err_len, "%s:%u: expected '%s = %s'", path, *line, key, expect);
+    if (strlen(v) >= n)
+        return fw_errf(-EINVAL, err, err_len, "%s:%u: expected '%s = %s'", path, *line, key, expect);
+    memcpy(val, v, strlen(v) + 1);
+    return 0;
+}
+
+/* Format 2 after its first line: channels, the geometry, then each channel's spot and rows. */
+static int load_colour(FILE *fp, const char *path, pc_reference *ref, char *buf, size_t bufn,
+                       char *err, size_t err_len)
+{
+    unsigned line = 1;
+    double v[6], channels, bins;
+    int rc;
+    if ((rc = header_value(fp, path, &line, "channels", PC_MAX_CHANNELS, PC_MAX_CHANNELS, &channels,
+                           err, err_len)) ||
+        (rc = header_value(fp, path, &line, "bins", PC_BINS_MIN, PC_BINS_MAX, &bins, err, err_len)))
+        return rc;
+    if (bins != floor(bins))
+        return fw_errf(-EINVAL, err, err_len, "%s:3: bins = %g, expected a whole number", path, bins);
+    static const char *keys[] = {"r_max_px", "aperture_px", "spot_exposure_us", "center_x_px",
+                                 "center_y_px"};
+    static const double lo[] = {1, 0.5, PC_EXPOSURE_US_MIN, -PC_CENTER_PX_ABS_MAX,
+                                -PC_CENTER_PX_ABS_MAX};
+    static const double hi[] = {PC_MAX_FRAME_SIDE, 1e4, PC_EXPOSURE_US_MAX, PC_CENTER_PX_ABS_MAX,
+                                PC_CENTER_PX_ABS_MAX};
+    for (int i = 0; i < 5; i++)
+        if ((rc = header_value(fp, path, &line, keys[i], lo[i], hi[i], &v[i], err, err_len)))
+            return rc;
+    if (v[2] != floor(v[2]))
+        return fw_errf(-EINVAL, err, err_len, "%s:6: spot_exposure_us = %g, expected a whole number "
+                       "of us", path, v[2]);
+    ref->channels = PC_MAX_CHANNELS;
+    ref->bins = (uint32_t)bins;
+    ref->r_max_px = v[0];
+    ref->aperture_px = v[1];
+    ref->spot_exposure_us = (uint32_t)v[2];
+    ref->center_x_px = v[3];
+    ref->center_y_px = v[4];
+    for (uint32_t ch = 0; ch < PC_MAX_CHANNELS; ch++) {
+        char name[16];
+        if ((rc = header_word(fp, path, &line, "channel", pc_channel_name(ch), name, sizeof name,
+                              err, err_len)))
+            return rc;
+        if (strcmp(name, pc_channel_name(ch)))
+            return fw_errf(-EINVAL, err, err_len, "%s:%u: channel = %.15s, expected %s (r, g, b in "
+                           "turn)", path, line, name, pc_channel_name(ch));
+        double d, e;
+        if ((rc = header_value(fp, path, &line, "spot_total_dn_per_us", 1e-300, 1e30, &d, err,
+                               err_len)) ||
+            (rc = header_value(fp, path, &line, "spot_total_err", 0, 1e30, &e, err, err_len)))
+            return rc;
+        pc_profile *p = ch ? &ref->colour[ch - 1].profile : &ref->profile;
+        if (ch) {
+            ref->colour[ch - 1].spot_dn_per_us = d;
+            ref->colour[ch - 1].spot_err_dn_per_us = e;
+        } else {
+            ref->spot_dn_per_us = d;
+            ref->spot_err_dn_per_us = e;
+        }
+        if (!fgets(buf, (int)bufn, fp) || strncmp(buf, "bin,psi_dn_per_us,", 18))
+            return fw_errf(-EINVAL, err, err_len, "%s:%u: expected the column header line", path,
+                           line + 1);
+        line++;
+        p->bins = ref->bins;
+        p->dr_px = ref->r_max_px / ref->bins;
+        for (uint32_t k = 0; k < ref->bins; k++) {
+            line++;
+            if ((rc = bin_row(fp, path, line, k, buf, bufn, p, err, err_len)))
+                return rc;
+        }
+    }
+    if (fgets(buf, (int)bufn, fp))
+        return fw_errf(-EINVAL, err, err_len, "%s:%u: data after the last bin", path, line + 1);
+    ref->valid = 1;
+    return 0;
+}
+
 int fw_reference_load(const char *path, pc_reference *ref, char *err, size_t err_len)
 {
     FILE *fp = fopen(path, "r");
@@ -111,8 +229,15 @@ int fw_reference_load(const char *path, pc_reference *ref, char *err, size_t err
     unsigned line = 1;
     int rc = 0;
     double bins, v[8];
-    if (!fgets(buf, sizeof buf, fp) || strncmp(buf, "# phasecam clear-water reference, format 1", 42)) {
-        rc = fw_errf(-EINVAL, err, err_len, "%s:1: not a phasecam reference (format 1)", path);
+    if (!fgets(buf, sizeof buf, fp) ||
+        (strncmp(buf, "# phasecam clear-water reference, format 1", 42) &&
+         strncmp(buf, "# phasecam clear-water reference, format 2", 42))) {
+        rc = fw_errf(-EINVAL, err, err_len, "%s:1: not a phasecam reference (format 1, or 2 for "
+                     "a colour sensor)", path);
+        goto out;
+    }
+    if (buf[41] == '2') {
+        rc = load_colour(fp, path, ref, buf, sizeof buf, err, err_len);
         goto out;
     }
     static const char *keys[] = {"r_max_px", "spot_total_dn_per_us", "spot_total_err",

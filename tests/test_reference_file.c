@@ -92,6 +92,65 @@ static void test_round_trip_is_exact(void **state)
     assert_int_equal(access(path, F_OK), -1);
 }
 
+/* A colour sensor's reference (issue 11): format 2, every channel's spot and profile read back
+ * exactly; the pipeline takes it for a colour measurement and refuses it for a mono one (and a
+ * mono reference for a colour one), saying so; a channel out of turn is refused. */
+static void test_colour_round_trip(void **state)
+{
+    (void)state;
+    fill(&ref);
+    ref.channels = 3;
+    for (int c = 0; c < 2; c++) {
+        pc_reference_channel *ch = &ref.colour[c];
+        ch->profile = ref.profile;
+        for (uint32_t k = 0; k < 64; k++) ch->profile.psi[k] *= 0.5 + c + 1e-3 * k;
+        ch->spot_dn_per_us = ref.spot_dn_per_us * (1.7 + c);
+        ch->spot_err_dn_per_us = 2.1 + c;
+    }
+    char path[300], err[512] = "";
+    snprintf(path, sizeof path, "%s/colour.ref", dir);
+    if (fw_reference_save(path, &ref, err, sizeof err)) fail_msg("%s", err);
+    assert_true(tu_slurp(path, text, sizeof text) > 0);
+    assert_int_equal(strncmp(text, "# phasecam clear-water reference, format 2\nchannels = 3\n", 55), 0);
+    if (fw_reference_load(path, &back, err, sizeof err)) fail_msg("%s", err);
+    assert_true(back.valid == 1 && back.channels == 3 && back.bins == 64);
+    assert_true(back.spot_dn_per_us == ref.spot_dn_per_us && back.aperture_px == ref.aperture_px);
+    assert_true(back.center_x_px == ref.center_x_px && back.spot_exposure_us == ref.spot_exposure_us);
+    assert_memory_equal(back.profile.psi, ref.profile.psi, 64 * sizeof(double));
+    for (int c = 0; c < 2; c++) {
+        assert_true(back.colour[c].spot_dn_per_us == ref.colour[c].spot_dn_per_us);
+        assert_true(back.colour[c].spot_err_dn_per_us == ref.colour[c].spot_err_dn_per_us);
+        assert_int_equal(back.colour[c].profile.bins, 64);
+        assert_memory_equal(back.colour[c].profile.psi, ref.colour[c].profile.psi, 64 * sizeof(double));
+        assert_memory_equal(back.colour[c].profile.psi_err, ref.colour[c].profile.psi_err, 64 * sizeof(double));
+        assert_memory_equal(back.colour[c].profile.flags, ref.colour[c].profile.flags, 64 * sizeof(uint16_t));
+    }
+    pc_settings s;
+    pc_settings_default(&s);
+    pc_bracket b;
+    pc_bracket_single(&b, 1000);
+    static pc_workspace ws;
+    s.cfa = PC_CFA_BGGR;
+    assert_int_equal(pc_measurement_init(tu_measurement(), &s, &b, &back, &ws, err, sizeof err), PC_OK);
+    s.cfa = PC_CFA_MONO;
+    assert_int_equal(pc_measurement_init(tu_measurement(), &s, &b, &back, &ws, err, sizeof err),
+                     PC_ERR_ARGUMENT);
+    assert_non_null(strstr(err, "reference has 3 channels, the measurement 1"));
+    fill(&ref);
+    s.cfa = PC_CFA_RGGB;
+    assert_int_equal(pc_measurement_init(tu_measurement(), &s, &b, &ref, &ws, err, sizeof err),
+                     PC_ERR_ARGUMENT);
+    assert_non_null(strstr(err, "reference has 1 channel, the measurement 3"));
+    /* g's section given as b: refused at its line */
+    char *g = strstr(text, "channel = g\n");
+    assert_non_null(g);
+    g[10] = 'b';
+    assert_non_null(tu_write_file(dir, "swapped.ref", text, strlen(text)));
+    snprintf(path, sizeof path, "%s/swapped.ref", dir);
+    assert_int_equal(fw_reference_load(path, &back, err, sizeof err), -EINVAL);
+    assert_non_null(strstr(err, "channel = b, expected g (r, g, b in turn)"));
+}
+
 /* The good file's text with one line replaced (1-based; 0: appended). */
 static const char *variant(unsigned line_no, const char *replacement)
 {
@@ -135,7 +194,8 @@ static void expect_refused(unsigned line_no, const char *replacement, const char
 static void test_malformed_files_are_refused(void **state)
 {
     (void)state;
-    expect_refused(1, "# phasecam clear-water reference, format 2", ":1: not a phasecam reference (format 1)");
+    expect_refused(1, "# phasecam clear-water reference, format 3", ":1: not a phasecam reference (format 1, or 2 for a colour sensor)");
+    expect_refused(1, "# phasecam clear-water reference, format 2", ":2: expected 'channels = <a number from 3 to 3>'");
     expect_refused(2, "bins = 7", ":2: expected 'bins = <a number from 8 to 1024>'");
     expect_refused(2, "bins = 64.5", ":2: bins = 64.5, expected a whole number");
     expect_refused(2, "bins = nan", ":2: expected 'bins");
@@ -219,6 +279,7 @@ int main(void)
 {
     const struct CMUnitTest tests[] = {
         cmocka_unit_test(test_round_trip_is_exact),
+        cmocka_unit_test(test_colour_round_trip),
         cmocka_unit_test(test_malformed_files_are_refused),
         cmocka_unit_test(test_measure_refuses_a_bad_reference),
     };
