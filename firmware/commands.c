@@ -549,9 +549,12 @@ int fw_cmd_reference(const struct fw_reference_args *a, FILE *out, FILE *errs)
                     fw_session_explain(&ses, err, sizeof err));
     if ((rc = fw_reference_save(a->out_path, &ref, err, sizeof err)))
         return fail(errs, fw_exit_status(rc, FW_ORIGIN_INPUT), err);
-    fprintf(out, "reference: direct spot %.6g +- %.2g DN/us at %u us, aperture %.1f px\nwrote %s\n",
-            ref.spot_dn_per_us, ref.spot_err_dn_per_us, ref.spot_exposure_us, ref.aperture_px,
-            a->out_path);
+    fprintf(out, "reference: direct spot %.6g +- %.2g DN/us at %u us, aperture %.1f px\n",
+            ref.spot_dn_per_us, ref.spot_err_dn_per_us, ref.spot_exposure_us, ref.aperture_px);
+    for (uint32_t ch = 1; ch < ref.channels && ch < PC_MAX_CHANNELS; ch++) /* r's is above */
+        fprintf(out, "reference channel %s: direct spot %.6g +- %.2g DN/us\n", pc_channel_name(ch),
+                ref.colour[ch - 1].spot_dn_per_us, ref.colour[ch - 1].spot_err_dn_per_us);
+    fprintf(out, "wrote %s\n", a->out_path);
     return FW_EXIT_OK;
 }
 

@@ -305,7 +305,14 @@ int fw_measure_pairs(const struct fw_pair_source *src, const struct fw_capture_p
 {
     char msg[256];
     pc_measurement *m = &measurement;
-    if (pc_measurement_init(m, s, b, ref_out ? NULL : ref, &workspace, msg, sizeof msg) != PC_OK)
+    /* cfa = auto with a colour reference: colour until the camera's first frame says which */
+    static pc_settings provisional;
+    provisional = *s;
+    if (plan->cfa_auto && !ref_out && ref && ref->valid && ref->channels > 1 &&
+        provisional.cfa == PC_CFA_MONO)
+        provisional.cfa = PC_CFA_RGGB;
+    if (pc_measurement_init(m, &provisional, b, ref_out ? NULL : ref, &workspace, msg,
+                            sizeof msg) != PC_OK)
         return fw_errf(-EINVAL, err, err_len, "settings: %s", msg);
     const uint32_t total = pc_measurement_pairs_left(m);
     uint32_t done = 0;

@@ -263,6 +263,39 @@ static void test_reference_per_channel(void **state)
         for (uint32_t ch = 0; ch < 3; ch++)
             rows[ch] += l[1] == pc_channel_name(ch)[0] && l[2] == ',';
     assert_true(rows[0] == res.bins && rows[1] == res.bins && rows[2] == res.bins);
+
+    /* the same through the command line: phasecam reference writes a colour reference (format
+     * 2), run takes it on a cfa = auto board (colour until the first frame says) */
+    static char scene16[8192], clear16[8192];
+    assert_true(tu_slurp(tu_path(SCENE), scene16, sizeof scene16) > 0);
+    char *bd = strstr(scene16, "bit_depth = 12");
+    assert_non_null(bd);
+    bd[13] = '6';
+    snprintf(clear16, sizeof clear16, "%s", clear);
+    bd = strstr(clear16, "bit_depth = 12");
+    assert_non_null(bd);
+    bd[13] = '6';
+    static char s16[320], c16[320], conf[320], refp[320], out_dir[320];
+    snprintf(s16, sizeof s16, "%s", tu_write_file(dir, "b16.scene", scene16, strlen(scene16)));
+    snprintf(c16, sizeof c16, "%s", tu_write_file(dir, "c16.scene", clear16, strlen(clear16)));
+    char board[1024];
+    int nb = snprintf(board, sizeof board,
+                      "name = b16\ncamera = sim\nlight = sim\nclock = sim\nsensor_width_px = 2028\n"
+                      "sensor_height_px = 1520\nbit_depth = 16\ndepth_mm = 50\npixel_mm = 0.05\n"
+                      "exposure_us = 1000\nexposures_us = 1,1000\ncapture_timeout_ms = 5000\n"
+                      "bins = 256\n");
+    snprintf(conf, sizeof conf, "%s", tu_write_file(dir, "b16.conf", board, (size_t)nb));
+    snprintf(refp, sizeof refp, "%s/colour.ref", dir);
+    snprintf(out_dir, sizeof out_dir, "%s/out", dir);
+    static char outs[32768], errs[4096];
+    char *refcmd[] = {"phasecam", "reference", "--board", conf, "--scene", c16, "--out", refp, NULL};
+    assert_int_equal(tu_fw_main_out(refcmd, outs, errs, sizeof outs), 0);
+    assert_non_null(strstr(outs, "reference channel b: direct spot"));
+    char *runcmd[] = {"phasecam", "run", "--board", conf, "--scene", s16, "--reference", refp,
+                      "--out", out_dir, NULL};
+    assert_int_equal(tu_fw_main_out(runcmd, outs, errs, sizeof outs), 0);
+    assert_non_null(strstr(outs, "colour frame (RGGB)"));
+    assert_non_null(strstr(outs, "extinction: transmission"));
     tu_rm_rf(dir);
 }
 
