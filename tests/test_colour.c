@@ -44,6 +44,7 @@ static uint64_t edit_seed = 1;
 
 /* the scene as the test wants it: an order and a seed; or one channel's light on a mono sensor */
 static int edit_bits16; /* a 16-bit sensor: the direct spot unsaturated at 1 us */
+static int edit_hot;    /* hot and dead pixels (1e-3 each) */
 
 static void edit_scene(struct sim_scene *s)
 {
@@ -52,6 +53,12 @@ static void edit_scene(struct sim_scene *s)
         for (int ch = 0; ch < PC_MAX_CHANNELS; ch++) truth_g[ch] = s->chan[ch].phase.g;
     }
     if (edit_bits16) s->bit_depth = 16;
+    if (edit_hot) {
+        s->effects |= 1u << SIM_FX_HOT_PIXELS | 1u << SIM_FX_DEAD_PIXELS;
+        s->hot_fraction = 1e-3;
+        s->dead_fraction = 1e-3;
+        s->hot_pixel_e_per_s = 1e6;
+    }
     s->bayer_order = (uint32_t)edit_order;
     s->seed = edit_seed;
     if (edit_mono_channel >= 0) {
@@ -157,6 +164,9 @@ static void test_orders_per_channel(void **state)
             /* one geometry: every channel has the one centre */
             assert_true(r->center.x_px == c.r[0]->center.x_px && r->center.y_px == c.r[0]->center.y_px);
             assert_false(r->global_flags & PC_GFLAG_LOOKS_LIKE_MOSAIC);
+            /* compared with its own colour, a good pixel is not an outlier (as mono, thousands
+             * were: their four neighbours are other colours) */
+            assert_true(r->pixels_outlier < 1e-4 * r->pixels_used);
         }
         /* the media differ: g grows from red to blue */
         assert_true(c.r[0]->fit.g < c.r[1]->fit.g && c.r[1]->fit.g < c.r[2]->fit.g);
@@ -168,6 +178,28 @@ static void test_orders_per_channel(void **state)
                "%.4f (ratio %.2f)\n", pc_channel_name((uint32_t)ch), rms, mono_rms[ch],
                rms / mono_rms[ch], expected, rms / expected);
         assert_true(rms <= 1.3 * expected);
+    }
+}
+
+/* Hot and dead pixels (0.1 % each) in a colour frame: each channel rejects its own, with the
+ * same-colour neighbours, and stays within the clean frame's bound. */
+static void test_defects_per_channel(void **state)
+{
+    (void)state;
+    tu_outcome o;
+    struct fw_channels c;
+    edit_hot = 1;
+    measure(SIM_BAYER_GBRG, 5, -1, PC_CFA_GBRG, &o, &c);
+    edit_hot = 0;
+    for (int ch = 0; ch < PC_MAX_CHANNELS; ch++) {
+        const pc_result *r = c.r[ch];
+        const double rms = channel_rms(r, ch), bound = 1.3 * mono_rms[ch] / sqrt(share_of(ch));
+        printf("defects, channel %s: rms %.4f (bound %.4f), %u outliers of %u pixels, g %.4f +- %.4f\n",
+               pc_channel_name((uint32_t)ch), rms, bound, r->pixels_outlier, r->pixels_used,
+               r->fit.g, r->fit.g_err);
+        assert_true(r->pixels_outlier > 100);
+        assert_true(rms <= bound);
+        assert_true(fabs(r->fit.g - truth_g[ch]) < 5.0 * r->fit.g_err);
     }
 }
 
@@ -561,6 +593,7 @@ int main(void)
 {
     const struct CMUnitTest tests[] = {
         cmocka_unit_test(test_orders_per_channel),
+        cmocka_unit_test(test_defects_per_channel),
         cmocka_unit_test(test_g_pulls_over_seeds),
         cmocka_unit_test(test_reference_per_channel),
         cmocka_unit_test(test_mosaic_as_mono_flagged),
