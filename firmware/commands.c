@@ -28,7 +28,7 @@ static int fail(FILE *errs, int code, const char *msg)
 }
 
 /* Writes the files asked for (NULL paths skipped); reports each; returns the worst exit code. */
-static int write_results(FILE *out, FILE *errs, const pc_result *r, const pc_settings *s,
+static int write_results(FILE *out, FILE *errs, const struct fw_channels *c, const pc_settings *s,
                          const struct fw_report_meta *meta, const char *csv, const char *json,
                          const char *svg)
 {
@@ -39,11 +39,11 @@ static int write_results(FILE *out, FILE *errs, const pc_result *r, const pc_set
         if (!paths[i])
             continue;
         if (i == 0)
-            rc = fw_report_csv(paths[i], r, err, sizeof err);
+            rc = fw_report_csv_channels(paths[i], c, err, sizeof err);
         else if (i == 1)
-            rc = fw_report_json(paths[i], r, s, meta, err, sizeof err);
+            rc = fw_report_json_channels(paths[i], c, s, meta, err, sizeof err);
         else
-            rc = fw_report_svg(paths[i], r, meta, err, sizeof err);
+            rc = fw_report_svg_channels(paths[i], c, meta, err, sizeof err);
         if (rc) {
             fail(errs, fw_exit_status(rc, FW_ORIGIN_INPUT), err);
             if (code == FW_EXIT_OK || fw_exit_status(rc, FW_ORIGIN_INPUT) == FW_EXIT_FAIL)
@@ -58,19 +58,19 @@ static int write_results(FILE *out, FILE *errs, const pc_result *r, const pc_set
 }
 
 /* The Mitsuba tabphase and the absolute-scattering CSV, each when asked for. */
-static int write_extras(FILE *out, FILE *errs, const pc_result *r, const char *tabphase,
+static int write_extras(FILE *out, FILE *errs, const struct fw_channels *c, const char *tabphase,
                         const char *beta)
 {
     char err[FW_ERR_MAX];
     int code = FW_EXIT_OK, rc;
     if (tabphase) {
-        if ((rc = fw_report_tabphase(tabphase, r, err, sizeof err)))
+        if ((rc = fw_report_tabphase_channels(tabphase, c, err, sizeof err)))
             code = fail(errs, fw_exit_status(rc, FW_ORIGIN_INPUT), err);
         else
             fprintf(out, "wrote %s\n", tabphase);
     }
     if (beta) {
-        if ((rc = fw_report_beta_csv(beta, r, err, sizeof err)))
+        if ((rc = fw_report_beta_csv_channels(beta, c, err, sizeof err)))
             code = fail(errs, fw_exit_status(rc, FW_ORIGIN_INPUT), err);
         else
             fprintf(out, "wrote %s\n", beta);
@@ -242,6 +242,7 @@ int fw_cmd_measure(const struct fw_measure_args *a, FILE *out, FILE *errs)
         s.center_x_px = a->center_px[0];
         s.center_y_px = a->center_px[1];
     }
+    s.cfa = a->cfa;
     char msg[256];
     if (pc_settings_check(&s, msg, sizeof msg) != PC_OK) {
         snprintf(err, sizeof err, "settings: %s", msg);
@@ -253,7 +254,7 @@ int fw_cmd_measure(const struct fw_measure_args *a, FILE *out, FILE *errs)
     pc_bracket b;
     if (a->references.n > 0) {
         struct file_source rs = {&a->references, &a->darks, {0}, NULL, 0};
-        struct fw_pair_source src = {file_pair, &rs};
+        struct fw_pair_source src = {file_pair, &rs, NULL};
         if ((rc = bracket_from_inputs(&a->references, "reference", &b, err, sizeof err)) ||
             (rc = fw_measure_pairs(&src, &no_hooks, &b, &s, NULL, &ref, fw_result(), err, sizeof err)))
             return fail(errs, fw_exit_status(rc, FW_ORIGIN_INPUT), err);
@@ -264,7 +265,7 @@ int fw_cmd_measure(const struct fw_measure_args *a, FILE *out, FILE *errs)
         return fail(errs, fw_exit_status(rc, FW_ORIGIN_INPUT), err);
     }
     struct file_source fs = {&a->frames, &a->darks, {0}, NULL, 0};
-    struct fw_pair_source src = {file_pair, &fs};
+    struct fw_pair_source src = {file_pair, &fs, NULL};
     if ((rc = bracket_from_inputs(&a->frames, "frame", &b, err, sizeof err)))
         return fail(errs, FW_EXIT_USAGE, err);
     pc_result *r = fw_result();
@@ -279,12 +280,14 @@ int fw_cmd_measure(const struct fw_measure_args *a, FILE *out, FILE *errs)
         (rc = add_input_list("reference", &a->references, err, sizeof err)) ||
         (rc = add_input_file("reference_file", a->reference_in, 0, err, sizeof err)))
         return fail(errs, fw_exit_status(rc, FW_ORIGIN_INPUT), err);
-    fw_report_table(out, r, FW_TABLE_MAX_ROWS);
+    struct fw_channels chs;
+    fw_channels_of(r, &chs);
+    fw_report_table_channels(out, &chs, FW_TABLE_MAX_ROWS);
     struct fw_report_meta meta = {"measure", a->frame_path, a->dark_path, NULL, NULL,
                                   fs.shape.width, fs.shape.height, (double)fs.shape.maxval, NULL,
                                   a->label, when, input_files, n_input_files, NULL};
-    int code = write_results(out, errs, r, &s, &meta, a->csv_path, a->json_path, a->svg_path);
-    int code2 = write_extras(out, errs, r, a->tabphase_path, a->beta_path);
+    int code = write_results(out, errs, &chs, &s, &meta, a->csv_path, a->json_path, a->svg_path);
+    int code2 = write_extras(out, errs, &chs, a->tabphase_path, a->beta_path);
     return code ? code : code2;
 }
 
@@ -439,8 +442,8 @@ int fw_cmd_run(const struct fw_run_args *a, FILE *out, FILE *errs)
         if (rc)
             return fail(errs, fw_exit_status(rc, FW_ORIGIN_DEVICE),
                         fw_session_explain(&rses, err, sizeof err));
-        fprintf(out, "reference: clear water from %s, direct spot %.6g DN/us\n", a->reference_scene,
-                ref.spot_dn_per_us);
+        fprintf(out, "reference: clear water from %s, direct spot %.6g DN/us%s\n", a->reference_scene,
+                ref.spot_dn_per_us, ref.channels > 1 ? " (channel r; g and b kept too)" : "");
     }
     struct fw_backend_env env = {a->board_path, a->scene_path, 0, 0};
     struct fw_session ses;
@@ -487,7 +490,14 @@ int fw_cmd_run(const struct fw_run_args *a, FILE *out, FILE *errs)
         (rc = add_input_file("reference_scene", a->reference_scene, 0, err, sizeof err)) ||
         (rc = add_input_file("reference_file", a->reference_in, 0, err, sizeof err)))
         return fail(errs, fw_exit_status(rc, FW_ORIGIN_INPUT), err);
-    fw_report_table(out, r, FW_TABLE_MAX_ROWS);
+    struct fw_channels chs;
+    fw_channels_of(r, &chs);
+    fw_report_table_channels(out, &chs, FW_TABLE_MAX_ROWS);
+    int all_fit = 1, all_absolute = 1;
+    for (uint32_t ch = 0; ch < chs.n; ch++) {
+        all_fit &= chs.r[ch]->fit.ok != 0;
+        all_absolute &= chs.r[ch]->absolute_ok != 0;
+    }
     struct fw_set_content set = {
         .r = r, .s = &s,
         .report = {"run", NULL, NULL, a->board_path, a->scene_path, plan.width_px, plan.height_px,
@@ -496,9 +506,9 @@ int fw_cmd_run(const struct fw_run_args *a, FILE *out, FILE *errs)
                    n_input_files, board_hash},
         .reference_used = ref.valid, .duration_ms = ms > 0 && ms < 4e9 ? (uint32_t)ms : 0,
         /* a flagged result is still a result: the exports that need a fit or D are left out */
-        .tabphase = r->fit.ok, .beta = r->absolute_ok,
+        .tabphase = all_fit, .beta = all_absolute, .channels = &chs,
     };
-    if (!r->fit.ok)
+    if (!all_fit)
         fprintf(errs, "phasecam: note: no result.tabphase.xml: the HG fit failed (fit_failed), and "
                 "the renderer export needs it outside the valid bins\n");
     char id[FW_SET_ID_MAX];
@@ -539,9 +549,12 @@ int fw_cmd_reference(const struct fw_reference_args *a, FILE *out, FILE *errs)
                     fw_session_explain(&ses, err, sizeof err));
     if ((rc = fw_reference_save(a->out_path, &ref, err, sizeof err)))
         return fail(errs, fw_exit_status(rc, FW_ORIGIN_INPUT), err);
-    fprintf(out, "reference: direct spot %.6g +- %.2g DN/us at %u us, aperture %.1f px\nwrote %s\n",
-            ref.spot_dn_per_us, ref.spot_err_dn_per_us, ref.spot_exposure_us, ref.aperture_px,
-            a->out_path);
+    fprintf(out, "reference: direct spot %.6g +- %.2g DN/us at %u us, aperture %.1f px\n",
+            ref.spot_dn_per_us, ref.spot_err_dn_per_us, ref.spot_exposure_us, ref.aperture_px);
+    for (uint32_t ch = 1; ch < ref.channels && ch < PC_MAX_CHANNELS; ch++) /* r's is above */
+        fprintf(out, "reference channel %s: direct spot %.6g +- %.2g DN/us\n", pc_channel_name(ch),
+                ref.colour[ch - 1].spot_dn_per_us, ref.colour[ch - 1].spot_err_dn_per_us);
+    fprintf(out, "wrote %s\n", a->out_path);
     return FW_EXIT_OK;
 }
 

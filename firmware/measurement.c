@@ -11,9 +11,17 @@ static uint16_t dark_buf[FW_FRAME_MAX_SAMPLES];
 static pc_measurement measurement;
 static pc_workspace workspace;
 static pc_result result;
+/* a colour measurement's g and b (r goes where a mono result goes) */
+static pc_result channel_results[PC_MAX_CHANNELS - 1];
+static uint32_t last_channels = 1;
+static int last_cfa = PC_CFA_MONO;
 _Static_assert(sizeof frame_buf == (size_t)4056 * 3040 * sizeof(uint16_t),
                "frame buffers hold one 4056x3040 MONO16 frame each");
 _Static_assert(FW_MAX_EXPOSURES == PC_MAX_EXPOSURES, "firmware and pipeline brackets differ");
+_Static_assert((int)HAL_CFA_NONE == (int)PC_CFA_MONO && (int)HAL_CFA_RGGB == (int)PC_CFA_RGGB &&
+               (int)HAL_CFA_BGGR == (int)PC_CFA_BGGR && (int)HAL_CFA_GRBG == (int)PC_CFA_GRBG &&
+               (int)HAL_CFA_GBRG == (int)PC_CFA_GBRG,
+               "hal.h's CFA orders are numbered as pc.h's");
 _Static_assert(FW_MAX_FRAMES_PER_EXPOSURE == PC_MAX_FRAMES_PER_EXPOSURE,
                "firmware and pipeline frame averaging differ");
 _Static_assert(FW_MAX_WIDTH_PX <= PC_MAX_FRAME_SIDE && FW_MAX_HEIGHT_PX <= PC_MAX_FRAME_SIDE,
@@ -38,6 +46,7 @@ void fw_capture_plan_from_board(const struct fw_board *b, struct fw_capture_plan
     plan->analogue_gain = b->analogue_gain;
     plan->timeout_ms = b->capture_timeout_ms;
     plan->light_settle_us = b->light_settle_us;
+    plan->cfa_auto = b->cfa == FW_CFA_AUTO;
 }
 
 int fw_errno_from_pc(pc_status st)
@@ -252,6 +261,7 @@ static int pairs_into(const struct fw_pair_source *src, const struct fw_capture_
                       const pc_bracket *b, pc_measurement *m, uint32_t total, uint32_t *done,
                       char *err, size_t err_len)
 {
+    static pc_settings auto_settings;
     for (uint32_t i = 0; i < b->n_exposures; i++) {
         const uint32_t exposure_us = pc_measurement_exposure_us(m, i);
         for (uint32_t j = 0; j < b->frames_per_exposure; j++) {
@@ -262,6 +272,19 @@ static int pairs_into(const struct fw_pair_source *src, const struct fw_capture_
             int rc = src->get(src->ctx, exposure_us, j, &f, &d, err, err_len);
             if (rc) return rc;
             steps_reach(plan, 3u * *done + 2u); /* dark and frame in (any source) */
+            /* cfa = auto: the camera says with its first frame what its raw frames hold */
+            if (*done == 0 && plan->cfa_auto && src->cfa) {
+                const int cfa = src->cfa(src->ctx);
+                if (cfa >= PC_CFA_MONO && cfa <= PC_CFA_LAST && cfa != m->settings.cfa) {
+                    char msg[256];
+                    auto_settings = m->settings;
+                    auto_settings.cfa = cfa;
+                    if (pc_measurement_init(m, &auto_settings, b, m->reference, m->ws, msg,
+                                            sizeof msg) != PC_OK)
+                        return fw_errf(-EINVAL, err, err_len, "camera's colour filter %s: %s",
+                                       pc_cfa_name(cfa), msg);
+                }
+            }
             pc_status st = pc_measurement_add_pair(m, &f, &d, exposure_us);
             if (st == PC_ERR_NO_BEAM) return 0;
             if (st != PC_OK)
@@ -282,7 +305,14 @@ int fw_measure_pairs(const struct fw_pair_source *src, const struct fw_capture_p
 {
     char msg[256];
     pc_measurement *m = &measurement;
-    if (pc_measurement_init(m, s, b, ref_out ? NULL : ref, &workspace, msg, sizeof msg) != PC_OK)
+    /* cfa = auto with a colour reference: colour until the camera's first frame says which */
+    static pc_settings provisional;
+    provisional = *s;
+    if (plan->cfa_auto && !ref_out && ref && ref->valid && ref->channels > 1 &&
+        provisional.cfa == PC_CFA_MONO)
+        provisional.cfa = PC_CFA_RGGB;
+    if (pc_measurement_init(m, &provisional, b, ref_out ? NULL : ref, &workspace, msg,
+                            sizeof msg) != PC_OK)
         return fw_errf(-EINVAL, err, err_len, "settings: %s", msg);
     const uint32_t total = pc_measurement_pairs_left(m);
     uint32_t done = 0;
@@ -294,10 +324,29 @@ int fw_measure_pairs(const struct fw_pair_source *src, const struct fw_capture_p
     if (rc) return rc;
     if (plan->stage) plan->stage(plan->progress_ctx, FW_STAGE_PROCESSING);
     const uint32_t shortest_us = pc_measurement_exposure_us(m, b->n_exposures - 1);
+    last_channels = 1;
+    last_cfa = PC_CFA_MONO;
     pc_status st = ref_out ? pc_measurement_finish_reference(m, ref_out, out)
                            : pc_measurement_finish(m, out);
+    uint32_t failed_ch = 0;
+    /* a colour frame: g and b, each on its own (r was the first) */
+    for (uint32_t ch = 1; st == PC_OK && !ref_out && ch < m->channels; ch++) {
+        st = pc_measurement_finish_channel(m, ch, &channel_results[ch - 1]);
+        if (st != PC_OK) {
+            failed_ch = ch;
+            out = &channel_results[ch - 1];
+        }
+    }
+    if (!ref_out) {
+        last_channels = m->channels;
+        last_cfa = m->settings.cfa;
+    }
     progress(plan, 100);
     if (st == PC_OK) return 0;
+    if (failed_ch)
+        return fw_errf(-ENODATA, err, err_len, "pipeline: channel %s of the %s frame: %s in %u bins",
+                       pc_channel_name(failed_ch), pc_cfa_name(m->settings.cfa), pc_status_str(st),
+                       out->bins);
     char flags[256];
     fw_flag_list(flags, sizeof flags, out->global_flags, 1);
     switch (st) {
@@ -324,13 +373,16 @@ int fw_measure_pairs(const struct fw_pair_source *src, const struct fw_capture_p
 struct hal_source {
     const struct fw_devices *dev;
     const struct fw_capture_plan *plan;
+    uint32_t cfa; /* the last frame's, as the camera reported it */
 };
+
+static int hal_cfa(void *ctx) { return (int)((const struct hal_source *)ctx)->cfa; }
 
 static int hal_pair(void *ctx, uint32_t exposure_us, uint32_t index, pc_frame *frame,
                     pc_frame *dark, char *err, size_t err_len)
 {
     (void)index;
-    const struct hal_source *h = ctx;
+    struct hal_source *h = ctx;
     struct fw_capture_plan p = *h->plan;
     p.exposure_us = exposure_us;
     struct fw_capture cap;
@@ -338,6 +390,7 @@ static int hal_pair(void *ctx, uint32_t exposure_us, uint32_t index, pc_frame *f
     if (rc) return rc;
     *frame = cap.frame;
     *dark = cap.dark;
+    h->cfa = cap.frame_info.cfa <= HAL_CFA_GBRG ? cap.frame_info.cfa : HAL_CFA_NONE;
     return 0;
 }
 
@@ -347,8 +400,8 @@ static int on_devices(const struct fw_devices *dev, const struct fw_capture_plan
 {
     if (plan->fault)
         *plan->fault = FW_FAULT_NONE;
-    struct hal_source h = {dev, plan};
-    struct fw_pair_source src = {hal_pair, &h};
+    struct hal_source h = {dev, plan, HAL_CFA_NONE};
+    struct fw_pair_source src = {hal_pair, &h, hal_cfa};
     pc_bracket b;
     fw_bracket_from_plan(plan, &b);
     int rc = fw_measure_pairs(&src, plan, &b, s, ref, ref_out, out, err, err_len);
@@ -379,4 +432,13 @@ int fw_reference_devices(const struct fw_devices *dev, const struct fw_capture_p
                          const pc_settings *s, pc_reference *ref, char *err, size_t err_len)
 {
     return on_devices(dev, plan, s, NULL, ref, &result, err, err_len);
+}
+
+void fw_channels_of(const pc_result *out, struct fw_channels *c)
+{
+    memset(c, 0, sizeof *c);
+    c->n = last_channels;
+    c->cfa = last_cfa;
+    c->r[0] = out;
+    for (uint32_t ch = 1; ch < c->n && ch < PC_MAX_CHANNELS; ch++) c->r[ch] = &channel_results[ch - 1];
 }

@@ -62,6 +62,9 @@ struct fw_capture_plan {
     const atomic_int *abort_flag;
     /* non-NULL: the device fault that ended the capture (FW_FAULT_NONE if none did) */
     enum fw_fault *fault;
+    /* 1 (board cfa = auto): the settings' cfa is replaced by the one the camera reports with the
+     * first frame (a Bayer sensor's raw order; mono when it reports none) */
+    int cfa_auto;
 };
 
 /* A captured pair: views into the static buffers plus what the camera reported. */
@@ -89,7 +92,12 @@ struct fw_pair_source {
     int (*get)(void *ctx, uint32_t exposure_us, uint32_t index, pc_frame *frame, pc_frame *dark,
                char *err, size_t err_len);
     void *ctx;
+    /* may be NULL: the colour filter order (pc_cfa) of the last pair got, as its camera says */
+    int (*cfa)(void *ctx);
 };
+
+/* The board's cfa setting: FW_CFA_AUTO, or 1 + a pc_cfa (1 mono, 2 RGGB, ...). */
+#define FW_CFA_AUTO 0
 
 /* The plan's bracket for the pipeline: its exposures (or the single one), its frames averaged,
  * glare subtraction and the multiple-scattering correction on. */
@@ -116,6 +124,12 @@ FW_MUST_CHECK int fw_measure_devices(const struct fw_devices *dev,
 FW_MUST_CHECK int fw_reference_devices(const struct fw_devices *dev,
                                        const struct fw_capture_plan *plan, const pc_settings *s,
                                        pc_reference *ref, char *err, size_t err_len);
+/* The channels of the last fw_measure_pairs: 1 (mono, its result in the caller's out) or 3 (a
+ * colour measurement: r in the caller's out, g and b in this file's static results). c->r[ch]
+ * points at each; c->cfa the order. */
+struct fw_channels;
+void fw_channels_of(const pc_result *out, struct fw_channels *c);
+
 /* After a failure: reads the light back; 0 if it is off, else -errno with err saying so. */
 FW_MUST_CHECK int fw_light_confirm_off(const struct fw_devices *dev, char *err, size_t err_len);
 /* A pipeline status as 0 / -errno: bad settings or frames -EINVAL, no beam or data -ENODATA. */

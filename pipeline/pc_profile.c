@@ -173,13 +173,15 @@ static int pick_window(const uint16_t *flags, uint32_t n, uint32_t k, uint32_t h
 
 /* The chi-square a window's residuals stay below unless its quadratic does not follow the data:
  * the 0.1 % upper quantile for dof degrees of freedom (Wilson-Hilferty, within 2 % for dof >= 2). */
-static double chi2_limit(uint32_t dof)
+static double chi2_quantile(uint32_t dof, double z)
 {
     if (dof < 1) return INFINITY;
-    double v = (double)dof, c = 2.0 / (9.0 * v), z = 3.09; /* z: the normal 0.1 % quantile */
+    double v = (double)dof, c = 2.0 / (9.0 * v);
     double t = 1.0 - c + z * sqrt(c);
     return v * t * t * t;
 }
+
+static double chi2_limit(uint32_t dof) { return chi2_quantile(dof, 3.09); /* the 0.1 % quantile */ }
 
 typedef struct { uint32_t lo, hi; double d, d_err; window_map map; } derivative_window;
 
@@ -192,6 +194,9 @@ typedef struct { uint32_t lo, hi; double d, d_err; window_map map; } derivative_
  * with 1.75; with 1 an earlier variant of this rule left 86 %, 2 gave 96 %); on the HG 0.9
  * bench the pulls' std is then 0.82 (0.95 with the noise target alone). */
 #define BIAS_SHORTFALL 2.0
+/* An edge window stops where its quadratic misses the data by more than this normal quantile
+ * of chi^2 (Wilson-Hilferty): it is tested at every width, tens of times. */
+#define EDGE_MISFIT_Z 4.26
 static uint32_t next_width(uint32_t h) { return h < 24 ? h + 1 : h + h / 8; }
 
 typedef struct {
@@ -297,7 +302,7 @@ static int choose_window(pc_result *o, const double *phi, const double *phi_err,
                  * the last test saw structure, or this window's quadratic misses its data
                  * beyond the noise, the window stays at the last width; else the noise target
                  * decides */
-                stop = last_seen || w->map.chi2 > chi2_limit(w->hi - w->lo + 1 - 3);
+                stop = last_seen || w->map.chi2 > chi2_quantile(w->hi - w->lo + 1 - 3, EDGE_MISFIT_Z);
             }
             if (chosen >= 0 && stop) break;
         }
@@ -414,7 +419,8 @@ void pc_profile_from_annuli(const pc_annuli *a, double exposure_us, pc_profile *
 {
     const uint32_t n = a->bins;
     const double dr = a->dr_px, inv_t = exposure_us > 0 ? 1.0 / exposure_us : 0.0;
-    const double frames = a->frames > 0 ? (double)a->frames : 1.0;
+    const double frames = (a->frames > 0 ? (double)a->frames : 1.0) *
+                          (a->pixel_share > 0 ? a->pixel_share : 1.0); /* a colour channel's share */
     out->bins = n;
     out->dr_px = dr;
     for (uint32_t k = 0; k < n; k++) {

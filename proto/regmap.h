@@ -19,7 +19,7 @@
  * checks them against mb_table_end(). */
 #define MB_IMAGE_DISCRETE (MB_TABLE_VALID_ADDR + MB_MAX_BINS)
 #define MB_IMAGE_INPUT (MB_TABLE_FLAGS_ADDR + MB_MAX_BINS)
-#define MB_IMAGE_HOLDING (MB_LABEL_ADDR + MB_LABEL_REGS)
+#define MB_IMAGE_HOLDING (MB_RESULT_CHANNEL_ADDR + 1u)
 /* fault_text (input 20-83): registers, and the characters they hold */
 #define MB_FAULT_TEXT_ADDR 20u
 #define MB_FAULT_TEXT_REGS 64u
@@ -33,6 +33,8 @@ _Static_assert(MB_FAULT_TEXT_CHARS == 2 * MB_FAULT_TEXT_REGS, "two characters pe
 #define MB_LABEL_REGS 32u
 #define MB_LABEL_CHARS 64 /* no suffix: it is printed with STR() */
 _Static_assert(MB_LABEL_CHARS == 2 * MB_LABEL_REGS, "two characters per register");
+/* result_channel (holding 67): which channel of a colour result the tables show */
+#define MB_RESULT_CHANNEL_ADDR (MB_LABEL_ADDR + MB_LABEL_REGS)
 
 enum mb_table { MB_COIL = 0, MB_DISCRETE, MB_INPUT, MB_HOLDING, MB_TABLES };
 /* 32-bit types take two registers, high word first (ABCD); floats are IEEE-754 binary32. */
@@ -76,6 +78,8 @@ enum mb_reg_id {
     MB_R_CENTER_Y_PX,
     MB_R_DURATION_MS,
     MB_R_SS_PER_MM,
+    MB_R_CHANNELS,       /* colour (issue 11): new addresses, a mono client's unchanged */
+    MB_R_CHANNEL,
     MB_R_THETA_DEG,
     MB_R_P,
     MB_R_P_ERR,
@@ -100,6 +104,7 @@ enum mb_reg_id {
     MB_R_EXPOSURES_US,
     MB_R_LIGHT_COLOR,
     MB_R_LABEL,
+    MB_R_RESULT_CHANNEL, /* colour (issue 11), after the settings */
     MB_R_COUNT
 };
 
