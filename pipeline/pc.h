@@ -136,6 +136,12 @@ void pc_dark_stats(const pc_frame *dark, double *mean_dn, double *spread_dn);
 /* Beam centre from the direct spot, refined on the halo (docs/PHYSICS.md "Geometry"). */
 PC_MUST_CHECK pc_status pc_find_center(const pc_frame *frame, const pc_frame *dark,
                                        const pc_settings *s, pc_workspace *ws, pc_center *out);
+/* The same search through the generic per-sample accessor, every format: the reference the
+ * fast path (16-bit samples read directly, bands below the spot's level skipped) is tested
+ * against. Identical results but for the eroded image's mean, summed exactly in the fast path. */
+PC_MUST_CHECK pc_status pc_find_center_reference(const pc_frame *frame, const pc_frame *dark,
+                                                 const pc_settings *s, pc_workspace *ws,
+                                                 pc_center *out);
 
 /* Annular binning: one pass, no division and no sqrt per pixel. Bins of width r_max/bins. */
 void pc_bin_annuli(const pc_frame *frame, const pc_frame *dark, double cx_px, double cy_px,

@@ -149,11 +149,40 @@ static int compact(const region *r, uint32_t w, uint32_t h)
 /* Block of the projections below, px. */
 #define DENSE_BLOCK_PX 16
 
+/* The dense search's projections of the radius-2 eroded image above level, scalar path. */
+static void dense_projections(const pc_frame *f, const pc_frame *d, double level, double *col,
+                              double *row)
+{
+    const uint32_t w = f->width, h = f->height;
+    for (uint32_t y = 2; y + 2 < h; y++)
+        for (uint32_t x = 2; x + 2 < w; x++)
+            if (eroded2_above(f, d, x, y, level)) {
+                col[x / DENSE_BLOCK_PX] += 1;
+                row[y / DENSE_BLOCK_PX] += 1;
+            }
+}
+
+/* What the search over the whole frame found: the brightest eroded sample, the level between
+ * it and the eroded image's mean, and the bright region (or the dense search's). */
+typedef struct {
+    double emax, level;
+    region rg;
+} spot_search;
+
+/* Rows of the fast path's bands: a band's largest eroded sample lets the passes after the
+ * first skip it (nothing in it reaches the level). */
+#define BAND_ROWS 16
+_Static_assert((PC_MAX_FRAME_SIDE + BAND_ROWS - 1) / BAND_ROWS <= PC_MAX_BINS,
+               "band maxima must fit in the workspace's scratch_c");
+
+typedef void (*projection_fn)(const pc_frame *f, const pc_frame *d, double level, double *col,
+                              double *row, const double *band_max);
+
 /* Bright samples scattered over the frame (stuck pixels in clusters, dense defects) spoil the
  * centroid: find the spot as the densest block of the radius-2 eroded image's projections on x
  * and y, its centroid there, then the bright region around it. 0: nothing found. */
 static int locate_dense(const pc_frame *f, const pc_frame *d, double level, pc_workspace *ws,
-                        region *out)
+                        projection_fn fast, const double *band_max, region *out)
 {
     const uint32_t w = f->width, h = f->height;
     const uint32_t nbx = (w + DENSE_BLOCK_PX - 1) / DENSE_BLOCK_PX, nby = (h + DENSE_BLOCK_PX - 1) / DENSE_BLOCK_PX;
@@ -161,12 +190,8 @@ static int locate_dense(const pc_frame *f, const pc_frame *d, double level, pc_w
     double *col = ws->scratch_a, *row = ws->scratch_b;
     memset(col, 0, nbx * sizeof col[0]);
     memset(row, 0, nby * sizeof row[0]);
-    for (uint32_t y = 2; y + 2 < h; y++)
-        for (uint32_t x = 2; x + 2 < w; x++)
-            if (eroded2_above(f, d, x, y, level)) {
-                col[x / DENSE_BLOCK_PX] += 1;
-                row[y / DENSE_BLOCK_PX] += 1;
-            }
+    if (fast) fast(f, d, level, col, row, band_max);
+    else dense_projections(f, d, level, col, row);
     uint32_t bx = 0, by = 0;
     for (uint32_t i = 1; i < nbx; i++) if (col[i] > col[bx]) bx = i;
     for (uint32_t i = 1; i < nby; i++) if (row[i] > row[by]) by = i;
@@ -185,16 +210,21 @@ static int locate_dense(const pc_frame *f, const pc_frame *d, double level, pc_w
     return out->n > 0;
 }
 
-pc_status pc_find_center(const pc_frame *frame, const pc_frame *dark, const pc_settings *s,
-                         pc_workspace *ws, pc_center *out)
+/* The level from the eroded image's extremes and spread; PC_ERR_NO_BEAM when nothing stands out. */
+static pc_status level_from(double emax, double esum, double esq, double en, double *level)
 {
-    memset(out, 0, sizeof *out);
-    const uint32_t w = frame->width, h = frame->height;
-    out->x_px = 0.5 * (double)w;
-    out->y_px = 0.5 * (double)h;
-    out->err_px = INFINITY;
-    if (w < 5 || h < 5) return PC_ERR_NO_BEAM;
+    if (en < 1 || !isfinite(emax)) return PC_ERR_NO_BEAM;
+    double emean = esum / en, espread = sqrt(fmax(esq / en - emean * emean, 0.0));
+    *level = 0.5 * (emax + emean);
+    if (!(emax - emean > 8.0 * espread + 2.0) && !(emax - emean > 50.0)) return PC_ERR_NO_BEAM;
+    return PC_OK;
+}
 
+/* The reference search: every sample through pc_sample_sub, any format. */
+static pc_status search_scalar(const pc_frame *frame, const pc_frame *dark, pc_workspace *ws,
+                               spot_search *out)
+{
+    const uint32_t w = frame->width, h = frame->height;
     /* pass 1: brightest eroded sample, and the noise floor (median-free: the mean and spread) */
     double emax = -INFINITY, esum = 0, esq = 0, en = 0;
     for (uint32_t y = 1; y + 1 < h; y++)
@@ -204,21 +234,194 @@ pc_status pc_find_center(const pc_frame *frame, const pc_frame *dark, const pc_s
             if (e > emax) emax = e;
             esum += e; esq += e * e; en += 1;
         }
-    if (en < 1 || !isfinite(emax)) return PC_ERR_NO_BEAM;
-    double emean = esum / en, espread = sqrt(fmax(esq / en - emean * emean, 0.0));
-    double level = 0.5 * (emax + emean);
-    if (!(emax - emean > 8.0 * espread + 2.0) && !(emax - emean > 50.0)) return PC_ERR_NO_BEAM;
-
+    pc_status st = level_from(emax, esum, esq, en, &out->level);
+    if (st != PC_OK) return st;
+    out->emax = emax;
     /* pass 2: centroid and size of the bright region */
-    region rg;
-    bright_region(frame, dark, level, 0, 0.5 * (double)w, 0.5 * (double)h, INFINITY, &rg);
-    if (!compact(&rg, w, h) && !(locate_dense(frame, dark, level, ws, &rg) && compact(&rg, w, h)))
+    bright_region(frame, dark, out->level, 0, 0.5 * (double)w, 0.5 * (double)h, INFINITY, &out->rg);
+    if (!compact(&out->rg, w, h) &&
+        !(locate_dense(frame, dark, out->level, ws, NULL, NULL, &out->rg) && compact(&out->rg, w, h)))
         return PC_ERR_NO_BEAM;
-    const double n = rg.n, nsat = rg.nsat, cx = rg.cx, cy = rg.cy;
+    return PC_OK;
+}
+
+/* ---- the fast path: 16-bit samples read directly, bands below the level skipped ---- */
+
+static inline int32_t min32(int32_t a, int32_t b) { return b < a ? b : a; }
+
+/* Row y of a 16-bit frame. */
+static inline const uint16_t *row_u16(const pc_frame *f, uint32_t y)
+{
+    return (const uint16_t *)f->data + (size_t)y * f->stride;
+}
+
+/* Sample x of row r minus the dark's (dr NULL: none), as pc_sample_sub gives it. */
+static inline int32_t sub_u16(const uint16_t *r, const uint16_t *dr, uint32_t x)
+{
+    return dr ? (int32_t)r[x] - (int32_t)dr[x] : (int32_t)r[x];
+}
+
+/* The radius-1 erosion (as eroded()) at x of row c, rows u and n above and below. */
+static inline int32_t eroded_u16(const uint16_t *u, const uint16_t *c, const uint16_t *n,
+                                 const uint16_t *du, const uint16_t *dc, const uint16_t *dn,
+                                 uint32_t x)
+{
+    int32_t m = sub_u16(c, dc, x);
+    m = min32(m, sub_u16(c, dc, x - 1));
+    m = min32(m, sub_u16(c, dc, x + 1));
+    m = min32(m, sub_u16(u, du, x));
+    m = min32(m, sub_u16(n, dn, x));
+    return m;
+}
+
+typedef struct { int32_t max; int64_t sum; uint64_t sq; } erode_row_stats;
+
+/* One row of pass 1 without a dark: the loop the compiler keeps free of the dark's test. */
+static void erode_row_plain(const uint16_t *u, const uint16_t *c, const uint16_t *n, uint32_t w,
+                            erode_row_stats *rs)
+{
+    int32_t mx = INT32_MIN;
+    int64_t sum = 0;
+    uint64_t sq = 0;
+    for (uint32_t x = 1; x + 1 < w; x++) {
+        int32_t m = c[x];
+        m = min32(m, c[x - 1]);
+        m = min32(m, c[x + 1]);
+        m = min32(m, u[x]);
+        m = min32(m, n[x]);
+        mx = m > mx ? m : mx;
+        sum += m;
+        sq += (uint64_t)((int64_t)m * m);
+    }
+    rs->max = mx; rs->sum = sum; rs->sq = sq;
+}
+
+/* One row of pass 1, dark subtracted. */
+static void erode_row_dark(const uint16_t *u, const uint16_t *c, const uint16_t *n,
+                           const uint16_t *du, const uint16_t *dc, const uint16_t *dn, uint32_t w,
+                           erode_row_stats *rs)
+{
+    int32_t mx = INT32_MIN;
+    int64_t sum = 0;
+    uint64_t sq = 0;
+    for (uint32_t x = 1; x + 1 < w; x++) {
+        int32_t m = (int32_t)c[x] - dc[x];
+        m = min32(m, (int32_t)c[x - 1] - dc[x - 1]);
+        m = min32(m, (int32_t)c[x + 1] - dc[x + 1]);
+        m = min32(m, (int32_t)u[x] - du[x]);
+        m = min32(m, (int32_t)n[x] - dn[x]);
+        mx = m > mx ? m : mx;
+        sum += m;
+        sq += (uint64_t)((int64_t)m * m);
+    }
+    rs->max = mx; rs->sum = sum; rs->sq = sq;
+}
+
+/* The bright region over the whole frame (bright_region with radius INFINITY and the radius-1
+ * erosion), visiting only the bands that reach level; the same sums in the same order. */
+static void bright_region_u16(const pc_frame *f, const pc_frame *d, double level,
+                              const double *band_max, region *out)
+{
+    const uint32_t w = f->width, h = f->height;
+    double sx = 0, sy = 0, sxx = 0, syy = 0, n = 0, nsat = 0;
+    for (uint32_t y = 1; y + 1 < h; y++) {
+        if (!(band_max[y / BAND_ROWS] >= level)) { y = (y / BAND_ROWS + 1) * BAND_ROWS - 1; continue; }
+        const uint16_t *u = row_u16(f, y - 1), *c = row_u16(f, y), *nx = row_u16(f, y + 1);
+        const uint16_t *du = d ? row_u16(d, y - 1) : NULL, *dc = d ? row_u16(d, y) : NULL;
+        const uint16_t *dn = d ? row_u16(d, y + 1) : NULL;
+        const double py = (double)y + 0.5;
+        for (uint32_t x = 1; x + 1 < w; x++) {
+            if (!((double)eroded_u16(u, c, nx, du, dc, dn, x) >= level)) continue;
+            double px = (double)x + 0.5;
+            sx += px; sy += py; sxx += px * px; syy += py * py; n += 1;
+            if (!((double)c[x] < f->saturation_dn)) nsat += 1;
+        }
+    }
+    out->n = n;
+    out->nsat = nsat;
+    out->cx = n > 0 ? sx / n : 0.5 * (double)w;
+    out->cy = n > 0 ? sy / n : 0.5 * (double)h;
+    out->spread2 = n > 0 ? (sxx / n - out->cx * out->cx) + (syy / n - out->cy * out->cy) : INFINITY;
+}
+
+/* dense_projections for 16-bit samples: a radius-2 cross above level contains a radius-1 one,
+ * so bands below the level hold none. */
+static void dense_projections_u16(const pc_frame *f, const pc_frame *d, double level, double *col,
+                                  double *row, const double *band_max)
+{
+    const uint32_t w = f->width, h = f->height;
+    const uint16_t *r[5], *dr[5] = {NULL, NULL, NULL, NULL, NULL};
+    for (uint32_t y = 2; y + 2 < h; y++) {
+        if (!(band_max[y / BAND_ROWS] >= level)) { y = (y / BAND_ROWS + 1) * BAND_ROWS - 1; continue; }
+        for (int i = 0; i < 5; i++) {
+            r[i] = row_u16(f, y - 2 + (uint32_t)i);
+            if (d) dr[i] = row_u16(d, y - 2 + (uint32_t)i);
+        }
+        for (uint32_t x = 2; x + 2 < w; x++) {
+            int32_t m = sub_u16(r[2], dr[2], x);
+            m = min32(m, sub_u16(r[2], dr[2], x - 1));
+            m = min32(m, sub_u16(r[2], dr[2], x + 1));
+            m = min32(m, sub_u16(r[2], dr[2], x - 2));
+            m = min32(m, sub_u16(r[2], dr[2], x + 2));
+            m = min32(m, sub_u16(r[1], dr[1], x));
+            m = min32(m, sub_u16(r[3], dr[3], x));
+            m = min32(m, sub_u16(r[0], dr[0], x));
+            m = min32(m, sub_u16(r[4], dr[4], x));
+            if ((double)m >= level) {
+                col[x / DENSE_BLOCK_PX] += 1;
+                row[y / DENSE_BLOCK_PX] += 1;
+            }
+        }
+    }
+}
+
+/* search_scalar for 16-bit frames: pass 1 on the samples themselves, keeping each band's
+ * largest eroded sample, then the later passes only where a band reaches the level. */
+static pc_status search_u16(const pc_frame *frame, const pc_frame *dark, pc_workspace *ws,
+                            spot_search *out)
+{
+    const uint32_t w = frame->width, h = frame->height;
+    double *band_max = ws->scratch_c;
+    const uint32_t bands = (h + BAND_ROWS - 1) / BAND_ROWS;
+    for (uint32_t b = 0; b < bands; b++) band_max[b] = -INFINITY;
+    int32_t emax = INT32_MIN;
+    int64_t esum = 0;
+    uint64_t esq = 0;
+    for (uint32_t y = 1; y + 1 < h; y++) {
+        erode_row_stats rs;
+        if (dark)
+            erode_row_dark(row_u16(frame, y - 1), row_u16(frame, y), row_u16(frame, y + 1),
+                           row_u16(dark, y - 1), row_u16(dark, y), row_u16(dark, y + 1), w, &rs);
+        else
+            erode_row_plain(row_u16(frame, y - 1), row_u16(frame, y), row_u16(frame, y + 1), w, &rs);
+        if (rs.max > emax) emax = rs.max;
+        if ((double)rs.max > band_max[y / BAND_ROWS]) band_max[y / BAND_ROWS] = (double)rs.max;
+        esum += rs.sum;
+        esq += rs.sq;
+    }
+    double en = (double)(w - 2) * (double)(h - 2);
+    pc_status st = level_from(emax == INT32_MIN ? -INFINITY : (double)emax, (double)esum,
+                              (double)esq, en, &out->level);
+    if (st != PC_OK) return st;
+    out->emax = (double)emax;
+    bright_region_u16(frame, dark, out->level, band_max, &out->rg);
+    if (!compact(&out->rg, w, h) &&
+        !(locate_dense(frame, dark, out->level, ws, dense_projections_u16, band_max, &out->rg) &&
+          compact(&out->rg, w, h)))
+        return PC_ERR_NO_BEAM;
+    return PC_OK;
+}
+
+/* From the search's spot: its size and total, then the refinement on the halo. */
+static pc_status center_from_spot(const pc_frame *frame, const pc_frame *dark, const pc_settings *s,
+                                  pc_workspace *ws, const spot_search *sp, pc_center *out)
+{
+    const uint32_t w = frame->width, h = frame->height;
+    const double n = sp->rg.n, nsat = sp->rg.nsat, cx = sp->rg.cx, cy = sp->rg.cy;
     out->found = 1;
     /* a saturated spot is the saturated region (halo below saturation stays usable) */
     out->spot_radius_px = sqrt((nsat > 0 ? nsat : n) / M_PI);
-    out->spot_peak_dn = emax;
+    out->spot_peak_dn = sp->emax;
     out->spot_saturated_px = (uint32_t)nsat;
     out->x_px = cx;
     out->y_px = cy;
@@ -250,4 +453,32 @@ pc_status pc_find_center(const pc_frame *frame, const pc_frame *dark, const pc_s
         out->err_px = st.err;
     }
     return PC_OK;
+}
+
+static pc_status find_center(const pc_frame *frame, const pc_frame *dark, const pc_settings *s,
+                             pc_workspace *ws, int fast, pc_center *out)
+{
+    memset(out, 0, sizeof *out);
+    const uint32_t w = frame->width, h = frame->height;
+    out->x_px = 0.5 * (double)w;
+    out->y_px = 0.5 * (double)h;
+    out->err_px = INFINITY;
+    if (w < 5 || h < 5) return PC_ERR_NO_BEAM;
+    spot_search sp;
+    pc_status st = fast && frame->format == PC_PIXFMT_U16 ? search_u16(frame, dark, ws, &sp)
+                                                          : search_scalar(frame, dark, ws, &sp);
+    if (st != PC_OK) return st;
+    return center_from_spot(frame, dark, s, ws, &sp, out);
+}
+
+pc_status pc_find_center(const pc_frame *frame, const pc_frame *dark, const pc_settings *s,
+                         pc_workspace *ws, pc_center *out)
+{
+    return find_center(frame, dark, s, ws, 1, out);
+}
+
+pc_status pc_find_center_reference(const pc_frame *frame, const pc_frame *dark,
+                                   const pc_settings *s, pc_workspace *ws, pc_center *out)
+{
+    return find_center(frame, dark, s, ws, 0, out);
 }

@@ -319,6 +319,75 @@ static void test_center_none_in_flat_or_noise(void **state)
 }
 
 /* HG fit on exact HG values recovers g; the scale is the data's. */
+/* The fast centre search (16-bit samples read directly, bands below the level skipped) against
+ * the scalar reference on 16-bit frames: spots saturated or not, with and without a dark (some
+ * samples below it), hot pixels, 3x3 clusters of defects (the dense search), a stride wider
+ * than the frame, and frames without a beam. The same status, spot and centre: the two sum
+ * the same samples in the same order, but for the eroded image's mean, summed exactly in the
+ * fast path (its level moves by ~1e-12 DN, which no integer sample is that close to), so
+ * the centre agrees to 1e-9 px and the spot's pixel counts exactly. */
+static void test_center_fast_equals_reference(void **state)
+{
+    (void)state;
+    static uint16_t wide[W * H], wide_dark[W * H];
+    const struct { double cx, cy, a, spot, halo, noise, dark_dn; int hot, defects, narrow; } cases[] = {
+        {80.3, 59.7, 3.2, 1e6, 20000, 2.0, 0, 0, 0, 0},    /* saturated, no dark */
+        {47.9, 31.2, 4.0, 2000, 3000, 3.0, 0, 0, 0, 0},    /* unsaturated */
+        {80.3, 59.7, 3.2, 1e6, 20000, 2.0, 200, 0, 0, 0},  /* dark subtracted */
+        {23.5, 97.5, 3.0, 1e6, 8000, 3.0, 150, 1, 0, 0},   /* hot pixels, near an edge */
+        {61.27, 70.66, 3.0, 1e6, 8000, 3.0, 100, 0, 1, 0}, /* 3x3 clusters: the dense search */
+        {61.27, 70.66, 3.0, 1e6, 8000, 3.0, 0, 0, 2, 0},   /* more clusters, no dark */
+        {70.1, 15.9, 3.5, 1e6, 20000, 2.0, 120, 0, 0, 1},  /* stride wider than the frame */
+        {0, 0, 0, 0, 0, 3.0, 100, 0, 0, 0},                /* noise: no beam */
+    };
+    for (unsigned i = 0; i < sizeof cases / sizeof cases[0]; i++) {
+        const uint32_t w = cases[i].narrow ? W - 7 : W;
+        if (cases[i].spot > 0)
+            render_spot_halo(fbuf, W, H, cases[i].cx, cases[i].cy, cases[i].a, cases[i].spot,
+                             cases[i].halo, 4095, cases[i].noise);
+        else
+            for (int k = 0; k < W * H; k++) fbuf[k] = (float)(cases[i].noise * nrand());
+        for (int k = 0; k < W * H; k++) {
+            double dv = cases[i].dark_dn > 0 ? cases[i].dark_dn + 3.0 * nrand() : 0.0;
+            double v = fbuf[k] + dv;
+            wide_dark[k] = (uint16_t)lround(fmax(dv, 0.0));
+            wide[k] = (uint16_t)lround(fmin(fmax(v, 0.0), 4095.0));
+        }
+        if (cases[i].hot)
+            for (int k = 13; k < W * H; k += 100) wide[k] = 4095;
+        if (cases[i].defects) {
+            tu_defects def = {0.02 * cases[i].defects, 1.0, 3, 7 + i, 4095, 0, 0};
+            tu_defect_counts n;
+            assert_int_equal(tu_add_defects(wide, W, H, &def, &n), 0);
+        }
+        pc_frame f = {wide, PC_PIXFMT_U16, w, H, W, 4095};
+        pc_frame d = f;
+        d.data = wide_dark;
+        const pc_frame *dp = cases[i].dark_dn > 0 ? &d : NULL;
+        pc_settings s;
+        pc_settings_default(&s);
+        pc_center fast, ref;
+        pc_status st_fast = pc_find_center(&f, dp, &s, &ws, &fast);
+        pc_status st_ref = pc_find_center_reference(&f, dp, &s, &ws, &ref);
+        print_message("  case %u: status %d/%d, centre (%.6f, %.6f) / (%.6f, %.6f), saturated %u/%u\n",
+                      i, st_fast, st_ref, fast.x_px, fast.y_px, ref.x_px, ref.y_px,
+                      fast.spot_saturated_px, ref.spot_saturated_px);
+        assert_int_equal(st_fast, st_ref);
+        assert_int_equal(fast.found, ref.found);
+        if (cases[i].spot > 0) assert_int_equal(st_ref, PC_OK);
+        else assert_int_equal(st_ref, PC_ERR_NO_BEAM);
+        if (st_ref != PC_OK) continue;
+        assert_int_equal(fast.spot_saturated_px, ref.spot_saturated_px);
+        assert_true(fabs(fast.spot_radius_px - ref.spot_radius_px) <= 1e-12 * ref.spot_radius_px);
+        assert_true(fast.spot_peak_dn == ref.spot_peak_dn);
+        assert_true(fabs(fast.spot_total_dn - ref.spot_total_dn) <= 1e-9 * fabs(ref.spot_total_dn) + 1e-9);
+        assert_true(fabs(fast.x_px - ref.x_px) < 1e-9);
+        assert_true(fabs(fast.y_px - ref.y_px) < 1e-9);
+        assert_true(fabs(fast.err_px - ref.err_px) <= 1e-9 * ref.err_px);
+        assert_true(fabs(ref.x_px - cases[i].cx) < 0.1 && fabs(ref.y_px - cases[i].cy) < 0.1);
+    }
+}
+
 static void test_fit_hg_exact(void **state)
 {
     (void)state;
@@ -490,6 +559,7 @@ int main(void)
         cmocka_unit_test(test_center_subpixel_saturated),
         cmocka_unit_test(test_center_with_noise_and_hot_pixels),
         cmocka_unit_test(test_center_none_in_flat_or_noise),
+        cmocka_unit_test(test_center_fast_equals_reference),
         cmocka_unit_test(test_fit_hg_exact),
         cmocka_unit_test(test_fit_hg_uncertainty_calibrated),
         cmocka_unit_test(test_fit_tthg_exact),
