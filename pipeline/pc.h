@@ -124,14 +124,19 @@ typedef struct {
     double pull_tthg[4][PC_MAX_BINS]; /* the two-term fit's (scale, w, g1, g2) */
     double p_before_ms[PC_MAX_BINS];  /* p before the multiple-scattering correction */
     pc_annulus_hist hist;             /* the robust binning's per-bin histograms */
+    uint32_t dark_hist[65536];        /* pc_dark_stats_u16's histogram of the dark's samples */
 } pc_workspace;
 
 /* ---- stages ---- */
 /* Frame and dark agree in size; dark may be NULL (then no subtraction). */
 PC_MUST_CHECK pc_status pc_frames_check(const pc_frame *frame, const pc_frame *dark);
 
-/* Dark stage: the dark frame's mean and clipped spread (two passes over the dark). */
+/* Dark stage: the dark frame's mean and clipped spread (two passes over the dark): the reference. */
 void pc_dark_stats(const pc_frame *dark, double *mean_dn, double *spread_dn);
+/* The same statistics in one pass for a 16-bit dark (a histogram of its samples in
+ * ws->dark_hist, the sums from that), any other format through pc_dark_stats, which stays the
+ * reference. Equal to pc_dark_stats but for the order of summation (exact integer sums here). */
+void pc_dark_stats_u16(const pc_frame *dark, pc_workspace *ws, double *mean_dn, double *spread_dn);
 
 /* Beam centre from the direct spot, refined on the halo (docs/PHYSICS.md "Geometry"). */
 PC_MUST_CHECK pc_status pc_find_center(const pc_frame *frame, const pc_frame *dark,

@@ -1,5 +1,6 @@
 /* Frame checks and the dark stage's statistics. */
 #include <math.h>
+#include <string.h>
 #include "pc_internal.h"
 
 static int frame_ok(const pc_frame *f)
@@ -47,6 +48,44 @@ void pc_dark_stats(const pc_frame *dark, double *mean_dn, double *spread_dn)
         }
     double m2 = n > 0 ? s / n : mean;
     double v2 = n > 1 ? (ss - s * m2) / (n - 1) : 0.0;
+    *mean_dn = m2;
+    *spread_dn = v2 > 0 ? sqrt(v2) : 0.0;
+}
+
+void pc_dark_stats_u16(const pc_frame *dark, pc_workspace *ws, double *mean_dn, double *spread_dn)
+{
+    if (dark->format != PC_PIXFMT_U16) {
+        pc_dark_stats(dark, mean_dn, spread_dn);
+        return;
+    }
+    uint32_t *hist = ws->dark_hist; /* at most PC_MAX_FRAME_SIDE^2 < 2^32 samples (pc_config.h) */
+    memset(hist, 0, sizeof ws->dark_hist);
+    for (uint32_t y = 0; y < dark->height; y++) {
+        const uint16_t *row = (const uint16_t *)dark->data + (size_t)y * dark->stride;
+        for (uint32_t x = 0; x < dark->width; x++) hist[row[x]]++;
+    }
+    /* sums of v and v^2 exact in 64 bits: at most 2^28 samples of at most 2^16 */
+    uint64_t n = 0, s = 0, ss = 0;
+    for (uint32_t v = 0; v < 65536; v++) {
+        n += hist[v];
+        s += (uint64_t)hist[v] * v;
+        ss += (uint64_t)hist[v] * v * v;
+    }
+    double dn = (double)n, ds = (double)s;
+    double mean = n > 0 ? ds / dn : 0.0;
+    double var = n > 1 ? ((double)ss - ds * mean) / (dn - 1) : 0.0;
+    double lim = 5.0 * sqrt(var > 0 ? var : 0) + 0.5;
+    n = s = ss = 0;
+    for (uint32_t v = 0; v < 65536; v++) {
+        if (hist[v] == 0 || fabs((double)v - mean) > lim) continue;
+        n += hist[v];
+        s += (uint64_t)hist[v] * v;
+        ss += (uint64_t)hist[v] * v * v;
+    }
+    dn = (double)n;
+    ds = (double)s;
+    double m2 = n > 0 ? ds / dn : mean;
+    double v2 = n > 1 ? ((double)ss - ds * m2) / (dn - 1) : 0.0;
     *mean_dn = m2;
     *spread_dn = v2 > 0 ? sqrt(v2) : 0.0;
 }

@@ -97,7 +97,7 @@ static pc_status first_pair(pc_measurement *m, const pc_frame *f, const pc_frame
     m->read_noise_dn = s->read_noise_dn;
     if (m->read_noise_dn < 0) {
         double mean = 0, spread = 0;
-        if (d) pc_dark_stats(d, &mean, &spread);
+        if (d) pc_dark_stats_u16(d, m->ws, &mean, &spread);
         m->read_noise_dn = d ? spread : 2.0;
     }
     pc_center *c = &m->center;

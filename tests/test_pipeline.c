@@ -200,6 +200,40 @@ static void test_dark_stats_ignore_hot_pixels(void **state)
     assert_true(fabs(spread - 3.0) < 0.15);
 }
 
+/* The one-pass 16-bit dark statistics against the two-pass reference: darks with hot pixels,
+ * stuck ones at full scale, a wide stride, and a constant dark. The same samples selected; only
+ * the summation differs (exact integers against doubles), so 1e-12 relative. */
+static void test_dark_stats_u16_equals_reference(void **state)
+{
+    (void)state;
+    const struct { double level, noise; int hot_every; uint32_t w; } cases[] = {
+        {256.0, 3.0, 97, W}, {64.0, 1.5, 0, W}, {4000.0, 40.0, 13, W - 5}, {100.0, 0.0, 0, W},
+        {60000.0, 800.0, 7, W}};
+    for (unsigned c = 0; c < sizeof cases / sizeof cases[0]; c++) {
+        for (int i = 0; i < W * H; i++)
+            udark[i] = (uint16_t)lround(fmin(fmax(cases[c].level + cases[c].noise * nrand(), 0), 65535));
+        if (cases[c].hot_every)
+            for (int i = 0; i < W * H; i += cases[c].hot_every) udark[i] = i % 2 ? 65535 : 1000;
+        pc_frame d = {udark, PC_PIXFMT_U16, cases[c].w, H, W, 65535};
+        double mean_ref, spread_ref, mean, spread;
+        pc_dark_stats(&d, &mean_ref, &spread_ref);
+        pc_dark_stats_u16(&d, &ws, &mean, &spread);
+        print_message("  dark %u: mean %.9f / %.9f, spread %.9f / %.9f\n", c, mean, mean_ref, spread,
+                      spread_ref);
+        assert_true(fabs(mean - mean_ref) <= 1e-12 * mean_ref);
+        assert_true(fabs(spread - spread_ref) <= 1e-12 * spread_ref + 1e-12);
+        if (cases[c].noise > 0 && !cases[c].hot_every) /* the reference clips only far outliers */
+            assert_true(fabs(spread - cases[c].noise) < 0.1 * cases[c].noise);
+    }
+    /* a float dark goes through the reference itself */
+    for (int i = 0; i < W * H; i++) dbuf[i] = (float)(256.0 + 3.0 * nrand());
+    pc_frame fd = frame_f32(dbuf, W, H, 4095);
+    double m1, s1, m2, s2;
+    pc_dark_stats(&fd, &m1, &s1);
+    pc_dark_stats_u16(&fd, &ws, &m2, &s2);
+    assert_true(m1 == m2 && s1 == s2);
+}
+
 /* Annuli of a constant frame: counts equal a brute-force count of pixel centres per annulus. */
 static void test_binning_counts_and_sums(void **state)
 {
@@ -553,6 +587,7 @@ int main(void)
         cmocka_unit_test(test_settings_range_edges),
         cmocka_unit_test(test_frames_check),
         cmocka_unit_test(test_dark_stats_ignore_hot_pixels),
+        cmocka_unit_test(test_dark_stats_u16_equals_reference),
         cmocka_unit_test(test_binning_counts_and_sums),
         cmocka_unit_test(test_binning_rejects_hot_dead_saturated),
         cmocka_unit_test(test_binning_u16_equals_f32),
