@@ -113,6 +113,10 @@ struct file_source {
     struct fw_pgm_info shape;        /* of the first frame read: every file must match it */
     const char *shape_name;
     int have_shape;
+    /* the frame buffer already holds this file (read for its size): its first pair takes it
+     * without reading it again; any other frame read overwrites the buffer and clears it */
+    const char *preloaded;
+    struct fw_pgm_info preloaded_info;
 };
 
 static uint32_t nominal_exposure(const struct fw_input *in) { return in->exposure_us ? in->exposure_us : 1; }
@@ -140,7 +144,12 @@ static int read_checked(struct file_source *fs, const char *path, uint16_t *buf,
                         size_t err_len)
 {
     struct fw_pgm_info info;
-    int rc = read_image(path, buf, &info, err, err_len);
+    int rc = 0;
+    if (buf == fw_frame_buffer() && fs->preloaded && !strcmp(fs->preloaded, path))
+        info = fs->preloaded_info;
+    else
+        rc = read_image(path, buf, &info, err, err_len);
+    if (buf == fw_frame_buffer()) fs->preloaded = NULL;
     if (rc) return rc;
     if (!fs->have_shape) {
         fs->shape = info;
@@ -252,7 +261,7 @@ int fw_cmd_measure(const struct fw_measure_args *a, FILE *out, FILE *errs)
     const struct fw_capture_plan no_hooks = {0};
     pc_bracket b;
     if (a->references.n > 0) {
-        struct file_source rs = {&a->references, &a->darks, {0}, NULL, 0};
+        struct file_source rs = {&a->references, &a->darks, {0}, NULL, 0, NULL, {0}};
         struct fw_pair_source src = {file_pair, &rs};
         if ((rc = bracket_from_inputs(&a->references, "reference", &b, err, sizeof err)) ||
             (rc = fw_measure_pairs(&src, &no_hooks, &b, &s, NULL, &ref, fw_result(), err, sizeof err)))
@@ -263,7 +272,9 @@ int fw_cmd_measure(const struct fw_measure_args *a, FILE *out, FILE *errs)
     } else if (a->reference_in && (rc = fw_reference_load(a->reference_in, &ref, err, sizeof err))) {
         return fail(errs, fw_exit_status(rc, FW_ORIGIN_INPUT), err);
     }
-    struct file_source fs = {&a->frames, &a->darks, {0}, NULL, 0};
+    /* the first frame is in the frame buffer still unless the reference's pairs took it */
+    struct file_source fs = {&a->frames, &a->darks, {0}, NULL, 0,
+                             a->references.n > 0 ? NULL : a->frame_path, fi};
     struct fw_pair_source src = {file_pair, &fs};
     if ((rc = bracket_from_inputs(&a->frames, "frame", &b, err, sizeof err)))
         return fail(errs, FW_EXIT_USAGE, err);
