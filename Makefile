@@ -194,6 +194,7 @@ run: deps
 bench: deps
 	@$(MAKE) --no-print-directory all $(BENCH_PROGRAMS)
 	@for b in $(BENCH_PROGRAMS); do echo "== $$b"; $$b || exit 1; done
+	@echo "== bench-pyfai" && $(MAKE) --no-print-directory bench-pyfai
 
 $(BUILD)/tests/bench_pipeline: $(BUILD)/tests/bench_pipeline.o $(BUILD)/tests/testutil.o $(ALL_LIBS)
 	$(LINK) $(LDFLAGS) -o $@ $< $(BUILD)/tests/testutil.o $(ALL_LIBS) $(LDLIBS)

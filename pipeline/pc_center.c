@@ -261,19 +261,6 @@ static inline int32_t sub_u16(const uint16_t *r, const uint16_t *dr, uint32_t x)
     return dr ? (int32_t)r[x] - (int32_t)dr[x] : (int32_t)r[x];
 }
 
-/* The radius-1 erosion (as eroded()) at x of row c, rows u and n above and below. */
-static inline int32_t eroded_u16(const uint16_t *u, const uint16_t *c, const uint16_t *n,
-                                 const uint16_t *du, const uint16_t *dc, const uint16_t *dn,
-                                 uint32_t x)
-{
-    int32_t m = sub_u16(c, dc, x);
-    m = min32(m, sub_u16(c, dc, x - 1));
-    m = min32(m, sub_u16(c, dc, x + 1));
-    m = min32(m, sub_u16(u, du, x));
-    m = min32(m, sub_u16(n, dn, x));
-    return m;
-}
-
 typedef struct { int32_t max; int64_t sum; uint64_t sq; } erode_row_stats;
 
 /* One row of pass 1 without a dark: the loop the compiler keeps free of the dark's test. */
@@ -317,31 +304,83 @@ static void erode_row_dark(const uint16_t *u, const uint16_t *c, const uint16_t 
     rs->max = mx; rs->sum = sum; rs->sq = sq;
 }
 
+/* The smallest integer t with t >= v (v finite), clamped to [lo, hi]: for integer samples,
+ * "sample >= v" is "sample >= t". */
+static int32_t int_threshold(double v, int32_t lo, int32_t hi)
+{
+    double t = ceil(v);
+    return t <= (double)lo ? lo : t >= (double)hi ? hi : (int32_t)t;
+}
+
+typedef struct { int64_t n, nsat, sx, sxx; } bright_row_sums;
+
+/* One row of bright_region_u16: the eroded samples at or above thr counted, their x and x^2
+ * summed (integers: a loop the compiler can vectorise). */
+static void bright_row(const uint16_t *u, const uint16_t *c, const uint16_t *nx, const uint16_t *du,
+                       const uint16_t *dc, const uint16_t *dn, uint32_t w, int32_t thr, int32_t sat,
+                       bright_row_sums *rs)
+{
+    int64_t n = 0, nsat = 0, sx = 0, sxx = 0;
+    if (du) {
+        for (uint32_t x = 1; x + 1 < w; x++) {
+            int32_t m = (int32_t)c[x] - dc[x];
+            m = min32(m, (int32_t)c[x - 1] - dc[x - 1]);
+            m = min32(m, (int32_t)c[x + 1] - dc[x + 1]);
+            m = min32(m, (int32_t)u[x] - du[x]);
+            m = min32(m, (int32_t)nx[x] - dn[x]);
+            int64_t in = m >= thr;
+            n += in;
+            nsat += in & (c[x] >= sat);
+            sx += in * (int64_t)x;
+            sxx += in * (int64_t)x * x;
+        }
+    } else {
+        for (uint32_t x = 1; x + 1 < w; x++) {
+            int32_t m = c[x];
+            m = min32(m, c[x - 1]);
+            m = min32(m, c[x + 1]);
+            m = min32(m, u[x]);
+            m = min32(m, nx[x]);
+            int64_t in = m >= thr;
+            n += in;
+            nsat += in & (c[x] >= sat);
+            sx += in * (int64_t)x;
+            sxx += in * (int64_t)x * x;
+        }
+    }
+    rs->n = n; rs->nsat = nsat; rs->sx = sx; rs->sxx = sxx;
+}
+
 /* The bright region over the whole frame (bright_region with radius INFINITY and the radius-1
- * erosion), visiting only the bands that reach level; the same sums in the same order. */
+ * erosion), visiting only the bands that reach level. Sums of pixel centres x + 0.5 in
+ * integers: the reference's double sums of half-integers are exact below 2^53, so the two agree
+ * exactly for any region smaller than about 3e7 pixels. */
 static void bright_region_u16(const pc_frame *f, const pc_frame *d, double level,
                               const double *band_max, region *out)
 {
     const uint32_t w = f->width, h = f->height;
-    double sx = 0, sy = 0, sxx = 0, syy = 0, n = 0, nsat = 0;
+    const int32_t thr = int_threshold(level, -65536, 65536);
+    const int32_t sat = int_threshold(f->saturation_dn, 0, 65536);
+    int64_t n = 0, nsat = 0, sx = 0, sxx = 0, sy = 0, syy = 0;
     for (uint32_t y = 1; y + 1 < h; y++) {
         if (!(band_max[y / BAND_ROWS] >= level)) { y = (y / BAND_ROWS + 1) * BAND_ROWS - 1; continue; }
-        const uint16_t *u = row_u16(f, y - 1), *c = row_u16(f, y), *nx = row_u16(f, y + 1);
-        const uint16_t *du = d ? row_u16(d, y - 1) : NULL, *dc = d ? row_u16(d, y) : NULL;
-        const uint16_t *dn = d ? row_u16(d, y + 1) : NULL;
-        const double py = (double)y + 0.5;
-        for (uint32_t x = 1; x + 1 < w; x++) {
-            if (!((double)eroded_u16(u, c, nx, du, dc, dn, x) >= level)) continue;
-            double px = (double)x + 0.5;
-            sx += px; sy += py; sxx += px * px; syy += py * py; n += 1;
-            if (!((double)c[x] < f->saturation_dn)) nsat += 1;
-        }
+        bright_row_sums rs;
+        bright_row(row_u16(f, y - 1), row_u16(f, y), row_u16(f, y + 1),
+                   d ? row_u16(d, y - 1) : NULL, d ? row_u16(d, y) : NULL,
+                   d ? row_u16(d, y + 1) : NULL, w, thr, sat, &rs);
+        n += rs.n; nsat += rs.nsat; sx += rs.sx; sxx += rs.sxx;
+        sy += rs.n * (int64_t)y;
+        syy += rs.n * (int64_t)y * y;
     }
-    out->n = n;
-    out->nsat = nsat;
-    out->cx = n > 0 ? sx / n : 0.5 * (double)w;
-    out->cy = n > 0 ? sy / n : 0.5 * (double)h;
-    out->spread2 = n > 0 ? (sxx / n - out->cx * out->cx) + (syy / n - out->cy * out->cy) : INFINITY;
+    /* sum (x + 0.5) = sx + n/2, sum (x + 0.5)^2 = sxx + sx + n/4 */
+    const double dn = (double)n;
+    const double sxd = (double)sx + 0.5 * dn, syd = (double)sy + 0.5 * dn;
+    const double sxxd = (double)(sxx + sx) + 0.25 * dn, syyd = (double)(syy + sy) + 0.25 * dn;
+    out->n = dn;
+    out->nsat = (double)nsat;
+    out->cx = n > 0 ? sxd / dn : 0.5 * (double)w;
+    out->cy = n > 0 ? syd / dn : 0.5 * (double)h;
+    out->spread2 = n > 0 ? (sxxd / dn - out->cx * out->cx) + (syyd / dn - out->cy * out->cy) : INFINITY;
 }
 
 /* dense_projections for 16-bit samples: a radius-2 cross above level contains a radius-1 one,

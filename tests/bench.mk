@@ -3,3 +3,37 @@
 BENCH_PROGRAMS += $(BUILD)/tests/bench_sim
 $(BUILD)/tests/bench_sim: $(BUILD)/tests/bench_sim.o $(LIBHAL) $(LIBPIPELINE)
 	$(LINK) $(LDFLAGS) -o $@ $< $(LIBHAL) $(LIBPIPELINE) $(LDLIBS)
+
+# make bench-pyfai (make bench calls it): the analytic frame of tests/bench_frame.h binned by ours
+# (tests/bench_bin.c) and by pyFAI (tests/bench_pyfai.py, Debian's python3-pyfai, installed when
+# missing), one table. glibc keeps its buffers for pyFAI (else its page faults make it 3 to 5
+# times slower): the settings of its best case.
+BENCH_DIR := $(BUILD)/bench
+PYFAI_TUNABLES := glibc.malloc.mmap_threshold=4294967296:glibc.malloc.trim_threshold=4294967296
+.PHONY: bench-pyfai
+bench-pyfai: $(BUILD)/tests/bench_bin
+	@$(MAKE) --no-print-directory deps DEB_PACKAGES=python3-pyfai
+	@/usr/bin/python3 -c 'import pyFAI' || { echo "bench-pyfai: python3-pyfai is installed but pyFAI does not import"; exit 1; }
+	@mkdir -p $(BENCH_DIR)
+	$(BUILD)/tests/bench_bin $(BENCH_DIR)
+	GLIBC_TUNABLES=$(PYFAI_TUNABLES) /usr/bin/python3 tests/bench_pyfai.py $(BENCH_DIR)
+$(BUILD)/tests/bench_bin: $(BUILD)/tests/bench_bin.o $(LIBPIPELINE)
+	$(LINK) $(LDFLAGS) -o $@ $< $(LIBPIPELINE) $(LDLIBS)
+
+# make bench-instr: instructions per pixel of each stage from callgrind (valgrind from Debian,
+# installed when missing): the stable figure beside make bench's times.
+.PHONY: bench-instr
+bench-instr: $(BUILD)/tests/bench_instr
+	@$(MAKE) --no-print-directory deps DEB_PACKAGES=valgrind
+	@mkdir -p $(BENCH_DIR) && rm -f $(BENCH_DIR)/callgrind.out*
+	@valgrind --tool=callgrind --collect-atstart=no --callgrind-out-file=$(BENCH_DIR)/callgrind.out \
+	  $(BUILD)/tests/bench_instr 2>$(BENCH_DIR)/callgrind.log || { cat $(BENCH_DIR)/callgrind.log; exit 1; }
+	@px=$$((2028 * 1520)); echo "| stage (analytic 2028x1520 frame, dark subtracted) | instructions | per pixel |"; echo "|---|---|---|"; \
+	for f in $$(ls $(BENCH_DIR)/callgrind.out.* | sort -t. -k3 -n); do \
+	  name=$$(sed -n 's/^desc: Trigger: Client Request: //p' $$f); \
+	  ir=$$(sed -n 's/^totals: //p' $$f | awk '{print $$1}'); \
+	  [ -n "$$name" ] && [ -n "$$ir" ] || { echo "bench-instr: $$f has no trigger or totals"; exit 1; }; \
+	  awk -v n="$$name" -v ir="$$ir" -v px=$$px 'BEGIN { printf "| %s | %d | %.1f |\n", n, ir, ir / px }'; \
+	done
+$(BUILD)/tests/bench_instr: $(BUILD)/tests/bench_instr.o $(LIBPIPELINE)
+	$(LINK) $(LDFLAGS) -o $@ $< $(LIBPIPELINE) $(LDLIBS)

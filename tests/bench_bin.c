@@ -1,0 +1,95 @@
+/* make bench-pyfai, our half: the analytic frame (bench_frame.h) binned at 64, 256 and 1024 bins
+ * by pc_bin_annuli (neighbour test) and the robust binning `measure` uses, each timed against a
+ * plain sum of the same two buffers in the same process (medians of interleaved runs, wall
+ * clock, one thread). Writes DIR/frame.u16 and DIR/dark.u16 (raw, native order) for pyFAI and
+ * DIR/ours.tsv: one line per method and bins with the times and the per-bin sums and counts;
+ * tests/bench_pyfai.py prints the table. Usage: bench_bin DIR */
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+#include "bench_frame.h"
+#include "bench_util.h"
+#include "pc.h"
+
+#define RUNS 9
+static uint16_t frame[BF_W * BF_H], dark[BF_W * BF_H];
+static pc_annuli annuli;
+static pc_workspace ws;
+static volatile int64_t sink;
+
+/* The baseline: every sample of both buffers read once, frame minus dark summed. */
+static int64_t plain_sum(const uint16_t *f, const uint16_t *d, size_t n)
+{
+    int64_t s = 0;
+    for (size_t i = 0; i < n; i++) s += (int32_t)f[i] - (int32_t)d[i];
+    return s;
+}
+
+static int write_raw(const char *dir, const char *name, const uint16_t *b, size_t n)
+{
+    char path[4096];
+    snprintf(path, sizeof path, "%s/%s", dir, name);
+    FILE *fp = fopen(path, "wb");
+    if (!fp || fwrite(b, sizeof b[0], n, fp) != n || fclose(fp) != 0) {
+        fprintf(stderr, "bench_bin: cannot write %s\n", path);
+        return 1;
+    }
+    return 0;
+}
+
+static void print_row(FILE *out, const char *method, uint32_t bins, double frame_s, double plain_s)
+{
+    fprintf(out, "ours\t%s\t%u\t1\t0\t%.9g\t%.9g\t", method, bins, frame_s, plain_s);
+    for (uint32_t k = 0; k < bins; k++) fprintf(out, "%s%.17g", k ? "," : "", annuli.sum[k]);
+    fputc('\t', out);
+    for (uint32_t k = 0; k < bins; k++) fprintf(out, "%s%u", k ? "," : "", annuli.count[k]);
+    fputc('\n', out);
+}
+
+int main(int argc, char **argv)
+{
+    if (argc != 2) {
+        fprintf(stderr, "usage: bench_bin DIR\n");
+        return 2;
+    }
+    bu_line_buffered();
+    bf_render(frame, dark);
+    const size_t n = (size_t)BF_W * BF_H;
+    if (write_raw(argv[1], "frame.u16", frame, n) || write_raw(argv[1], "dark.u16", dark, n)) return 1;
+    char path[4096];
+    snprintf(path, sizeof path, "%s/ours.tsv", argv[1]);
+    FILE *out = fopen(path, "w");
+    if (!out) {
+        fprintf(stderr, "bench_bin: cannot write %s\n", path);
+        return 1;
+    }
+    pc_frame f = {frame, PC_PIXFMT_U16, BF_W, BF_H, BF_W, 65535};
+    pc_frame d = f;
+    d.data = dark;
+    const uint32_t bin_counts[3] = {64, 256, 1024};
+    for (int b = 0; b < 3; b++) {
+        const uint32_t bins = bin_counts[b];
+        double t_plain[RUNS], t_bin[RUNS], t_robust[RUNS];
+        for (int r = 0; r < RUNS; r++) {
+            bu_progress("bench_bin: %u bins, run %d of %d", bins, r + 1, RUNS);
+            double t0 = bu_now_s();
+            sink = plain_sum(frame, dark, n);
+            double t1 = bu_now_s();
+            pc_bin_annuli(&f, &d, BF_CX, BF_CY, BF_R_MAX, bins, 6.0, 1.0, 2.5, &annuli);
+            double t2 = bu_now_s();
+            pc_annuli_reset(&annuli, BF_R_MAX, bins);
+            pc_bin_annuli_robust_add(&f, &d, BF_CX, BF_CY, 6.0, 1.0, 2.5, &ws.hist, &annuli);
+            double t3 = bu_now_s();
+            t_plain[r] = t1 - t0; t_bin[r] = t2 - t1; t_robust[r] = t3 - t2;
+        }
+        double mp = bu_median(t_plain, RUNS);
+        print_row(out, "robust binning (measure's), pixel centres", bins, bu_median(t_robust, RUNS), mp);
+        pc_bin_annuli(&f, &d, BF_CX, BF_CY, BF_R_MAX, bins, 6.0, 1.0, 2.5, &annuli);
+        print_row(out, "pc_bin_annuli, neighbour test, pixel centres", bins, bu_median(t_bin, RUNS), mp);
+    }
+    if (fclose(out) != 0) {
+        fprintf(stderr, "bench_bin: cannot write %s\n", path);
+        return 1;
+    }
+    return 0;
+}

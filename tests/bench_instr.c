@@ -1,0 +1,52 @@
+/* make bench-instr: instructions per pixel of each stage on the analytic frame (bench_frame.h),
+ * counted by callgrind, a figure a loaded machine does not change. Run under
+ *   valgrind --tool=callgrind --collect-atstart=no
+ * each stage is collected alone and dumped under its name (CALLGRIND_DUMP_STATS_AT); the make
+ * target divides each dump's total by the frame's pixels. Natively it runs each stage once. */
+#include <stdio.h>
+#include <valgrind/callgrind.h>
+#include "bench_frame.h"
+#include "pc.h"
+
+static uint16_t frame[BF_W * BF_H], dark[BF_W * BF_H];
+static pc_annuli annuli;
+static pc_workspace ws;
+static volatile int64_t sink;
+
+static int64_t plain_sum(const uint16_t *f, const uint16_t *d, size_t n)
+{
+    int64_t s = 0;
+    for (size_t i = 0; i < n; i++) s += (int32_t)f[i] - (int32_t)d[i];
+    return s;
+}
+
+#define STAGE(name, code) do { CALLGRIND_TOGGLE_COLLECT; code; CALLGRIND_TOGGLE_COLLECT; \
+                               CALLGRIND_DUMP_STATS_AT(name); } while (0)
+
+int main(void)
+{
+    bf_render(frame, dark);
+    pc_frame f = {frame, PC_PIXFMT_U16, BF_W, BF_H, BF_W, 65535};
+    pc_frame d = f;
+    d.data = dark;
+    pc_settings s;
+    pc_settings_default(&s);
+    pc_center c1, c2;
+    pc_status st1 = PC_OK, st2 = PC_OK;
+    double mean = 0, spread = 0;
+    STAGE("plain_sum", sink = plain_sum(frame, dark, (size_t)BF_W * BF_H));
+    STAGE("dark_stats_reference", pc_dark_stats(&d, &mean, &spread));
+    STAGE("dark_stats_u16", pc_dark_stats_u16(&d, &ws, &mean, &spread));
+    STAGE("find_center_reference", st1 = pc_find_center_reference(&f, &d, &s, &ws, &c1));
+    STAGE("find_center", st2 = pc_find_center(&f, &d, &s, &ws, &c2));
+    STAGE("bin_annuli_256", pc_bin_annuli(&f, &d, BF_CX, BF_CY, BF_R_MAX, 256, 6.0, 1.0, 2.5, &annuli));
+    STAGE("bin_robust_256", (pc_annuli_reset(&annuli, BF_R_MAX, 256),
+                             pc_bin_annuli_robust_add(&f, &d, BF_CX, BF_CY, 6.0, 1.0, 2.5, &ws.hist, &annuli)));
+    if (st1 != PC_OK || st2 != PC_OK) {
+        fprintf(stderr, "bench_instr: no centre found in the analytic frame\n");
+        return 1;
+    }
+    printf("%ux%u frame, %u pixels; centre (%.4f, %.4f), true (%.4f, %.4f)\n", BF_W, BF_H,
+           BF_W * BF_H, c2.x_px, c2.y_px, BF_CX, BF_CY);
+    return 0;
+}
