@@ -37,3 +37,9 @@ bench-instr: $(BUILD)/tests/bench_instr
 	done
 $(BUILD)/tests/bench_instr: $(BUILD)/tests/bench_instr.o $(LIBPIPELINE)
 	$(LINK) $(LDFLAGS) -o $@ $< $(LIBPIPELINE) $(LDLIBS)
+
+# the whole measure of a 4056x3040 pair, stage by stage (tests/bench_measure.c)
+BENCH_PROGRAMS += $(BUILD)/tests/bench_measure
+$(BUILD)/tests/bench_measure: $(BUILD)/tests/bench_measure.o $(ALL_LIBS)
+	@mkdir -p $(BENCH_DIR)
+	$(LINK) $(LDFLAGS) -o $@ $< $(ALL_LIBS) $(LDLIBS)

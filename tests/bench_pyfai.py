@@ -33,8 +33,10 @@ def rms_rel(x, ref):
 
 
 def time_pyfai(ai, frame, dark, bins, method):
-    kw = dict(npt=bins, unit="r_mm", radial_range=(0.0, R_MAX), method=method, dark=dark,
-              correctSolidAngle=False, polarization_factor=None)
+    # one bin more than asked, dropped after: pyFAI's splitting puts the parts of pixels beyond
+    # the range's end into its last bin (+22 % at 256 bins)
+    kw = dict(npt=bins + 1, unit="r_mm", radial_range=(0.0, R_MAX * (bins + 1) / bins),
+              method=method, dark=dark, correctSolidAngle=False, polarization_factor=None)
     t0 = time.perf_counter()
     res = ai.integrate1d(frame, **kw)  # builds the engine (the setup) and integrates once
     first = time.perf_counter() - t0
@@ -90,7 +92,7 @@ def main():
                 print("| pyFAI %s | %d | - | - | - | - | - | - | failed: %s | |" % ("/".join(m), bins, e))
                 continue
             sums = np.asarray(res.sum_signal).reshape(-1)[:bins] if res.sum_signal is not None else None
-            rows.append(("pyFAI " + "/".join(m), m, setup, per, sums, np.asarray(res.intensity)))
+            rows.append(("pyFAI " + "/".join(m), m, setup, per, sums, np.asarray(res.intensity)[:bins]))
         fast = [r for r in rows if r[1] in FAST_METHODS]
         if not fast:
             sys.exit("bench_pyfai: no pyFAI CPU method ran")
