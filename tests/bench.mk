@@ -27,8 +27,12 @@ bench-instr: $(BUILD)/tests/bench_instr
 	@$(MAKE) --no-print-directory deps DEB_PACKAGES=valgrind
 	@mkdir -p $(BENCH_DIR) && rm -f $(BENCH_DIR)/callgrind.out*
 	@valgrind --tool=callgrind --collect-atstart=no --callgrind-out-file=$(BENCH_DIR)/callgrind.out \
-	  $(BUILD)/tests/bench_instr 2>$(BENCH_DIR)/callgrind.log || { cat $(BENCH_DIR)/callgrind.log; exit 1; }
-	@px=$$((2028 * 1520)); echo "| stage (analytic 2028x1520 frame, dark subtracted) | instructions | per pixel |"; echo "|---|---|---|"; \
+	  $(BUILD)/tests/bench_instr >$(BENCH_DIR)/bench_instr.out 2>$(BENCH_DIR)/callgrind.log || \
+	  { cat $(BENCH_DIR)/bench_instr.out $(BENCH_DIR)/callgrind.log; exit 1; }
+	@cat $(BENCH_DIR)/bench_instr.out; px=$$(sed -n 's/.*, \([0-9]*\) pixels;.*/\1/p' $(BENCH_DIR)/bench_instr.out); \
+	[ -n "$$px" ] || { echo "bench-instr: no pixel count in bench_instr's output"; exit 1; }; \
+	echo "instructions per pixel, callgrind (valgrind $$(valgrind --version | sed 's/valgrind-//')), this build's flags"; \
+	echo "| stage (the analytic frame, dark subtracted) | instructions | per pixel |"; echo "|---|---|---|"; \
 	for f in $$(ls $(BENCH_DIR)/callgrind.out.* | sort -t. -k3 -n); do \
 	  name=$$(sed -n 's/^desc: Trigger: Client Request: //p' $$f); \
 	  ir=$$(sed -n 's/^totals: //p' $$f | awk '{print $$1}'); \

@@ -156,7 +156,7 @@ int main(void)
     s.read_noise_dn = 2.5;
     const double cx = scene.beam_x_px, cy = scene.beam_y_px, r_max = 747.0;
 
-    double t_naive[RUNS], t_bin[RUNS], t_bin_noout[RUNS], t_center[RUNS], t_measure[RUNS];
+    double t_naive[RUNS], t_bin[RUNS], t_bin_noout[RUNS], t_center[RUNS], t_center_ref[RUNS], t_measure[RUNS];
     for (int r = 0; r < RUNS; r++) {
         bu_progress("bench_pipeline: stages, run %d of %d", r + 1, RUNS);
         double t0 = bu_now_s();
@@ -171,8 +171,11 @@ int main(void)
         double t4 = bu_now_s();
         if (pc_measure(tu_measurement(), &f, &d, &s, &ws, &res) != PC_OK) return 1;
         double t5 = bu_now_s();
+        pc_center cr;
+        if (pc_find_center_reference(&f, &d, &s, &ws, &cr) != PC_OK) return 1;
+        double t6 = bu_now_s();
         t_naive[r] = t1 - t0; t_bin[r] = t2 - t1; t_bin_noout[r] = t3 - t2;
-        t_center[r] = t4 - t3; t_measure[r] = t5 - t4;
+        t_center[r] = t4 - t3; t_measure[r] = t5 - t4; t_center_ref[r] = t6 - t5;
     }
     double mn = bu_median(t_naive, RUNS), mb = bu_median(t_bin, RUNS), mo = bu_median(t_bin_noout, RUNS);
     double mc = bu_median(t_center, RUNS), mm = bu_median(t_measure, RUNS);
@@ -182,7 +185,9 @@ int main(void)
     printf("| naive binning (sqrt + division per pixel, no outlier test): baseline | %.1f | 1.00 |\n", 1e3 * mn);
     printf("| pc_bin_annuli, outlier test off | %.1f | %.2f |\n", 1e3 * mo, mo / mn);
     printf("| pc_bin_annuli, hot/dead neighbour test on (the single pass; robust rows below) | %.1f | %.2f |\n", 1e3 * mb, mb / mn);
-    printf("| pc_find_center (search + halo refinement) | %.1f | %.2f |\n", 1e3 * mc, mc / mn);
+    double mcr = bu_median(t_center_ref, RUNS);
+    printf("| pc_find_center_reference (the scalar search through the per-sample accessor) | %.1f | %.2f |\n", 1e3 * mcr, mcr / mn);
+    printf("| pc_find_center (16-bit fast path; %.2f of the scalar one) | %.1f | %.2f |\n", mc / mcr, 1e3 * mc, mc / mn);
     printf("| pc_measure (pc_measurement, one pair), whole | %.1f | %.2f |\n", 1e3 * mm, mm / mn);
     printf("(result: g = %.4f +- %.4f, %u valid bins)\n", res.fit.g, res.fit.g_err, res.n_valid);
     if (robust_rows(b, &scene, &f, &d, &s) != 0) return 1;
