@@ -45,5 +45,4 @@ $(BUILD)/tests/bench_instr: $(BUILD)/tests/bench_instr.o $(LIBPIPELINE)
 # the whole measure of a 4056x3040 pair, stage by stage (tests/bench_measure.c)
 BENCH_PROGRAMS += $(BUILD)/tests/bench_measure
 $(BUILD)/tests/bench_measure: $(BUILD)/tests/bench_measure.o $(ALL_LIBS)
-	@mkdir -p $(BENCH_DIR)
 	$(LINK) $(LDFLAGS) -o $@ $< $(ALL_LIBS) $(LDLIBS)

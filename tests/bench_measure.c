@@ -3,9 +3,11 @@
  * timed on its own and the whole command (fw_cmd_measure: read, dark, centre, bin, invert, fits,
  * write) against the time to read and parse the two files, in one process, medians of
  * interleaved runs, wall clock. */
+#include <errno.h>
 #include <math.h>
 #include <stdio.h>
 #include <string.h>
+#include <sys/stat.h>
 #include "bench_util.h"
 #include "cli.h"
 #include "commands.h"
@@ -64,7 +66,16 @@ fail:
 int main(int argc, char **argv)
 {
     bu_line_buffered();
-    const char *dir = argc > 1 ? argv[1] : "build/bench";
+    /* its files go in DIR (argument) or beside the build's tests: BUILD/bench */
+    static char dir_buf[2048];
+    const char *slash = strrchr(argv[0], '/');
+    snprintf(dir_buf, sizeof dir_buf, "%.*s/../bench", slash ? (int)(slash - argv[0]) : 1,
+             slash ? argv[0] : ".");
+    const char *dir = argc > 1 ? argv[1] : dir_buf;
+    if (mkdir(dir, 0777) != 0 && errno != EEXIST) {
+        fprintf(stderr, "bench_measure: cannot create %s: %s\n", dir, strerror(errno));
+        return 1;
+    }
     static char fpath[4096], dpath[4096], csv[4096], json[4096], svg[4096], depth[32], pixel[32];
     static struct sim_scene sc;
     if (capture(dir, fpath, dpath, sizeof fpath, &sc)) return 1;
