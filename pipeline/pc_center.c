@@ -278,7 +278,8 @@ static void erode_row_plain(const uint16_t *u, const uint16_t *c, const uint16_t
         m = min32(m, n[x]);
         mx = m > mx ? m : mx;
         sum += m;
-        sq += (uint64_t)((int64_t)m * m);
+        const uint16_t a = (uint16_t)(m < 0 ? -m : m); /* |m| <= 65535: a 16-bit square */
+        sq += (uint32_t)a * a;
     }
     rs->max = mx; rs->sum = sum; rs->sq = sq;
 }
@@ -299,7 +300,8 @@ static void erode_row_dark(const uint16_t *u, const uint16_t *c, const uint16_t 
         m = min32(m, (int32_t)n[x] - dn[x]);
         mx = m > mx ? m : mx;
         sum += m;
-        sq += (uint64_t)((int64_t)m * m);
+        const uint16_t a = (uint16_t)(m < 0 ? -m : m); /* |m| <= 65535: a 16-bit square */
+        sq += (uint32_t)a * a;
     }
     rs->max = mx; rs->sum = sum; rs->sq = sq;
 }
@@ -468,10 +470,14 @@ static pc_status center_from_spot(const pc_frame *frame, const pc_frame *dark, c
 
     /* the spot's total inside twice its radius (meaningful when it is not saturated) */
     double rt = 2.0 * out->spot_radius_px + 2.0, tot = 0;
+    /* columns beyond cx +- rt cannot pass the disc's test: not visited */
+    const double xa = floor(cx - rt - 1.0), xb = ceil(cx + rt + 1.0);
+    const uint32_t x_lo = xa > 0 ? (xa < (double)w ? (uint32_t)xa : w) : 0;
+    const uint32_t x_hi = xb > 0 ? (xb < (double)w ? (uint32_t)xb : w) : 0;
     for (uint32_t y = 0; y < h; y++) {
         double dy = (double)y + 0.5 - cy;
         if (fabs(dy) > rt) continue;
-        for (uint32_t x = 0; x < w; x++) {
+        for (uint32_t x = x_lo; x < x_hi; x++) {
             double dx = (double)x + 0.5 - cx;
             if (dx * dx + dy * dy <= rt * rt) tot += pc_sample_sub(frame, dark, x, y);
         }
