@@ -28,8 +28,17 @@ def golden(bins):
     return sums, sums / (math.pi * (edges[1:] ** 2 - edges[:-1] ** 2))
 
 
-def rms_rel(x, ref):
-    return float(np.sqrt(np.mean(((x - ref) / ref) ** 2)))
+def rms_rel(x, ref, lo=0):
+    """RMS relative error over the bins from lo on."""
+    return float(np.sqrt(np.mean(((x[lo:] - ref[lo:]) / ref[lo:]) ** 2)))
+
+
+# pyFAI's splitting errs most in its innermost bins: the RMS is also given beyond r = 10 px
+R_INNER_PX = 10.0
+
+
+def first_outer_bin(bins):
+    return int(math.ceil(R_INNER_PX / (R_MAX / bins)))
 
 
 def time_pyfai(ai, frame, dark, bins, method):
@@ -80,10 +89,12 @@ def main():
           % (W, H, A_DN, WIDTH_PX, R_MAX, pyFAI.version, os.environ.get("GLIBC_TUNABLES", "unset"),
              RUNS))
     print("| method | bins | threads | setup s | ms per frame | Mpix/s | ratio to pyFAI's fastest "
-          "| ratio to the plain sum | RMS rel. error of sums | RMS rel. error of means |")
-    print("|---|---|---|---|---|---|---|---|---|---|")
+          "| ratio to the plain sum | RMS rel. error of sums | ... beyond r = %g px | RMS rel. error of means |"
+          % R_INNER_PX)
+    print("|---|---|---|---|---|---|---|---|---|---|---|")
     for bins in BINS:
         gs, gm = golden(bins)
+        lo = first_outer_bin(bins)
         rows = []
         for m in FAST_METHODS + [FULL_METHOD]:
             try:
@@ -101,16 +112,17 @@ def main():
         for name, m, setup, per, sums, means in rows:
             tag = " (fastest)" if m in FAST_METHODS and per == t_ref else ""
             es = "%.2e" % rms_rel(sums, gs) if sums is not None else "n/a"
-            print("| %s%s | %d | %s | %.3f | %.2f | %.0f | %.2f | %.1f | %s | %.2e |"
+            eo = "%.2e" % rms_rel(sums, gs, lo) if sums is not None else "n/a"
+            print("| %s%s | %d | %s | %.3f | %.2f | %.0f | %.2f | %.1f | %s | %s | %.2e |"
                   % (name, tag, bins, threads, setup, 1e3 * per, mpix / per, per / t_ref,
-                     per / plain, es, rms_rel(means, gm)))
+                     per / plain, es, eo, rms_rel(means, gm)))
         for o in [o for o in ours if o["bins"] == bins]:
             means = o["sums"] / np.maximum(o["counts"], 1)
-            print("| ours: %s | %d | %s | %.3f | %.2f | %.0f | %.2f | %.1f | %.2e | %.2e |"
+            print("| ours: %s | %d | %s | %.3f | %.2f | %.0f | %.2f | %.1f | %.2e | %.2e | %.2e |"
                   % (o["method"], bins, o["threads"], o["setup"], 1e3 * o["frame_s"],
                      mpix / o["frame_s"], o["frame_s"] / t_ref, o["frame_s"] / o["plain_s"],
-                     rms_rel(o["sums"], gs), rms_rel(means, gm)))
-        print("| plain sum of frame - dark (ours' baseline) | %d | 1 | 0 | %.2f | %.0f | %.2f | 1.0 | | |"
+                     rms_rel(o["sums"], gs), rms_rel(o["sums"], gs, lo), rms_rel(means, gm)))
+        print("| plain sum of frame - dark (ours' baseline) | %d | 1 | 0 | %.2f | %.0f | %.2f | 1.0 | | | |"
               % (bins, 1e3 * plain, mpix / plain, plain / t_ref))
     print("(ratio to pyFAI's fastest below 1: faster than pyFAI; pixel-centre binning's sums err "
           "by the annuli's pixelisation, which exact splitting removes)")
