@@ -306,12 +306,12 @@ static void erode_row_dark(const uint16_t *u, const uint16_t *c, const uint16_t 
     rs->max = mx; rs->sum = sum; rs->sq = sq;
 }
 
-/* The smallest integer t with t >= v (v finite), clamped to [lo, hi]: for integer samples,
- * "sample >= v" is "sample >= t". */
+/* The smallest integer t with t >= v, clamped to [lo, hi]: for integer samples, "sample >= v"
+ * is "sample >= t". NaN gives lo, as !(sample < NaN) holds for every sample (is_sat). */
 static int32_t int_threshold(double v, int32_t lo, int32_t hi)
 {
     double t = ceil(v);
-    return t <= (double)lo ? lo : t >= (double)hi ? hi : (int32_t)t;
+    return !(t > (double)lo) ? lo : t >= (double)hi ? hi : (int32_t)t;
 }
 
 typedef struct { int64_t n, nsat, sx, sxx; } bright_row_sums;

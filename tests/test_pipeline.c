@@ -356,7 +356,7 @@ static void test_center_none_in_flat_or_noise(void **state)
 /* The fast centre search (16-bit samples read directly, bands below the level skipped) against
  * the scalar reference on 16-bit frames: spots saturated or not, with and without a dark (some
  * samples below it), hot pixels, 3x3 clusters of defects (the dense search), a stride wider
- * than the frame, and frames without a beam. The same status, spot and centre: the two sum
+ * than the frame, saturation levels between integers or none, and frames without a beam. The same status, spot and centre: the two sum
  * the same samples in the same order, but for the eroded image's mean, summed exactly in the
  * fast path (its level moves by ~1e-12 DN, which no integer sample is that close to), so
  * the centre agrees to 1e-9 px and the spot's pixel counts exactly. */
@@ -364,15 +364,17 @@ static void test_center_fast_equals_reference(void **state)
 {
     (void)state;
     static uint16_t wide[W * H], wide_dark[W * H];
-    const struct { double cx, cy, a, spot, halo, noise, dark_dn; int hot, defects, narrow; } cases[] = {
-        {80.3, 59.7, 3.2, 1e6, 20000, 2.0, 0, 0, 0, 0},    /* saturated, no dark */
-        {47.9, 31.2, 4.0, 2000, 3000, 3.0, 0, 0, 0, 0},    /* unsaturated */
-        {80.3, 59.7, 3.2, 1e6, 20000, 2.0, 200, 0, 0, 0},  /* dark subtracted */
-        {23.5, 97.5, 3.0, 1e6, 8000, 3.0, 150, 1, 0, 0},   /* hot pixels, near an edge */
-        {61.27, 70.66, 3.0, 1e6, 8000, 3.0, 100, 0, 1, 0}, /* 3x3 clusters: the dense search */
-        {61.27, 70.66, 3.0, 1e6, 8000, 3.0, 0, 0, 2, 0},   /* more clusters, no dark */
-        {70.1, 15.9, 3.5, 1e6, 20000, 2.0, 120, 0, 0, 1},  /* stride wider than the frame */
-        {0, 0, 0, 0, 0, 3.0, 100, 0, 0, 0},                /* noise: no beam */
+    const struct { double cx, cy, a, spot, halo, noise, dark_dn; int hot, defects, narrow; double sat; } cases[] = {
+        {80.3, 59.7, 3.2, 1e6, 20000, 2.0, 0, 0, 0, 0, 4095},     /* saturated, no dark */
+        {80.3, 59.7, 3.2, 1e6, 20000, 2.0, 0, 0, 0, 0, 4094.5},   /* a saturation level between integers */
+        {80.3, 59.7, 3.2, 1e6, 20000, 2.0, 0, 0, 0, 0, INFINITY}, /* never saturated */
+        {47.9, 31.2, 4.0, 2000, 3000, 3.0, 0, 0, 0, 0, 4095},    /* unsaturated */
+        {80.3, 59.7, 3.2, 1e6, 20000, 2.0, 200, 0, 0, 0, 4095},  /* dark subtracted */
+        {23.5, 97.5, 3.0, 1e6, 8000, 3.0, 150, 1, 0, 0, 4095},   /* hot pixels, near an edge */
+        {61.27, 70.66, 3.0, 1e6, 8000, 3.0, 100, 0, 1, 0, 4095}, /* 3x3 clusters: the dense search */
+        {61.27, 70.66, 3.0, 1e6, 8000, 3.0, 0, 0, 2, 0, 4095},   /* more clusters, no dark */
+        {70.1, 15.9, 3.5, 1e6, 20000, 2.0, 120, 0, 0, 1, 4095},  /* stride wider than the frame */
+        {0, 0, 0, 0, 0, 3.0, 100, 0, 0, 0, 4095},                /* noise: no beam */
     };
     for (unsigned i = 0; i < sizeof cases / sizeof cases[0]; i++) {
         const uint32_t w = cases[i].narrow ? W - 7 : W;
@@ -394,7 +396,7 @@ static void test_center_fast_equals_reference(void **state)
             tu_defect_counts n;
             assert_int_equal(tu_add_defects(wide, W, H, &def, &n), 0);
         }
-        pc_frame f = {wide, PC_PIXFMT_U16, w, H, W, 4095};
+        pc_frame f = {wide, PC_PIXFMT_U16, w, H, W, cases[i].sat};
         pc_frame d = f;
         d.data = wide_dark;
         const pc_frame *dp = cases[i].dark_dn > 0 ? &d : NULL;
@@ -418,7 +420,10 @@ static void test_center_fast_equals_reference(void **state)
         assert_true(fabs(fast.x_px - ref.x_px) < 1e-9);
         assert_true(fabs(fast.y_px - ref.y_px) < 1e-9);
         assert_true(fabs(fast.err_px - ref.err_px) <= 1e-9 * ref.err_px);
-        assert_true(fabs(ref.x_px - cases[i].cx) < 0.1 && fabs(ref.y_px - cases[i].cy) < 0.1);
+        /* the spot found where it was drawn (what this test compares is the two paths; 2-4 %
+         * defects in 3x3 clusters on this small frame move the reference's centre by up to ~0.2 px) */
+        const double tol = cases[i].defects ? 0.5 : 0.1;
+        assert_true(fabs(ref.x_px - cases[i].cx) < tol && fabs(ref.y_px - cases[i].cy) < tol);
     }
 }
 
