@@ -200,6 +200,40 @@ static void test_dark_stats_ignore_hot_pixels(void **state)
     assert_true(fabs(spread - 3.0) < 0.15);
 }
 
+/* The one-pass 16-bit dark statistics against the two-pass reference: darks with hot pixels,
+ * stuck ones at full scale, a wide stride, and a constant dark. The same samples selected; only
+ * the summation differs (exact integers against doubles), so 1e-12 relative. */
+static void test_dark_stats_u16_equals_reference(void **state)
+{
+    (void)state;
+    const struct { double level, noise; int hot_every; uint32_t w; } cases[] = {
+        {256.0, 3.0, 97, W}, {64.0, 1.5, 0, W}, {4000.0, 40.0, 13, W - 5}, {100.0, 0.0, 0, W},
+        {60000.0, 800.0, 7, W}};
+    for (unsigned c = 0; c < sizeof cases / sizeof cases[0]; c++) {
+        for (int i = 0; i < W * H; i++)
+            udark[i] = (uint16_t)lround(fmin(fmax(cases[c].level + cases[c].noise * nrand(), 0), 65535));
+        if (cases[c].hot_every)
+            for (int i = 0; i < W * H; i += cases[c].hot_every) udark[i] = i % 2 ? 65535 : 1000;
+        pc_frame d = {udark, PC_PIXFMT_U16, cases[c].w, H, W, 65535};
+        double mean_ref, spread_ref, mean, spread;
+        pc_dark_stats(&d, &mean_ref, &spread_ref);
+        pc_dark_stats_u16(&d, &ws, &mean, &spread);
+        print_message("  dark %u: mean %.9f / %.9f, spread %.9f / %.9f\n", c, mean, mean_ref, spread,
+                      spread_ref);
+        assert_true(fabs(mean - mean_ref) <= 1e-12 * mean_ref);
+        assert_true(fabs(spread - spread_ref) <= 1e-12 * spread_ref + 1e-12);
+        if (cases[c].noise > 0 && !cases[c].hot_every) /* the reference clips only far outliers */
+            assert_true(fabs(spread - cases[c].noise) < 0.1 * cases[c].noise);
+    }
+    /* a float dark goes through the reference itself */
+    for (int i = 0; i < W * H; i++) dbuf[i] = (float)(256.0 + 3.0 * nrand());
+    pc_frame fd = frame_f32(dbuf, W, H, 4095);
+    double m1, s1, m2, s2;
+    pc_dark_stats(&fd, &m1, &s1);
+    pc_dark_stats_u16(&fd, &ws, &m2, &s2);
+    assert_true(m1 == m2 && s1 == s2);
+}
+
 /* Annuli of a constant frame: counts equal a brute-force count of pixel centres per annulus. */
 static void test_binning_counts_and_sums(void **state)
 {
@@ -319,6 +353,80 @@ static void test_center_none_in_flat_or_noise(void **state)
 }
 
 /* HG fit on exact HG values recovers g; the scale is the data's. */
+/* The fast centre search (16-bit samples read directly, bands below the level skipped) against
+ * the scalar reference on 16-bit frames: spots saturated or not, with and without a dark (some
+ * samples below it), hot pixels, 3x3 clusters of defects (the dense search), a stride wider
+ * than the frame, saturation levels between integers or none, and frames without a beam. The same status, spot and centre: the two sum
+ * the same samples in the same order, but for the eroded image's mean, summed exactly in the
+ * fast path (its level moves by ~1e-12 DN, which no integer sample is that close to), so
+ * the centre agrees to 1e-9 px and the spot's pixel counts exactly. */
+static void test_center_fast_equals_reference(void **state)
+{
+    (void)state;
+    static uint16_t wide[W * H], wide_dark[W * H];
+    const struct { double cx, cy, a, spot, halo, noise, dark_dn; int hot, defects, narrow; double sat; } cases[] = {
+        {80.3, 59.7, 3.2, 1e6, 20000, 2.0, 0, 0, 0, 0, 4095},     /* saturated, no dark */
+        {80.3, 59.7, 3.2, 1e6, 20000, 2.0, 0, 0, 0, 0, 4094.5},   /* a saturation level between integers */
+        {80.3, 59.7, 3.2, 1e6, 20000, 2.0, 0, 0, 0, 0, INFINITY}, /* never saturated */
+        {47.9, 31.2, 4.0, 2000, 3000, 3.0, 0, 0, 0, 0, 4095},    /* unsaturated */
+        {80.3, 59.7, 3.2, 1e6, 20000, 2.0, 200, 0, 0, 0, 4095},  /* dark subtracted */
+        {23.5, 97.5, 3.0, 1e6, 8000, 3.0, 150, 1, 0, 0, 4095},   /* hot pixels, near an edge */
+        {61.27, 70.66, 3.0, 1e6, 8000, 3.0, 100, 0, 1, 0, 4095}, /* 3x3 clusters: the dense search */
+        {61.27, 70.66, 3.0, 1e6, 8000, 3.0, 0, 0, 2, 0, 4095},   /* more clusters, no dark */
+        {70.1, 15.9, 3.5, 1e6, 20000, 2.0, 120, 0, 0, 1, 4095},  /* stride wider than the frame */
+        {0, 0, 0, 0, 0, 3.0, 100, 0, 0, 0, 4095},                /* noise: no beam */
+    };
+    for (unsigned i = 0; i < sizeof cases / sizeof cases[0]; i++) {
+        const uint32_t w = cases[i].narrow ? W - 7 : W;
+        if (cases[i].spot > 0)
+            render_spot_halo(fbuf, W, H, cases[i].cx, cases[i].cy, cases[i].a, cases[i].spot,
+                             cases[i].halo, 4095, cases[i].noise);
+        else
+            for (int k = 0; k < W * H; k++) fbuf[k] = (float)(cases[i].noise * nrand());
+        for (int k = 0; k < W * H; k++) {
+            double dv = cases[i].dark_dn > 0 ? cases[i].dark_dn + 3.0 * nrand() : 0.0;
+            double v = fbuf[k] + dv;
+            wide_dark[k] = (uint16_t)lround(fmax(dv, 0.0));
+            wide[k] = (uint16_t)lround(fmin(fmax(v, 0.0), 4095.0));
+        }
+        if (cases[i].hot)
+            for (int k = 13; k < W * H; k += 100) wide[k] = 4095;
+        if (cases[i].defects) {
+            tu_defects def = {0.02 * cases[i].defects, 1.0, 3, 7 + i, 4095, 0, 0};
+            tu_defect_counts n;
+            assert_int_equal(tu_add_defects(wide, W, H, &def, &n), 0);
+        }
+        pc_frame f = {wide, PC_PIXFMT_U16, w, H, W, cases[i].sat};
+        pc_frame d = f;
+        d.data = wide_dark;
+        const pc_frame *dp = cases[i].dark_dn > 0 ? &d : NULL;
+        pc_settings s;
+        pc_settings_default(&s);
+        pc_center fast, ref;
+        pc_status st_fast = pc_find_center(&f, dp, &s, &ws, &fast);
+        pc_status st_ref = pc_find_center_reference(&f, dp, &s, &ws, &ref);
+        print_message("  case %u: status %d/%d, centre (%.6f, %.6f) / (%.6f, %.6f), saturated %u/%u\n",
+                      i, st_fast, st_ref, fast.x_px, fast.y_px, ref.x_px, ref.y_px,
+                      fast.spot_saturated_px, ref.spot_saturated_px);
+        assert_int_equal(st_fast, st_ref);
+        assert_int_equal(fast.found, ref.found);
+        if (cases[i].spot > 0) assert_int_equal(st_ref, PC_OK);
+        else assert_int_equal(st_ref, PC_ERR_NO_BEAM);
+        if (st_ref != PC_OK) continue;
+        assert_int_equal(fast.spot_saturated_px, ref.spot_saturated_px);
+        assert_true(fabs(fast.spot_radius_px - ref.spot_radius_px) <= 1e-12 * ref.spot_radius_px);
+        assert_true(fast.spot_peak_dn == ref.spot_peak_dn);
+        assert_true(fabs(fast.spot_total_dn - ref.spot_total_dn) <= 1e-9 * fabs(ref.spot_total_dn) + 1e-9);
+        assert_true(fabs(fast.x_px - ref.x_px) < 1e-9);
+        assert_true(fabs(fast.y_px - ref.y_px) < 1e-9);
+        assert_true(fabs(fast.err_px - ref.err_px) <= 1e-9 * ref.err_px);
+        /* the spot found where it was drawn (what this test compares is the two paths; 2-4 %
+         * defects in 3x3 clusters on this small frame move the reference's centre by up to ~0.2 px) */
+        const double tol = cases[i].defects ? 0.5 : 0.1;
+        assert_true(fabs(ref.x_px - cases[i].cx) < tol && fabs(ref.y_px - cases[i].cy) < tol);
+    }
+}
+
 static void test_fit_hg_exact(void **state)
 {
     (void)state;
@@ -484,12 +592,14 @@ int main(void)
         cmocka_unit_test(test_settings_range_edges),
         cmocka_unit_test(test_frames_check),
         cmocka_unit_test(test_dark_stats_ignore_hot_pixels),
+        cmocka_unit_test(test_dark_stats_u16_equals_reference),
         cmocka_unit_test(test_binning_counts_and_sums),
         cmocka_unit_test(test_binning_rejects_hot_dead_saturated),
         cmocka_unit_test(test_binning_u16_equals_f32),
         cmocka_unit_test(test_center_subpixel_saturated),
         cmocka_unit_test(test_center_with_noise_and_hot_pixels),
         cmocka_unit_test(test_center_none_in_flat_or_noise),
+        cmocka_unit_test(test_center_fast_equals_reference),
         cmocka_unit_test(test_fit_hg_exact),
         cmocka_unit_test(test_fit_hg_uncertainty_calibrated),
         cmocka_unit_test(test_fit_tthg_exact),
