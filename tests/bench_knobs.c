@@ -89,9 +89,9 @@ int main(int argc, char **argv)
     for (int m = 0; m < 2; m++) {
         const char *knob = m ? "window rule, Mie lobes (7.5-35 deg)" : "window rule, smooth HG";
         const char *sc = m ? mie : milk;
-        (t = add(knob, "noise target alone (bias sigma 0)", sc, 1))->settings.deriv_bias_sigma = 0;
+        (t = add(knob, "bias-variance (bias sigma 1)", sc, 1))->settings.deriv_bias_sigma = PC_DERIV_BIAS_SIGMA_ON;
         if (m) t->lo_deg = 7.5;
-        (t = add(knob, "bias-variance (bias sigma 1)", sc, 0))->settings.deriv_bias_sigma = PC_DERIV_BIAS_SIGMA_ON;
+        (t = add(knob, "noise target alone (bias sigma 0)", sc, 0))->settings.deriv_bias_sigma = 0;
         if (m) t->lo_deg = 7.5;
     }
     (t = add("geometry", "small-angle (paper Eq. 9)", "tests/scenes/hg09_ideal.scene", 0))->settings.exact_geometry = 0;
