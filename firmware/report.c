@@ -857,6 +857,40 @@ static void svg_panel(FILE *fp, const pc_result *r, const struct fw_report_meta 
         panel_legend(&p, G_RANGE, "valid range");
 }
 
+/* The axes for data spanning lo to hi in p (none plotted: n 0) up to t_all degrees. */
+static void axes_from_range(struct axes *a, uint32_t n, double t_all, double lo, double hi)
+{
+    if (n == 0) {
+        a->x_max = t_all;
+        lo = 0.1;
+        hi = 10.0;
+    }
+    if (!(a->x_max > 0.0) || !isfinite(a->x_max))
+        a->x_max = 1.0;
+    double step = nice_step(a->x_max, 6.0);
+    a->x_max = ceil(a->x_max / step * (1.0 - 1e-12)) * step;
+    a->dec_lo = floor(log10(lo));
+    a->dec_hi = ceil(log10(hi));
+    if (a->dec_hi <= a->dec_lo)
+        a->dec_hi = a->dec_lo + 1.0;
+    if (a->dec_hi - a->dec_lo > 12.0)
+        a->dec_lo = a->dec_hi - 12.0;
+}
+
+/* The document's head: size, id, background and the plot's clip. */
+static void svg_open(FILE *fp, const struct fw_report_meta *meta)
+{
+    fprintf(fp, "<?xml version=\"1.0\" encoding=\"UTF-8\"?>\n"
+                "<svg xmlns=\"http://www.w3.org/2000/svg\" width=\"%.0f\" height=\"%.0f\" "
+                "viewBox=\"0 0 %.0f %.0f\" font-family=\"sans-serif\" font-size=\"13\">\n",
+            SVG_W, SVG_H, SVG_W, SVG_H);
+    if (meta && meta->measurement_id)
+        fprintf(fp, "<!-- measurement_id %s -->\n", meta->measurement_id);
+    fprintf(fp, "<rect width=\"100%%\" height=\"100%%\" fill=\"#fff\"/>\n");
+    fprintf(fp, "<clipPath id=\"plot\"><rect x=\"%.1f\" y=\"%.1f\" width=\"%.1f\" height=\"%.1f\"/>"
+                "</clipPath>\n", PLOT_L, PLOT_T, PLOT_W, PLOT_H);
+}
+
 static int write_svg(FILE *fp, const pc_result *r, const struct fw_report_meta *meta)
 {
     struct axes a = {0.0, 0.0, 0.0};
@@ -877,31 +911,9 @@ static int write_svg(FILE *fp, const pc_result *r, const struct fw_report_meta *
         hi = fmax(hi, p + e);
         n++;
     }
-    if (n == 0) {
-        a.x_max = t_all;
-        lo = 0.1;
-        hi = 10.0;
-    }
-    if (!(a.x_max > 0.0) || !isfinite(a.x_max))
-        a.x_max = 1.0;
-    double step = nice_step(a.x_max, 6.0);
-    a.x_max = ceil(a.x_max / step * (1.0 - 1e-12)) * step;
-    a.dec_lo = floor(log10(lo));
-    a.dec_hi = ceil(log10(hi));
-    if (a.dec_hi <= a.dec_lo)
-        a.dec_hi = a.dec_lo + 1.0;
-    if (a.dec_hi - a.dec_lo > 12.0)
-        a.dec_lo = a.dec_hi - 12.0;
+    axes_from_range(&a, n, t_all, lo, hi);
 
-    fprintf(fp, "<?xml version=\"1.0\" encoding=\"UTF-8\"?>\n"
-                "<svg xmlns=\"http://www.w3.org/2000/svg\" width=\"%.0f\" height=\"%.0f\" "
-                "viewBox=\"0 0 %.0f %.0f\" font-family=\"sans-serif\" font-size=\"13\">\n",
-            SVG_W, SVG_H, SVG_W, SVG_H);
-    if (meta && meta->measurement_id)
-        fprintf(fp, "<!-- measurement_id %s -->\n", meta->measurement_id);
-    fprintf(fp, "<rect width=\"100%%\" height=\"100%%\" fill=\"#fff\"/>\n");
-    fprintf(fp, "<clipPath id=\"plot\"><rect x=\"%.1f\" y=\"%.1f\" width=\"%.1f\" height=\"%.1f\"/>"
-                "</clipPath>\n", PLOT_L, PLOT_T, PLOT_W, PLOT_H);
+    svg_open(fp, meta);
     char title[96];
     snprintf(title, sizeof title, "phase function p(θ): %u valid bins of %u", n, nbins(r));
     svg_text(fp, PLOT_L + PLOT_W / 2, 26, A_MIDDLE, 15, NULL, title);
@@ -1277,30 +1289,8 @@ static int write_svg_channels(FILE *fp, const struct fw_channels *c, const struc
             n++;
         }
     }
-    if (n == 0) {
-        a.x_max = t_all;
-        lo = 0.1;
-        hi = 10.0;
-    }
-    if (!(a.x_max > 0.0) || !isfinite(a.x_max))
-        a.x_max = 1.0;
-    double step = nice_step(a.x_max, 6.0);
-    a.x_max = ceil(a.x_max / step * (1.0 - 1e-12)) * step;
-    a.dec_lo = floor(log10(lo));
-    a.dec_hi = ceil(log10(hi));
-    if (a.dec_hi <= a.dec_lo)
-        a.dec_hi = a.dec_lo + 1.0;
-    if (a.dec_hi - a.dec_lo > 12.0)
-        a.dec_lo = a.dec_hi - 12.0;
-    fprintf(fp, "<?xml version=\"1.0\" encoding=\"UTF-8\"?>\n"
-                "<svg xmlns=\"http://www.w3.org/2000/svg\" width=\"%.0f\" height=\"%.0f\" "
-                "viewBox=\"0 0 %.0f %.0f\" font-family=\"sans-serif\" font-size=\"13\">\n",
-            SVG_W, SVG_H, SVG_W, SVG_H);
-    if (meta && meta->measurement_id)
-        fprintf(fp, "<!-- measurement_id %s -->\n", meta->measurement_id);
-    fprintf(fp, "<rect width=\"100%%\" height=\"100%%\" fill=\"#fff\"/>\n");
-    fprintf(fp, "<clipPath id=\"plot\"><rect x=\"%.1f\" y=\"%.1f\" width=\"%.1f\" height=\"%.1f\"/>"
-                "</clipPath>\n", PLOT_L, PLOT_T, PLOT_W, PLOT_H);
+    axes_from_range(&a, n, t_all, lo, hi);
+    svg_open(fp, meta);
     char title[96];
     snprintf(title, sizeof title, "phase function p(θ) per channel (%s): %u valid bins",
              pc_cfa_name(c->cfa), n);

@@ -6,30 +6,9 @@
 void pc_spot_total(const pc_frame *f, const pc_frame *d, double cx, double cy, double radius_px,
                    double read_noise_dn, double gain_dn_per_e, pc_spot_sum *out)
 {
-    out->total_dn = 0;
-    out->err_dn = 0;
-    out->pixels = 0;
-    out->saturated = 0;
-    double var = 0, r2 = radius_px * radius_px;
-    double y0 = floor(cy - radius_px), y1 = ceil(cy + radius_px);
-    double x0 = floor(cx - radius_px), x1 = ceil(cx + radius_px);
-    if (y0 < 0) y0 = 0;
-    if (x0 < 0) x0 = 0;
-    if (y1 > (double)f->height) y1 = (double)f->height;
-    if (x1 > (double)f->width) x1 = (double)f->width;
-    if (!(y1 > y0) || !(x1 > x0)) return;
-    for (uint32_t y = (uint32_t)y0; y < (uint32_t)y1; y++)
-        for (uint32_t x = (uint32_t)x0; x < (uint32_t)x1; x++) {
-            double dx = (double)x + 0.5 - cx, dy = (double)y + 0.5 - cy;
-            if (dx * dx + dy * dy > r2) continue;
-            if (!(pc_sample(f, x, y) < f->saturation_dn)) out->saturated++;
-            double v = pc_sample_sub(f, d, x, y);
-            if (!isfinite(v)) continue;
-            out->total_dn += v;
-            var += 2.0 * read_noise_dn * read_noise_dn + gain_dn_per_e * (v > 0 ? v : 0);
-            out->pixels++;
-        }
-    out->err_dn = sqrt(var);
+    pc_spot_sum per_channel[PC_MAX_CHANNELS]; /* mono: every pixel in channel 0 */
+    pc_spot_total_cfa(f, d, PC_CFA_MONO, cx, cy, radius_px, read_noise_dn, gain_dn_per_e, per_channel);
+    *out = per_channel[0];
 }
 
 void pc_extinction(double d, double d_err, double dref, double dref_err, double depth_mm,

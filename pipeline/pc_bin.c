@@ -222,21 +222,30 @@ void pc_annuli_reset(pc_annuli *out, double r_max_px, uint32_t bins)
 
 /* The rows' spans inside r_max; hist NULL: the binning pass (with c->win's windows), else the
  * histogram pass into hist. */
+/* The columns [x0, x1) of row y that the circle r2_max can reach (one sqrt a row); 0: none. */
+static int row_span(const bin_ctx *c, uint32_t y, uint32_t w, uint32_t *x0, uint32_t *x1)
+{
+    double dy = (double)y + 0.5 - c->cy;
+    double span2 = c->r2_max - dy * dy;
+    if (span2 <= 0.0) return 0;
+    double span = sqrt(span2);
+    double lo = floor(c->cx - span - 0.5), hi = ceil(c->cx + span + 0.5);
+    if (lo < 0.0) lo = 0.0;
+    if (hi > (double)w) hi = (double)w;
+    if (hi <= lo) return 0;
+    *x0 = (uint32_t)lo;
+    *x1 = (uint32_t)hi;
+    return 1;
+}
+
 static void for_rows(const pc_frame *frame, const pc_frame *dark, const bin_ctx *c,
                      const hist_ctx *h, pc_annulus_hist *hist, pc_annuli *out)
 {
     const uint32_t w = frame->width, hgt = frame->height;
     const uint32_t step = hist ? HIST_ROW_STEP : 1;
     for (uint32_t y = 0; y < hgt; y += step) {
-        double dy = (double)y + 0.5 - c->cy;
-        double span2 = c->r2_max - dy * dy;
-        if (span2 <= 0.0) continue;
-        double span = sqrt(span2);
-        double lo = floor(c->cx - span - 0.5), hi = ceil(c->cx + span + 0.5);
-        if (lo < 0.0) lo = 0.0;
-        if (hi > (double)w) hi = (double)w;
-        if (hi <= lo) continue;
-        uint32_t x0 = (uint32_t)lo, x1 = (uint32_t)hi;
+        uint32_t x0, x1;
+        if (!row_span(c, y, w, &x0, &x1)) continue;
         const int u16 = frame->format == PC_PIXFMT_U16;
         const void *fd = frame->data, *dd = dark ? dark->data : NULL;
         if (hist && u16)
@@ -432,15 +441,8 @@ static void cfa_for_rows(const pc_frame *frame, const pc_frame *dark, const cfa_
     const uint32_t w = frame->width, hgt = frame->height;
     for (uint32_t y = 0; y < hgt; y++) {
         if (hist && (y & 2u)) continue;
-        double dy = (double)y + 0.5 - c->cy;
-        double span2 = c->r2_max - dy * dy;
-        if (span2 <= 0.0) continue;
-        double span = sqrt(span2);
-        double lo = floor(c->cx - span - 0.5), hi = ceil(c->cx + span + 0.5);
-        if (lo < 0.0) lo = 0.0;
-        if (hi > (double)w) hi = (double)w;
-        if (hi <= lo) continue;
-        uint32_t x0 = (uint32_t)lo, x1 = (uint32_t)hi;
+        uint32_t x0, x1;
+        if (!row_span(c, y, w, &x0, &x1)) continue;
         const int u16 = frame->format == PC_PIXFMT_U16;
         const void *fd = frame->data, *dd = dark ? dark->data : NULL;
         if (hist && u16)
