@@ -16,7 +16,7 @@
 #include "sim/sim.h"
 #include "testutil.h"
 
-#define SEEDS 24
+#define SEEDS 30
 static pc_result res;
 static uint64_t seed_now;
 static void set_seed(struct sim_scene *sc) { sc->seed = seed_now; }
@@ -86,10 +86,10 @@ static void test_g_pulls_single_exposure(void **state)
     spread(err, SEEDS, &em, &es);
     print_message("  g over %d seeds: mean %.5f, spread %.5f; stated error mean %.5f; pulls mean "
                   "%.2f, std %.2f\n", SEEDS, gm, gs, em, pm, ps);
-    /* 24 seeds: the sample std of unit-normal pulls lies within 0.73 to 1.27 in about 95 % of
-     * draws (chi-square with 23 degrees of freedom); the issue's bound is 0.8 to 1.25 */
-    assert_true(ps > 0.75 && ps < 1.27);
-    /* the mean pull's standard error is 0.2: 0.6 is 3 of them. (It was -0.70, g 0.89987, until
+    /* the issue's bound, over its 30 seeds (the sample std of unit-normal pulls lies within 0.74
+     * to 1.26 in about 95 % of draws: chi-square with 29 degrees of freedom) */
+    assert_true(ps > 0.8 && ps < 1.25);
+    /* the mean pull's standard error is 0.18: 0.6 is 3.3 of them. (It was -0.70, g 0.89987, until
      * the forward end's two biases were corrected: now 0.18, g 0.90003.) */
     assert_true(fabs(pm) < 0.6);
 }
