@@ -23,11 +23,14 @@ static const char *const clock_names[] = {"sim", "system", NULL};
 /* cfa: auto, then 1 + pc_cfa (measurement.h FW_CFA_AUTO) */
 static const char *const cfa_names[] = {"auto", "mono", "RGGB", "BGGR", "GRBG", "GBRG", NULL};
 
+static const char *const light_color_names[] = {"red", "green", "blue"};
+const char *fw_light_color_name(uint32_t c) { return c < 3 ? light_color_names[c] : "?"; }
+
 const char *fw_camera_kind_name(int k) { return k >= 0 && k < FW_CAMERA_KINDS ? camera_names[k] : "?"; }
 const char *fw_light_kind_name(int k) { return k >= 0 && k < FW_LIGHT_KINDS ? light_names[k] : "?"; }
 const char *fw_clock_kind_name(int k) { return k >= 0 && k < FW_CLOCK_KINDS ? clock_names[k] : "?"; }
 
-enum value_kind { V_STR, V_ENUM, V_U32, V_GPIO_LINE, V_DOUBLE, V_BOOL, V_ADDR_PORT, V_EXPOSURES };
+enum value_kind { V_STR, V_ENUM, V_U32, V_GPIO_LINE, V_DOUBLE, V_BOOL, V_ADDR_PORT, V_EXPOSURES, V_COLORS };
 
 struct key {
     const char *name;
@@ -89,6 +92,8 @@ static const struct key keys[] = {
     {"drm_connector", V_STR, F(drm_connector), 0, 0, 0, NULL, 0, "a connector name (HDMI-A-1)"},
     {"light_color", V_STR, F(light_color), 0, 0, 0, NULL, 0, HAL_LIGHT_COLOR_EXPECT},
     {"light_spot_px", V_STR, F(light_spot_px), 0, 0, 0, NULL, 0, HAL_LIGHT_SPOT_EXPECT},
+    {"light_colors", V_COLORS, F(light_colors), 0, 0, 0, NULL, 0,
+     "a comma-separated list of 1 to 3 different colours of red, green and blue"},
     {"cfa", V_ENUM, F(cfa), 0, 0, 0, cfa_names, 0,
      "auto (the camera's raw format), mono, RGGB, BGGR, GRBG or GBRG"},
 };
@@ -213,6 +218,43 @@ static int set_value(struct fw_board *b, const struct key *k, const char *v, cha
             return fw_errf(-EINVAL, msg, n, "no exposure given");
         memcpy(b->exposures_us, list, count * sizeof list[0]);
         b->n_exposures = count;
+        return 0;
+    }
+    case V_COLORS: {
+        uint8_t list[FW_MAX_LIGHT_COLORS];
+        uint32_t count = 0;
+        const char *c = v;
+        while (*c) {
+            char item[16];
+            size_t len = strcspn(c, ",");
+            if (len == 0 || len >= sizeof item)
+                return fw_errf(-EINVAL, msg, n, "'%s' has an empty or overlong item", v);
+            memcpy(item, c, len);
+            item[len] = '\0';
+            char *t = item;
+            while (*t == ' ') t++;
+            for (size_t e = strlen(t); e && t[e - 1] == ' '; e--) t[e - 1] = '\0';
+            int which = -1;
+            for (int i = 0; i < 3; i++)
+                if (strcmp(t, light_color_names[i]) == 0) which = i;
+            if (which < 0)
+                return fw_errf(-EINVAL, msg, n, "colour '%s' is not red, green or blue", t);
+            for (uint32_t i = 0; i < count; i++)
+                if (list[i] == which)
+                    return fw_errf(-EINVAL, msg, n, "colour %s is listed twice", t);
+            if (count == FW_MAX_LIGHT_COLORS)
+                return fw_errf(-EINVAL, msg, n, "more than %d colours", FW_MAX_LIGHT_COLORS);
+            list[count++] = (uint8_t)which;
+            c += len;
+            if (*c == ',') {
+                c++;
+                if (!*c) return fw_errf(-EINVAL, msg, n, "'%s' ends with a comma", v);
+            }
+        }
+        if (count == 0)
+            return fw_errf(-EINVAL, msg, n, "no colour given");
+        memcpy(b->light_colors, list, count);
+        b->n_light_colors = count;
         return 0;
     }
     case V_ADDR_PORT: {
@@ -356,6 +398,15 @@ static int check_board(const struct fw_board *b, const char *name, char *err, si
         const char *k = strstr(why, "light_spot_px") == why ? "light_spot_px" : "light_color";
         return fw_errf(-EINVAL, err, err_len, "%s:%u: %s", name, line_of(b, k), why);
     }
+    if (b->n_light_colors && line_of(b, "light_color"))
+        return fw_errf(-EINVAL, err, err_len, "%s:%u: light_color and light_colors are both set, "
+                       "expected one of them (light_colors sets the colour of each measurement)",
+                       name, line_of(b, "light_color") > line_of(b, "light_colors")
+                                 ? line_of(b, "light_color") : line_of(b, "light_colors"));
+    if (b->n_light_colors && b->light != FW_LIGHT_DRM && b->light != FW_LIGHT_SIM)
+        return fw_errf(-EINVAL, err, err_len, "%s:%u: light_colors needs a light that shows "
+                       "colours, expected light = drm or sim (light = %s)", name,
+                       line_of(b, "light_colors"), fw_light_kind_name(b->light));
     const char *ln[3] = {"beam_line", "trigger_line", "status_led_line"};
     int32_t lv[3] = {b->beam_line, b->trigger_line, b->status_led_line};
     for (int i = 0; i < 3; i++)

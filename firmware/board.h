@@ -20,6 +20,11 @@ const char *fw_clock_kind_name(int kind);
 #define FW_BOARD_NO_LINE (-1) /* a GPIO line that is not wired */
 #define FW_BOARD_KEYS_MAX 48
 
+/* light_colors' colours; their numbers are the pipeline's channels (PC_CH_R, _G, _B) */
+#define FW_MAX_LIGHT_COLORS 3
+enum { FW_LIGHT_RED = 0, FW_LIGHT_GREEN = 1, FW_LIGHT_BLUE = 2 };
+const char *fw_light_color_name(uint32_t c);
+
 struct fw_board {
     char name[64];
     char label[FW_LABEL_BYTES];          /* the sample's name for the results; "" = none */
@@ -52,6 +57,9 @@ struct fw_board {
     char drm_connector[32];              /* "" = the first connected */
     char light_color[16];                /* white, red, green, blue or #RRGGBB */
     char light_spot_px[40];              /* "X,Y,R": a lit disc on black; "" = the whole frame */
+    /* light_colors: the bracket measured once per colour, in this order; 0 = none */
+    uint32_t n_light_colors;
+    uint8_t light_colors[FW_MAX_LIGHT_COLORS]; /* FW_LIGHT_RED, _GREEN or _BLUE (= PC_CH_*) */
     int cfa;                             /* cfa: FW_CFA_AUTO (0, the camera's), or 1 + a pc_cfa */
     uint32_t key_line[FW_BOARD_KEYS_MAX]; /* line each key was set on, 0 = default */
 };

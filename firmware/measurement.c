@@ -15,6 +15,15 @@ static pc_result result;
 static pc_result channel_results[PC_MAX_CHANNELS - 1];
 static uint32_t last_channels = 1;
 static int last_cfa = PC_CFA_MONO;
+/* a light_colors sequence: each colour's result, then its colours as the channels' names */
+static pc_result colour_results[FW_MAX_LIGHT_COLORS];
+static int last_sequence;
+static uint8_t last_colours[PC_MAX_CHANNELS];
+/* >= 0: a colour frame is finished in this sensor channel alone (a light_colors colour) */
+static int only_channel = -1;
+_Static_assert(FW_MAX_LIGHT_COLORS == PC_MAX_CHANNELS && (int)FW_LIGHT_RED == (int)PC_CH_R &&
+               (int)FW_LIGHT_GREEN == (int)PC_CH_G && (int)FW_LIGHT_BLUE == (int)PC_CH_B,
+               "light_colors' colours are numbered as the pipeline's channels");
 _Static_assert(sizeof frame_buf == (size_t)4056 * 3040 * sizeof(uint16_t),
                "frame buffers hold one 4056x3040 MONO16 frame each");
 _Static_assert(FW_MAX_EXPOSURES == PC_MAX_EXPOSURES, "firmware and pipeline brackets differ");
@@ -47,6 +56,8 @@ void fw_capture_plan_from_board(const struct fw_board *b, struct fw_capture_plan
     plan->timeout_ms = b->capture_timeout_ms;
     plan->light_settle_us = b->light_settle_us;
     plan->cfa_auto = b->cfa == FW_CFA_AUTO;
+    plan->n_light_colors = b->n_light_colors <= FW_MAX_LIGHT_COLORS ? b->n_light_colors : 0;
+    memcpy(plan->light_colors, b->light_colors, sizeof plan->light_colors);
 }
 
 int fw_errno_from_pc(pc_status st)
@@ -326,11 +337,14 @@ int fw_measure_pairs(const struct fw_pair_source *src, const struct fw_capture_p
     const uint32_t shortest_us = pc_measurement_exposure_us(m, b->n_exposures - 1);
     last_channels = 1;
     last_cfa = PC_CFA_MONO;
+    last_sequence = 0;
+    const int one = only_channel >= 0 && !ref_out && m->channels > 1;
     pc_status st = ref_out ? pc_measurement_finish_reference(m, ref_out, out)
+                   : one   ? pc_measurement_finish_channel(m, (uint32_t)only_channel, out)
                            : pc_measurement_finish(m, out);
-    uint32_t failed_ch = 0;
+    uint32_t failed_ch = one && st != PC_OK ? (uint32_t)only_channel : 0;
     /* a colour frame: g and b, each on its own (r was the first) */
-    for (uint32_t ch = 1; st == PC_OK && !ref_out && ch < m->channels; ch++) {
+    for (uint32_t ch = 1; st == PC_OK && !ref_out && !one && ch < m->channels; ch++) {
         st = pc_measurement_finish_channel(m, ch, &channel_results[ch - 1]);
         if (st != PC_OK) {
             failed_ch = ch;
@@ -338,11 +352,14 @@ int fw_measure_pairs(const struct fw_pair_source *src, const struct fw_capture_p
         }
     }
     if (!ref_out) {
-        last_channels = m->channels;
+        last_channels = one ? 1 : m->channels;
         last_cfa = m->settings.cfa;
     }
     progress(plan, 100);
     if (st == PC_OK) return 0;
+    if (one && failed_ch == 0 && st == PC_ERR_NO_DATA)
+        return fw_errf(-ENODATA, err, err_len, "pipeline: channel r of the %s frame: %s in %u bins",
+                       pc_cfa_name(m->settings.cfa), pc_status_str(st), out->bins);
     if (failed_ch)
         return fw_errf(-ENODATA, err, err_len, "pipeline: channel %s of the %s frame: %s in %u bins",
                        pc_channel_name(failed_ch), pc_cfa_name(m->settings.cfa), pc_status_str(st),
@@ -421,16 +438,92 @@ static int on_devices(const struct fw_devices *dev, const struct fw_capture_plan
     return rc;
 }
 
+/* Progress over a light_colors sequence: colour k of n gets its share of 0 to 100 %. */
+struct sequence_progress {
+    const struct fw_capture_plan *plan;
+    uint32_t k, n;
+};
+
+static void sequence_progress(void *ctx, int pct)
+{
+    const struct sequence_progress *q = ctx;
+    progress(q->plan, (int)((q->k * 100u + (uint32_t)pct) / q->n));
+}
+
+static void sequence_stage(void *ctx, enum fw_measure_stage stage)
+{
+    const struct sequence_progress *q = ctx;
+    if (q->k + 1 == q->n && q->plan->stage) q->plan->stage(q->plan->progress_ctx, stage);
+}
+
+/* light_colors: the bracket once per colour, the light showing it; colour k's result (its
+ * sensor channel's on a colour camera) becomes channel k. */
+static int colour_sequence(const struct fw_devices *dev, const struct fw_capture_plan *plan,
+                           const pc_settings *s, pc_result *out, char *err, size_t err_len)
+{
+    const uint32_t n = plan->n_light_colors;
+    struct sequence_progress q = {plan, 0, n};
+    struct fw_capture_plan p = *plan;
+    p.progress = plan->progress ? sequence_progress : NULL;
+    p.stage = sequence_stage;
+    p.progress_ctx = &q;
+    for (uint32_t k = 0; k < n; k++) {
+        const uint8_t colour = plan->light_colors[k];
+        uint8_t rgb[3] = {0, 0, 0};
+        rgb[colour] = 0xFF;
+        q.k = k;
+        int rc = hal_light_set_color(&dev->light, rgb);
+        if (rc)
+            return fault(plan, FW_FAULT_LIGHT_SWITCH,
+                         fw_errf(rc, err, err_len, "light '%s': cannot show %s (light_colors): %s "
+                                 "(%d)", dev_name(dev->light.name), fw_light_color_name(colour),
+                                 strerror(-rc), rc));
+        only_channel = colour;
+        rc = on_devices(dev, &p, s, NULL, NULL, out, err, err_len);
+        only_channel = -1;
+        if (rc) {
+            char why[FW_ERR_MAX];
+            snprintf(why, sizeof why, "%s", err ? err : "");
+            return fw_errf(rc, err, err_len, "light_colors, %s (colour %u of %u): %s",
+                           fw_light_color_name(colour), k + 1, n, why);
+        }
+        colour_results[k] = *out;
+    }
+    *out = colour_results[0];
+    for (uint32_t k = 1; k < n; k++) channel_results[k - 1] = colour_results[k];
+    last_channels = n;
+    last_sequence = 1;
+    memcpy(last_colours, plan->light_colors, n);
+    return 0;
+}
+
+static int refuse_sequence_reference(const struct fw_capture_plan *plan, char *err, size_t err_len)
+{
+    return fw_errf(-EINVAL, err, err_len, "light_colors (%u colours) with a reference: one clear-"
+                   "water reference cannot serve several colours, expected no reference (no "
+                   "--reference, no reference_file) or light_color with the reference's colour",
+                   plan->n_light_colors);
+}
+
 int fw_measure_devices(const struct fw_devices *dev, const struct fw_capture_plan *plan,
                        const pc_settings *s, const pc_reference *ref, pc_result *out, char *err,
                        size_t err_len)
 {
+    if (plan->n_light_colors > FW_MAX_LIGHT_COLORS)
+        return fw_errf(-EINVAL, err, err_len, "light_colors: %u colours, expected 1 to %d",
+                       plan->n_light_colors, FW_MAX_LIGHT_COLORS);
+    if (plan->n_light_colors && ref && ref->valid)
+        return refuse_sequence_reference(plan, err, err_len);
+    if (plan->n_light_colors)
+        return colour_sequence(dev, plan, s, out, err, err_len);
     return on_devices(dev, plan, s, ref, NULL, out, err, err_len);
 }
 
 int fw_reference_devices(const struct fw_devices *dev, const struct fw_capture_plan *plan,
                          const pc_settings *s, pc_reference *ref, char *err, size_t err_len)
 {
+    if (plan->n_light_colors)
+        return refuse_sequence_reference(plan, err, err_len);
     return on_devices(dev, plan, s, NULL, ref, &result, err, err_len);
 }
 
@@ -441,4 +534,6 @@ void fw_channels_of(const pc_result *out, struct fw_channels *c)
     c->cfa = last_cfa;
     c->r[0] = out;
     for (uint32_t ch = 1; ch < c->n && ch < PC_MAX_CHANNELS; ch++) c->r[ch] = &channel_results[ch - 1];
+    c->light_sequence = last_sequence;
+    if (last_sequence) memcpy(c->channel, last_colours, sizeof c->channel);
 }

@@ -65,6 +65,10 @@ struct fw_capture_plan {
     /* 1 (board cfa = auto): the settings' cfa is replaced by the one the camera reports with the
      * first frame (a Bayer sensor's raw order; mono when it reports none) */
     int cfa_auto;
+    /* board light_colors: the whole bracket once per colour, the light set to it before
+     * (hal_light_set_color); 0: one measurement in the light's own colour */
+    uint32_t n_light_colors;
+    uint8_t light_colors[FW_MAX_LIGHT_COLORS]; /* FW_LIGHT_* (= PC_CH_*) */
 };
 
 /* A captured pair: views into the static buffers plus what the camera reported. */
@@ -120,13 +124,18 @@ FW_MUST_CHECK int fw_measure_devices(const struct fw_devices *dev,
                                      const struct fw_capture_plan *plan, const pc_settings *s,
                                      const pc_reference *ref, pc_result *out, char *err,
                                      size_t err_len);
-/* The same with clear water in the tank: the reference into ref (valid = 1 on success). */
+/* With plan->n_light_colors: one measurement per colour, each colour's result its channel (a
+ * colour camera: each colour's frames measured in the matching sensor channel alone); a
+ * reference is refused (-EINVAL: one reference cannot serve several colours). */
+/* The same with clear water in the tank: the reference into ref (valid = 1 on success);
+ * refused (-EINVAL) with plan->n_light_colors. */
 FW_MUST_CHECK int fw_reference_devices(const struct fw_devices *dev,
                                        const struct fw_capture_plan *plan, const pc_settings *s,
                                        pc_reference *ref, char *err, size_t err_len);
 /* The channels of the last fw_measure_pairs: 1 (mono, its result in the caller's out) or 3 (a
  * colour measurement: r in the caller's out, g and b in this file's static results). c->r[ch]
- * points at each; c->cfa the order. */
+ * points at each; c->cfa the order. After a light_colors sequence of fw_measure_devices: one
+ * channel per colour (the first in out), c->light_sequence 1 and c->channel[] the colours. */
 struct fw_channels;
 void fw_channels_of(const pc_result *out, struct fw_channels *c);
 

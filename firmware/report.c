@@ -7,6 +7,7 @@
 #include <string.h>
 #include <time.h>
 #include "atomic_file.h"
+#include "board.h"
 #include "fw_config.h"
 
 /* by bit; a bit no flag uses yet is NULL */
@@ -91,13 +92,23 @@ int fw_report_write_csv(FILE *fp, const pc_result *r)
     return stream_status(fp);
 }
 
+/* A channel's colour: its Bayer channel, or light_colors' colour (both PC_CH_*). */
+static uint32_t chan_id(const struct fw_channels *c, uint32_t ch)
+{
+    return c->light_sequence && ch < PC_MAX_CHANNELS ? c->channel[ch] : ch;
+}
+static const char *chan_name(const struct fw_channels *c, uint32_t ch)
+{
+    return pc_channel_name(chan_id(c, ch));
+}
+
 int fw_report_write_csv_channels(FILE *fp, const struct fw_channels *c)
 {
     if (c->n <= 1) return fw_report_write_csv(fp, c->r[0]);
     fputs("channel,theta_deg,p,p_err,valid,resolution_deg\n", fp);
     for (uint32_t ch = 0; ch < c->n; ch++) {
         char prefix[8];
-        snprintf(prefix, sizeof prefix, "%s,", pc_channel_name(ch));
+        snprintf(prefix, sizeof prefix, "%s,", chan_name(c, ch));
         csv_rows(fp, c->r[ch], prefix);
     }
     return stream_status(fp);
@@ -486,11 +497,17 @@ int fw_report_write_json_channels(FILE *fp, const struct fw_channels *c, const p
     static const struct fw_report_meta none = {0};
     json_head(fp, meta ? meta : &none);
     kv_str(fp, "  ", "cfa", pc_cfa_name(c->cfa), 0);
+    if (c->light_sequence) {
+        char list[32] = "";
+        for (uint32_t ch = 0; ch < c->n; ch++)
+            fw_join(list, sizeof list, ",", fw_light_color_name(c->channel[ch]));
+        kv_str(fp, "  ", "light_colors", list, 0);
+    }
     kv_uint(fp, "  ", "n_channels", c->n, 0);
     key(fp, "  ", "channels");
     fputs("{\n", fp);
     for (uint32_t ch = 0; ch < c->n; ch++) {
-        key(fp, "    ", pc_channel_name(ch));
+        key(fp, "    ", chan_name(c, ch));
         fputs("{\n", fp);
         json_measurement(fp, c->r[ch], "      ", "        ", 1);
         fputs(ch + 1 < c->n ? "    },\n" : "    }\n", fp);
@@ -1310,10 +1327,10 @@ static int write_svg_channels(FILE *fp, const struct fw_channels *c, const struc
     double y_bottom = PLOT_T + PLOT_H + 5.0;
     for (uint32_t ch = 0; ch < c->n; ch++) {
         const pc_result *r = c->r[ch];
-        const char *col = channel_colour(ch);
+        const char *col = channel_colour(chan_id(c, ch));
         if (fit_drawable(r))
             svg_channel_curve(fp, r, &a, col);
-        fprintf(fp, "<g class=\"channel-%s\" stroke=\"%s\">\n", pc_channel_name(ch), col);
+        fprintf(fp, "<g class=\"channel-%s\" stroke=\"%s\">\n", chan_name(c, ch), col);
         for (uint32_t i = 0; i < nbins(r); i++) {
             if (!plotted(r, i))
                 continue;
@@ -1345,13 +1362,13 @@ static int write_svg_channels(FILE *fp, const struct fw_channels *c, const struc
         pn.y += 6;
         const double mid = pn.y + PANEL_ROW - PANEL_FONT * 0.35;
         fprintf(fp, "<circle cx=\"%.1f\" cy=\"%.1f\" r=\"4\" fill=\"%s\"/>\n", PANEL_X - 9, mid,
-                channel_colour(ch));
+                channel_colour(chan_id(c, ch)));
         if (r->fit.ok)
-            panel_printf(&pn, "%s: HG g = %s ± %s, χ²_red %s", pc_channel_name(ch),
+            panel_printf(&pn, "%s: HG g = %s ± %s, χ²_red %s", chan_name(c, ch),
                          fmt(x, sizeof x, "%.4f", r->fit.g), fmt(y, sizeof y, "%.4f", r->fit.g_err),
                          fmt(z, sizeof z, "%.3g", r->fit.chi2_red));
         else
-            panel_printf(&pn, "%s: HG fit failed", pc_channel_name(ch));
+            panel_printf(&pn, "%s: HG fit failed", chan_name(c, ch));
         panel_value(&pn, "st", r->st_measured, r->st_per_mm, r->st_err_per_mm, "%.4g", " /mm",
                     "no reference");
         panel_value(&pn, "ss", r->absolute_ok, r->ss_per_mm, r->ss_err_per_mm, "%.4g", " /mm",
@@ -1379,11 +1396,11 @@ void fw_report_channel_lines(FILE *fp, const struct fw_channels *c)
         fw_flag_list(fl, sizeof fl, r->global_flags, 1);
         if (r->fit.ok)
             fprintf(fp, "channel %s: g = %s +- %s, chi2_red %s, %u valid bins, ss %s /mm, flags %s\n",
-                    pc_channel_name(ch), fmt(a, sizeof a, "%.4f", r->fit.g),
+                    chan_name(c, ch), fmt(a, sizeof a, "%.4f", r->fit.g),
                     fmt(b, sizeof b, "%.4f", r->fit.g_err), fmt(d, sizeof d, "%.3g", r->fit.chi2_red),
                     n_valid, r->absolute_ok ? fmt(e, sizeof e, "%.4g", r->ss_per_mm) : "-", fl);
         else
-            fprintf(fp, "channel %s: HG fit failed, %u valid bins, flags %s\n", pc_channel_name(ch),
+            fprintf(fp, "channel %s: HG fit failed, %u valid bins, flags %s\n", chan_name(c, ch),
                     n_valid, fl);
     }
 }
@@ -1394,8 +1411,12 @@ void fw_report_table_channels(FILE *fp, const struct fw_channels *c, unsigned ma
         fw_report_table(fp, c->r[0], max_rows);
         return;
     }
-    fprintf(fp, "phasecam: colour frame (%s), one measurement per channel; the table is channel r's\n",
-            pc_cfa_name(c->cfa));
+    if (c->light_sequence)
+        fprintf(fp, "phasecam: one measurement per light colour (light_colors, %s camera); the table "
+                "is channel %s's\n", pc_cfa_name(c->cfa), chan_name(c, 0));
+    else
+        fprintf(fp, "phasecam: colour frame (%s), one measurement per channel; the table is channel "
+                "r's\n", pc_cfa_name(c->cfa));
     fw_report_table(fp, c->r[0], max_rows);
     fw_report_channel_lines(fp, c);
 }
@@ -1417,12 +1438,12 @@ static int beta_channels_writer(FILE *fp, void *ctx, char *err, size_t err_len)
         if (!c->r[ch]->absolute_ok)
             return fw_errf(-ENODATA, err, err_len, "no absolute scattering in channel %s: its direct "
                            "spot was not measured unsaturated, expected an exposure short enough "
-                           "for it", pc_channel_name(ch));
+                           "for it", chan_name(c, ch));
     fputs("channel,theta_deg,beta_per_mm_sr,beta_err_per_mm_sr,valid\n", fp);
     for (uint32_t ch = 0; ch < c->n; ch++) {
         const pc_result *r = c->r[ch];
         for (uint32_t i = 0; i < nbins(r); i++) {
-            fprintf(fp, "%s,", pc_channel_name(ch));
+            fprintf(fp, "%s,", chan_name(c, ch));
             put_num(fp, r->theta_deg[i], "0");
             fputc(',', fp);
             put_num(fp, r->beta_per_mm_sr[i], "0");
@@ -1450,10 +1471,10 @@ static int tabphase_channels_writer(FILE *fp, void *ctx, char *err, size_t err_l
         const pc_result *r = c->r[ch];
         if (!r->fit.ok)
             return fw_errf(-ENODATA, err, err_len, "no tabphase: channel %s's HG fit failed, so "
-                           "nothing can fill its unmeasured angles", pc_channel_name(ch));
+                           "nothing can fill its unmeasured angles", chan_name(c, ch));
         char id[16];
-        snprintf(id, sizeof id, "phase_%s", pc_channel_name(ch));
-        fprintf(fp, "<!-- channel %s -->\n", pc_channel_name(ch));
+        snprintf(id, sizeof id, "phase_%s", chan_name(c, ch));
+        fprintf(fp, "<!-- channel %s -->\n", chan_name(c, ch));
         int rcode = tabphase_write(fp, r, id, err, err_len);
         if (rcode) return rcode;
     }

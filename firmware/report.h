@@ -44,12 +44,16 @@ struct fw_report_meta {
 };
 
 /* A measurement's results per channel: n 1 (mono, cfa PC_CFA_MONO) or 3 (r, g, b of a Bayer
- * frame, cfa its order). The _channels writers below write a mono one exactly as the writers
+ * frame, cfa its order; or a light_colors sequence). The _channels writers below write a mono one exactly as the writers
  * above do; a colour one as README.md "Colour sensors" describes. */
 struct fw_channels {
     uint32_t n;
     int cfa;
     const pc_result *r[PC_MAX_CHANNELS];
+    /* 1: one measurement per light colour (board light_colors), r[ch] under colour channel[ch]
+     * (PC_CH_*), which names it; 0: r[ch] is the Bayer channel ch */
+    int light_sequence;
+    uint8_t channel[PC_MAX_CHANNELS];
 };
 
 /* A bin is valid if the pipeline says so and both p and p_err are finite. */

@@ -233,7 +233,7 @@ static void *worker_main(void *arg)
             else
                 memcpy(s->light_rgb, job.light_rgb, 3);
         }
-        struct fw_channels chs = {1, PC_CFA_MONO, {&results[back], NULL, NULL}};
+        struct fw_channels chs = {1, PC_CFA_MONO, {&results[back], NULL, NULL}, 0, {0, 1, 2}};
         if (rc) {
             /* nothing captured */
         } else if (job.command == MB_CMD_MEASURE) {
@@ -249,6 +249,11 @@ static void *worker_main(void *arg)
             }
             chs.n = result_channels[back];
             chs.cfa = got.cfa;
+            chs.light_sequence = got.light_sequence;
+            memcpy(chs.channel, got.channel, sizeof chs.channel);
+            /* light_colors: the light was left showing the last colour, not the latched one */
+            if (job.plan.n_light_colors)
+                memset(s->light_rgb, 0, sizeof s->light_rgb);
         } else {
             memset(&refs[ref_back], 0, sizeof refs[ref_back]);
             rc = fw_reference_devices(&s->ses->dev, &job.plan, &job.settings, &refs[ref_back], err,

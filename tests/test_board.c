@@ -201,6 +201,53 @@ static void test_bad_values(void **state)
     assert_string_equal(b.label, "Milk 2% <tank B>");
 }
 
+/* light_colors: 1 to 3 of red, green, blue, no repeats, in the order given; never beside
+ * light_color, and only with a light that shows colours. */
+static void test_light_colors(void **state)
+{
+    (void)state;
+    const unsigned L = BASE_LINES + 1;
+    assert_int_equal(parse_with(""), 0);
+    assert_int_equal(b.n_light_colors, 0);
+    assert_int_equal(parse_with("light_colors = red,green,blue\n"), 0);
+    assert_int_equal(b.n_light_colors, 3);
+    assert_int_equal(b.light_colors[0], FW_LIGHT_RED);
+    assert_int_equal(b.light_colors[1], FW_LIGHT_GREEN);
+    assert_int_equal(b.light_colors[2], FW_LIGHT_BLUE);
+    assert_int_equal(parse_with("light_colors = blue , red\n"), 0);
+    assert_int_equal(b.n_light_colors, 2);
+    assert_int_equal(b.light_colors[0], FW_LIGHT_BLUE);
+    assert_int_equal(b.light_colors[1], FW_LIGHT_RED);
+    assert_int_equal(parse_with("light_colors = green\n"), 0);
+    assert_int_equal(b.n_light_colors, 1);
+    assert_int_equal(b.light_colors[0], FW_LIGHT_GREEN);
+    assert_string_equal(fw_light_color_name(FW_LIGHT_BLUE), "blue");
+    const char *expect = "expected a comma-separated list of 1 to 3 different colours of red, "
+                         "green and blue";
+    char want[512];
+    snprintf(want, sizeof want, "light_colors: colour 'purple' is not red, green or blue, %s", expect);
+    refuse("light_colors = red,purple\n", L, want);
+    refuse("light_colors = Red\n", L, "colour 'Red' is not red, green or blue");
+    refuse("light_colors = white\n", L, "colour 'white' is not red, green or blue");
+    refuse("light_colors = #FF0000\n", L, "colour '#FF0000' is not red, green or blue");
+    refuse("light_colors = red,green,red\n", L, "light_colors: colour red is listed twice");
+    refuse("light_colors = red,,blue\n", L, "light_colors: 'red,,blue' has an empty or overlong item");
+    refuse("light_colors = red,\n", L, "light_colors: 'red,' ends with a comma");
+    refuse("light_colors = ,red\n", L, "has an empty or overlong item");
+    refuse("light_colors = red;green\n", L, "colour 'red;green' is not red, green or blue");
+    refuse("light_colors = red\nlight_colors = blue\n", L + 1, "light_colors");
+    refuse("light_color = red\nlight_colors = red,green\n", L + 1,
+           "light_color and light_colors are both set, expected one of them");
+    refuse("light_colors = red,green\nlight_color = white\n", L + 1,
+           "light_color and light_colors are both set");
+    char text[1024];
+    replaced(text, sizeof text, "light = sim", "light = record");
+    snprintf(text + strlen(text), sizeof text - strlen(text), "light_colors = red\n");
+    assert_int_equal(fw_board_parse(text, strlen(text), "r.conf", &b, err, sizeof err), -EINVAL);
+    assert_string_equal(err, "r.conf:10: light_colors needs a light that shows colours, expected "
+                             "light = drm or sim (light = record)");
+}
+
 static void test_bad_required_values(void **state)
 {
     (void)state;
@@ -416,6 +463,7 @@ int main(void)
         cmocka_unit_test(test_every_value_kind),
         cmocka_unit_test(test_syntax_errors),
         cmocka_unit_test(test_bad_values),
+        cmocka_unit_test(test_light_colors),
         cmocka_unit_test(test_bad_required_values),
         cmocka_unit_test(test_range_edges),
         cmocka_unit_test(test_missing_required),
