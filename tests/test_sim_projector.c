@@ -1,7 +1,8 @@
 /* The simulated light as a projector (sim_light_set_pattern; tests/scenes/README.md "The light
  * as a projector"): colour per primary on a bayer and a mono sensor, the projector's black in
  * the dark, its latency, and `phasecam light-latency` recovering that latency within one frame;
- * a red light on a mono camera measuring the red channel's medium end to end. */
+ * a red light on a mono camera measuring the red channel's medium end to end; a light_colors
+ * sequence measuring each colour's medium end to end. */
 #include <stdarg.h>
 #include <stddef.h>
 #include <stdint.h>
@@ -385,6 +386,267 @@ static void test_red_light_measures_the_red_medium(void **state)
         fail_msg("red light: HG g %g, expected the red medium's 0.85 (green's is 0.9)", g);
 }
 
+/* A result.csv's rows: mono (theta_deg,p,p_err,valid,...) or per channel (channel,theta_deg,...);
+ * ch_out the channel's letter per row (0 for mono). Returns the rows, -1 if unreadable. */
+static int read_rows(const char *set_dir, char *ch_out, double *theta, double *p, int *valid,
+                     int cap, char *header, size_t header_len)
+{
+    char path[512];
+    snprintf(path, sizeof path, "%s/latest/result.csv", set_dir);
+    FILE *f = fopen(path, "r");
+    if (!f)
+        return -1;
+    char line[256];
+    int n = 0;
+    header[0] = '\0';
+    while (fgets(line, sizeof line, f) && n < cap) {
+        if (line[0] == '#')
+            continue;
+        if (!header[0]) {
+            size_t len = strlen(line) < header_len ? strlen(line) : header_len - 1;
+            memcpy(header, line, len);
+            header[len] = '\0';
+            continue;
+        }
+        double t, v, e;
+        int ok;
+        char c = 0;
+        if (line[0] >= 'a' && line[0] <= 'z' && line[1] == ',') {
+            c = line[0];
+            if (sscanf(line + 2, "%lf,%lf,%lf,%d", &t, &v, &e, &ok) != 4) break;
+        } else if (sscanf(line, "%lf,%lf,%lf,%d", &t, &v, &e, &ok) != 4) {
+            break;
+        }
+        ch_out[n] = c, theta[n] = t, p[n] = v, valid[n] = ok;
+        n++;
+    }
+    fclose(f);
+    return n;
+}
+
+/* Henyey-Greenstein p(theta), per steradian: the scenes' media (hg G). */
+static double hg(double g, double theta_deg)
+{
+    const double c = cos(theta_deg * M_PI / 180.0);
+    return (1.0 - g * g) / (4.0 * M_PI * pow(1.0 + g * g - 2.0 * g * c, 1.5));
+}
+
+/* RMS log error of the valid bins against HG(g) (the common scale removed), bins from..to-1. */
+static double rms_against_hg(const double *theta, const double *p, const int *valid, int from,
+                             int to, double g)
+{
+    double pp[1024], truth[1024];
+    uint8_t use[1024];
+    int n = 0;
+    for (int k = from; k < to && n < 1024; k++, n++) {
+        pp[n] = p[k];
+        truth[n] = hg(g, theta[k]);
+        use[n] = (uint8_t)(valid[k] != 0);
+    }
+    size_t used = 0;
+    double rms = tu_rms_log_error(pp, truth, use, (size_t)n, &used);
+    assert_true(used > 40);
+    return rms;
+}
+
+/* The JSON's fitted g of channel name (a light_colors result), or the mono one (name NULL). */
+static double json_channel_g(const char *set_dir, const char *name, double *g_err)
+{
+    static char text[400000];
+    char path[512], key[32];
+    snprintf(path, sizeof path, "%s/latest/result.json", set_dir);
+    if (tu_slurp(path, text, sizeof text) < 0)
+        return NAN;
+    const char *at = text;
+    if (name) {
+        snprintf(key, sizeof key, "\"%s\": {", name);
+        const char *ch = strstr(text, "\"channels\"");
+        at = ch ? strstr(ch, key) : NULL;
+        if (!at) return NAN;
+        at += strlen(key);
+    }
+    const char *g = strstr(at, "\"g\":"), *e = strstr(at, "\"g_err\":");
+    if (!g || !e) return NAN;
+    *g_err = strtod(e + 8, NULL);
+    return strtod(g + 4, NULL);
+}
+
+/* light_colors = red,green,blue on a mono camera, the scene's three media: three channels r, g, b,
+ * each the medium of its colour. Channel r is bin for bin a mono bench of the red medium alone
+ * (the first colour: the same map, the noise from the same start); every channel's HG g within
+ * 0.005 of its medium's (the fit's stated error is 2 to 3e-4 here; 0.005 leaves room for the
+ * model's systematic, half the 0.01 of the red-light test) and within 5 of its stated errors
+ * plus 0.002; each channel's RMS log error against HG within 1.3 times a mono run of the same
+ * medium alone (the issue's bound). Without light_colors the same scene gives a mono result. */
+static void test_light_colors_sequence(void **state)
+{
+    (void)state;
+    const char *common = "depth_mm = 50\npixel_mm = 0.1\nsensor_width_px = 600\n"
+                         "sensor_height_px = 450\nbeam_radius_mm = 0.2\nexposure_us = 1000\n"
+                         "gain_dn_per_e = 1\nblack_level_dn = 256\nread_noise_e = 2.5\n"
+                         "bit_depth = 12\nseed = 5\neffects = single_scattering direct_spot "
+                         "shot_noise read_noise black_level quantisation clipping\n";
+    /* per colour: hg g, ss, st, beam power (each channel's spot similar in DN) */
+    const double media[3][4] = {{0.85, 0.003, 0.0035, 6.176e5}, {0.9, 0.004, 0.0045, 3.503e5},
+                                {0.93, 0.005, 0.0055, 2.8e5}};
+    const char letters[3] = {'r', 'g', 'b'};
+    char text[4096], scene[256], alone[3][256];
+    int at = snprintf(text, sizeof text, "%smedium = hg 0.9\nss_per_mm = 0.004\nst_per_mm = 0.0045\n"
+                      "beam_power_e_per_us = 3.503e+05\n", common);
+    for (int c = 0; c < 3; c++)
+        at += snprintf(text + at, sizeof text - (size_t)at, "medium_%c = hg %g\nss_%c_per_mm = %g\n"
+                       "st_%c_per_mm = %g\nbeam_power_%c_e_per_us = %g\n", letters[c], media[c][0],
+                       letters[c], media[c][1], letters[c], media[c][2], letters[c], media[c][3]);
+    snprintf(scene, sizeof scene, "%s", tu_write_file(dir, "seq.scene", text, strlen(text)));
+    for (int c = 0; c < 3; c++) {
+        char name[32];
+        snprintf(text, sizeof text, "%smedium = hg %g\nss_per_mm = %g\nst_per_mm = %g\n"
+                 "beam_power_e_per_us = %g\n", common, media[c][0], media[c][1], media[c][2],
+                 media[c][3]);
+        snprintf(name, sizeof name, "alone_%c.scene", letters[c]);
+        snprintf(alone[c], sizeof alone[c], "%s", tu_write_file(dir, name, text, strlen(text)));
+    }
+    const char *board = "name = sim\ncamera = sim\nlight = sim\nclock = sim\nsensor_width_px = 600\n"
+                        "sensor_height_px = 450\nbit_depth = 12\ndepth_mm = 50\npixel_mm = 0.1\n"
+                        "exposure_us = 1000\nbins = 96\n";
+    char board_seq[256], board_mono[256];
+    snprintf(text, sizeof text, "%slight_colors = red,green,blue\n", board);
+    snprintf(board_seq, sizeof board_seq, "%s", tu_write_file(dir, "seq.conf", text, strlen(text)));
+    snprintf(board_mono, sizeof board_mono, "%s", tu_write_file(dir, "mono.conf", board, strlen(board)));
+
+    static char outs[65536], errs[4096];
+    char out_seq[320], out_mono[320];
+    snprintf(out_seq, sizeof out_seq, "%s/seq", dir);
+    char *const seq_run[] = {"phasecam", "run", "--board", board_seq, "--scene", scene, "--out",
+                             out_seq, NULL};
+    int code = tu_fw_main_out(seq_run, outs, errs, sizeof outs);
+    if (code)
+        fail_msg("light_colors run: %d %s", code, errs);
+    assert_non_null(strstr(outs, "one measurement per light colour (light_colors, mono camera)"));
+    for (int c = 0; c < 3; c++) {
+        char line[16];
+        snprintf(line, sizeof line, "channel %c: g = ", letters[c]);
+        assert_non_null(strstr(outs, line));
+    }
+    static char chs[400], header[128];
+    static double theta[400], p[400];
+    static int valid[400];
+    int n = read_rows(out_seq, chs, theta, p, valid, 400, header, sizeof header);
+    assert_int_equal(n, 3 * 96);
+    assert_string_equal(header, "channel,theta_deg,p,p_err,valid,resolution_deg\n");
+    for (int k = 0; k < n; k++)
+        assert_int_equal(chs[k], letters[k / 96]);
+    static char json[400000];
+    snprintf(text, sizeof text, "%s/latest/result.json", out_seq);
+    assert_true(tu_slurp(text, json, sizeof json) > 0);
+    assert_non_null(strstr(json, "\"light_colors\": \"red,green,blue\""));
+    assert_non_null(strstr(json, "\"n_channels\": 3"));
+
+    for (int c = 0; c < 3; c++) {
+        char mono_ch[200], mono_header[128];
+        double mono_theta[200], mono_p[200];
+        int mono_valid[200];
+        snprintf(out_mono, sizeof out_mono, "%s/alone_%c", dir, letters[c]);
+        char *const mono_run[] = {"phasecam", "run", "--board", board_mono, "--scene", alone[c],
+                                  "--out", out_mono, NULL};
+        code = tu_fw_main_out(mono_run, outs, errs, sizeof outs);
+        if (code)
+            fail_msg("mono run of %c's medium: %d %s", letters[c], code, errs);
+        int nm = read_rows(out_mono, mono_ch, mono_theta, mono_p, mono_valid, 200, mono_header,
+                           sizeof mono_header);
+        assert_int_equal(nm, 96);
+        assert_string_equal(mono_header, "theta_deg,p,p_err,valid,resolution_deg\n");
+        if (c == 0)
+            for (int k = 0; k < 96; k++)
+                if (p[k] != mono_p[k])
+                    fail_msg("bin %d: channel r %g, the red medium alone %g", k, p[k], mono_p[k]);
+        double rms_seq = rms_against_hg(theta, p, valid, 96 * c, 96 * (c + 1), media[c][0]);
+        double rms_mono = rms_against_hg(mono_theta, mono_p, mono_valid, 0, 96, media[c][0]);
+        char name[2] = {letters[c], 0};
+        double g_err = NAN, g = json_channel_g(out_seq, name, &g_err);
+        double mono_err = NAN, mono_g = json_channel_g(out_mono, NULL, &mono_err);
+        print_message("channel %c: RMS log error %.4g (mono of its medium %.4g), g %.4f +- %.4f "
+                      "(mono %.4f), truth %g\n", letters[c], rms_seq, rms_mono, g, g_err, mono_g,
+                      media[c][0]);
+        if (!(rms_seq <= 1.3 * rms_mono) || !(fabs(g - media[c][0]) < 0.005) ||
+            !(fabs(g - media[c][0]) < 5.0 * g_err + 0.002) || !(g_err > 0))
+            fail_msg("channel %c: RMS log error %g (mono of its medium %g), g %g +- %g (mono %g +- "
+                     "%g), expected %g", letters[c], rms_seq, rms_mono, g, g_err, mono_g, mono_err,
+                     media[c][0]);
+    }
+
+    /* without light_colors: the mono result of the white light (the three media mixed) */
+    snprintf(out_mono, sizeof out_mono, "%s/white", dir);
+    char *const white_run[] = {"phasecam", "run", "--board", board_mono, "--scene", scene, "--out",
+                               out_mono, NULL};
+    code = tu_fw_main_out(white_run, outs, errs, sizeof outs);
+    if (code)
+        fail_msg("white run: %d %s", code, errs);
+    n = read_rows(out_mono, chs, theta, p, valid, 400, header, sizeof header);
+    assert_int_equal(n, 96);
+    assert_string_equal(header, "theta_deg,p,p_err,valid,resolution_deg\n");
+    assert_null(strstr(outs, "light_colors"));
+    snprintf(text, sizeof text, "%s/latest/result.json", out_mono);
+    assert_true(tu_slurp(text, json, sizeof json) > 0);
+    assert_null(strstr(json, "\"channels\""));
+    assert_null(strstr(json, "light_colors"));
+}
+
+/* light_colors refuses a reference (one clear-water reference cannot serve several colours):
+ * phasecam reference on such a board, nothing written. A colour camera measures each colour in
+ * its matching channel alone: green (half the pixels) gives the medium's g within 0.01 (as the
+ * red-light test); blue (a quarter, the others dark) finds no beam in the pipeline: the error
+ * names the colour and the channel, and no result set is written. */
+static void test_light_colors_refusals(void **state)
+{
+    (void)state;
+    char text[2048], scene[256], board_path[256], ref_out[256], out_dir[256];
+    static char outs[65536], errs[4096];
+    snprintf(text, sizeof text, "medium = hg 0.9\nss_per_mm = 0.004\nst_per_mm = 0.0045\n"
+             "depth_mm = 50\npixel_mm = 0.1\nsensor_width_px = 300\nsensor_height_px = 240\n"
+             "beam_radius_mm = 0.2\nbeam_power_e_per_us = 3.503e+05\nexposure_us = 1000\n"
+             "gain_dn_per_e = 1\nblack_level_dn = 256\nread_noise_e = 2.5\nbit_depth = 12\n"
+             "seed = 3\nbayer_order = RGGB\neffects = single_scattering direct_spot shot_noise "
+             "read_noise black_level quantisation clipping bayer\n");
+    snprintf(scene, sizeof scene, "%s", tu_write_file(dir, "bayer.scene", text, strlen(text)));
+    snprintf(text, sizeof text, "name = sim\ncamera = sim\nlight = sim\nclock = sim\n"
+             "sensor_width_px = 300\nsensor_height_px = 240\nbit_depth = 12\ndepth_mm = 50\n"
+             "pixel_mm = 0.1\nexposure_us = 1000\nbins = 64\nlight_colors = green,blue\n");
+    snprintf(board_path, sizeof board_path, "%s", tu_write_file(dir, "gb.conf", text, strlen(text)));
+    snprintf(ref_out, sizeof ref_out, "%s/gb.ref", dir);
+    char *const ref_run[] = {"phasecam", "reference", "--board", board_path, "--scene", scene,
+                             "--out", ref_out, NULL};
+    int code = tu_fw_main_out(ref_run, outs, errs, sizeof outs);
+    assert_int_not_equal(code, 0);
+    if (!strstr(errs, "light_colors (2 colours) with a reference: one clear-water reference "
+                      "cannot serve several colours"))
+        fail_msg("reference with light_colors: %d '%s'", code, errs);
+    FILE *f = fopen(ref_out, "r");
+    assert_null(f);
+    snprintf(out_dir, sizeof out_dir, "%s/gb", dir);
+    char *const run[] = {"phasecam", "run", "--board", board_path, "--scene", scene, "--out",
+                         out_dir, NULL};
+    code = tu_fw_main_out(run, outs, errs, sizeof outs);
+    assert_int_not_equal(code, 0);
+    if (!strstr(errs, "light_colors, blue (colour 2 of 2): pipeline: channel b of the RGGB frame: "
+                      "no beam found"))
+        fail_msg("bayer camera, light_colors: %d '%s'", code, errs);
+    snprintf(text, sizeof text, "%s/latest", out_dir);
+    f = fopen(text, "r");
+    assert_null(f);
+    /* green alone (half the pixels lit) measures in the green channel: the medium's g */
+    snprintf(text, sizeof text, "name = sim\ncamera = sim\nlight = sim\nclock = sim\n"
+             "sensor_width_px = 300\nsensor_height_px = 240\nbit_depth = 12\ndepth_mm = 50\n"
+             "pixel_mm = 0.1\nexposure_us = 1000\nbins = 64\nlight_colors = green\n");
+    snprintf(board_path, sizeof board_path, "%s", tu_write_file(dir, "g.conf", text, strlen(text)));
+    code = tu_fw_main_out(run, outs, errs, sizeof outs);
+    if (code)
+        fail_msg("bayer camera, light_colors = green: %d '%s'", code, errs);
+    double g_err = NAN, g = json_channel_g(out_dir, NULL, &g_err);
+    if (!(fabs(g - 0.9) < 0.01))
+        fail_msg("bayer camera, green light: g %g +- %g, expected the medium's 0.9", g, g_err);
+}
+
 static int setup(void **state)
 {
     (void)state;
@@ -407,6 +669,8 @@ int main(void)
         cmocka_unit_test(test_latency_in_the_bench),
         cmocka_unit_test(test_light_latency_command),
         cmocka_unit_test(test_red_light_measures_the_red_medium),
+        cmocka_unit_test(test_light_colors_sequence),
+        cmocka_unit_test(test_light_colors_refusals),
     };
     return cmocka_run_group_tests_name("sim_projector", tests, setup, teardown);
 }
