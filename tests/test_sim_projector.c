@@ -16,6 +16,8 @@
 #include "commands.h"
 #include "drm/light_pattern.h"
 #include "hal.h"
+#include "modbus/harness.h"
+#include "regmap.h"
 #include "sim/sim.h"
 #include "testutil.h"
 
@@ -647,6 +649,59 @@ static void test_light_colors_refusals(void **state)
         fail_msg("bayer camera, green light: g %g +- %g, expected the medium's 0.9", g, g_err);
 }
 
+/* Over Modbus (serve on a board with light_colors = red,green,blue): a measure gives channels 3
+ * (input 122), result_channel (holding 67) selects each, its HG g (input 106) its medium's
+ * within 0.01 (as test_colour's Bayer one); measured twice, the same colours (the light shown
+ * again after the sequence left it blue). */
+static void test_modbus_light_colors(void **state)
+{
+    (void)state;
+    char text[4096], scene_path[256], board_path[256];
+    snprintf(text, sizeof text, "depth_mm = 50\npixel_mm = 0.1\nsensor_width_px = 600\n"
+             "sensor_height_px = 450\nbeam_radius_mm = 0.2\nexposure_us = 1000\n"
+             "gain_dn_per_e = 1\nblack_level_dn = 256\nread_noise_e = 2.5\nbit_depth = 12\n"
+             "seed = 7\neffects = single_scattering direct_spot shot_noise read_noise black_level "
+             "quantisation clipping\nmedium = hg 0.9\nss_per_mm = 0.004\nst_per_mm = 0.0045\n"
+             "beam_power_e_per_us = 3.503e+05\nmedium_r = hg 0.85\nss_r_per_mm = 0.003\n"
+             "st_r_per_mm = 0.0035\nbeam_power_r_e_per_us = 6.176e+05\nmedium_g = hg 0.9\n"
+             "ss_g_per_mm = 0.004\nst_g_per_mm = 0.0045\nbeam_power_g_e_per_us = 3.503e+05\n"
+             "medium_b = hg 0.93\nss_b_per_mm = 0.005\nst_b_per_mm = 0.0055\n"
+             "beam_power_b_e_per_us = 2.8e+05\n");
+    snprintf(scene_path, sizeof scene_path, "%s", tu_write_file(dir, "mb.scene", text, strlen(text)));
+    snprintf(text, sizeof text, "name = sim\ncamera = sim\nlight = sim\nclock = sim\n"
+             "sensor_width_px = 600\nsensor_height_px = 450\nbit_depth = 12\ndepth_mm = 50\n"
+             "pixel_mm = 0.1\nexposure_us = 1000\nbins = 96\nlight_colors = red,green,blue\n");
+    snprintf(board_path, sizeof board_path, "%s", tu_write_file(dir, "mb.conf", text, strlen(text)));
+    static struct mh_server srv;
+    const char *const args[] = {"--board", board_path, "--scene", scene_path, NULL};
+    if (mh_start(&srv, args) != 0) fail_msg("server did not start");
+    int fd = mh_connect(srv.port);
+    static const double g_truth[3] = {0.85, 0.90, 0.93};
+    for (int round = 0; round < 2; round++) {
+        uint16_t v[4];
+        assert_int_equal(mh_write1(fd, 67, 0), 0);
+        assert_int_equal(mh_command(fd, MB_CMD_MEASURE, (uint16_t)(round + 1)), 0);
+        int st = mh_wait_status(fd, MB_STATUS_DONE | MB_STATUS_FAULT, 60000);
+        if (!(st >= 0 && (st & MB_STATUS_DONE))) {
+            mh_dump_log(&srv);
+            fail_msg("measure %d: status %d", round + 1, st);
+        }
+        for (uint16_t ch = 0; ch < 3; ch++) {
+            if (ch) assert_int_equal(mh_write1(fd, 67, ch), 0);
+            assert_int_equal(mh_read(fd, 4, 122, 2, v), 0);
+            assert_int_equal(v[0], 3);
+            assert_int_equal(v[1], ch);
+            assert_int_equal(mh_read(fd, 4, 106, 2, v), 0);
+            double g = mh_f32(v);
+            if (!(fabs(g - g_truth[ch]) < 0.01))
+                fail_msg("measure %d, channel %u: hg_g %g, expected %g", round + 1, ch, g,
+                         g_truth[ch]);
+        }
+    }
+    close(fd);
+    mh_cleanup(&srv);
+}
+
 static int setup(void **state)
 {
     (void)state;
@@ -671,6 +726,7 @@ int main(void)
         cmocka_unit_test(test_red_light_measures_the_red_medium),
         cmocka_unit_test(test_light_colors_sequence),
         cmocka_unit_test(test_light_colors_refusals),
+        cmocka_unit_test(test_modbus_light_colors),
     };
     return cmocka_run_group_tests_name("sim_projector", tests, setup, teardown);
 }
