@@ -403,6 +403,11 @@ static int check_board(const struct fw_board *b, const char *name, char *err, si
                        "expected one of them (light_colors sets the colour of each measurement)",
                        name, line_of(b, "light_color") > line_of(b, "light_colors")
                                  ? line_of(b, "light_color") : line_of(b, "light_colors"));
+    if (b->n_light_colors && b->reference_file[0])
+        return fw_errf(-EINVAL, err, err_len, "%s:%u: light_colors with reference_file: one clear-"
+                       "water reference cannot serve several colours, expected one of them", name,
+                       line_of(b, "reference_file") > line_of(b, "light_colors")
+                           ? line_of(b, "reference_file") : line_of(b, "light_colors"));
     if (b->n_light_colors && b->light != FW_LIGHT_DRM && b->light != FW_LIGHT_SIM)
         return fw_errf(-EINVAL, err, err_len, "%s:%u: light_colors needs a light that shows "
                        "colours, expected light = drm or sim (light = %s)", name,

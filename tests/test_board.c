@@ -240,6 +240,8 @@ static void test_light_colors(void **state)
            "light_color and light_colors are both set, expected one of them");
     refuse("light_colors = red,green\nlight_color = white\n", L + 1,
            "light_color and light_colors are both set");
+    refuse("light_colors = red\nreference_file = w.ref\n", L + 1,
+           "light_colors with reference_file: one clear-water reference cannot serve several colours");
     char text[1024];
     replaced(text, sizeof text, "light = sim", "light = record");
     snprintf(text + strlen(text), sizeof text - strlen(text), "light_colors = red\n");

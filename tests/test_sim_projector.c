@@ -16,6 +16,7 @@
 #include "commands.h"
 #include "drm/light_pattern.h"
 #include "hal.h"
+#include "measurement.h"
 #include "modbus/harness.h"
 #include "regmap.h"
 #include "sim/sim.h"
@@ -625,6 +626,21 @@ static void test_light_colors_refusals(void **state)
         fail_msg("reference with light_colors: %d '%s'", code, errs);
     FILE *f = fopen(ref_out, "r");
     assert_null(f);
+    /* a measurement given a reference (run --reference, serve's loaded one): refused before any
+     * device is touched (none here) */
+    static struct fw_devices none;
+    static pc_reference ref;
+    static pc_result res;
+    ref.valid = 1;
+    struct fw_capture_plan plan = {0};
+    plan.n_light_colors = 3;
+    pc_settings settings;
+    pc_settings_default(&settings);
+    char why[1024];
+    assert_int_equal(fw_measure_devices(&none, &plan, &settings, &ref, &res, why, sizeof why),
+                     -EINVAL);
+    assert_non_null(strstr(why, "light_colors (3 colours) with a reference: one clear-water "
+                                "reference cannot serve several colours, expected no reference"));
     snprintf(out_dir, sizeof out_dir, "%s/gb", dir);
     char *const run[] = {"phasecam", "run", "--board", board_path, "--scene", scene, "--out",
                          out_dir, NULL};
