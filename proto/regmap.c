@@ -97,10 +97,11 @@ const struct mb_reg mb_regs[MB_R_COUNT] = {
      * above show one channel at a time, chosen by result_channel (three sets of tables would
      * triple the map, and a mono client would have to learn new addresses) */
     R(MB_R_CHANNELS, "channels", MB_INPUT, 122, 1, MB_U16, MB_RO, "",
-      "channels in the result: 1 (mono) or 3 (a colour sensor: 0 r, 1 g, 2 b)"),
+      "channels in the result: 1 (mono), 3 (a colour sensor: 0 r, 1 g, 2 b), or one per colour of "
+      "the board's light_colors (channel k its k-th colour)"),
     R(MB_R_CHANNEL, "channel", MB_INPUT, 123, 1, MB_U16, MB_RO, "",
       "the channel the result header (100-121) and the tables hold now: result_channel when "
-      "channels is 3, else 0"),
+      "channels is more than 1 and it is below channels, else 0"),
     R(MB_R_THETA_DEG, "theta_deg", MB_INPUT, TABLE_THETA, MB_MAX_BINS, MB_F32, MB_RO, "deg",
       "scattering angle of each bin centre; NaN past bins"),
     R(MB_R_P, "p", MB_INPUT, TABLE_P, MB_MAX_BINS, MB_F32, MB_RO, "",
@@ -165,7 +166,8 @@ const struct mb_reg mb_regs[MB_R_COUNT] = {
                     "as the board's label"},
 
     W(MB_R_RESULT_CHANNEL, "result_channel", MB_RESULT_CHANNEL_ADDR, 1, MB_U16, 0, 2, 0, "",
-      "which channel of a colour result the header and tables show (0 r, 1 g, 2 b); takes effect "
+      "which channel of a colour result the header and tables show (0 r, 1 g, 2 b; a light_colors "
+      "result: its k-th colour); takes effect "
       "at once, result_seq unchanged: read channel with the tables to know which one came; a mono "
       "result shows its one channel whatever this says. A selector rather than three sets of "
       "tables: the map keeps its size and a mono PLC's addresses do not move"),
