@@ -1319,8 +1319,12 @@ static int write_svg_channels(FILE *fp, const struct fw_channels *c, const struc
     fprintf(fp, "<clipPath id=\"plot\"><rect x=\"%.1f\" y=\"%.1f\" width=\"%.1f\" height=\"%.1f\"/>"
                 "</clipPath>\n", PLOT_L, PLOT_T, PLOT_W, PLOT_H);
     char title[96];
-    snprintf(title, sizeof title, "phase function p(θ) per channel (%s): %u valid bins",
-             pc_cfa_name(c->cfa), n);
+    if (c->light_sequence)
+        snprintf(title, sizeof title, "phase function p(θ) per light colour (%s camera): %u valid "
+                 "bins", pc_cfa_name(c->cfa), n);
+    else
+        snprintf(title, sizeof title, "phase function p(θ) per channel (%s): %u valid bins",
+                 pc_cfa_name(c->cfa), n);
     svg_text(fp, PLOT_L + PLOT_W / 2, 26, A_MIDDLE, 15, NULL, title);
     svg_axes(fp, &a);
     fputs("<g clip-path=\"url(#plot)\">\n", fp);

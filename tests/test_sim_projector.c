@@ -544,6 +544,15 @@ static void test_light_colors_sequence(void **state)
     assert_true(tu_slurp(text, json, sizeof json) > 0);
     assert_non_null(strstr(json, "\"light_colors\": \"red,green,blue\""));
     assert_non_null(strstr(json, "\"n_channels\": 3"));
+    /* the plot and the Mitsuba export per colour, through the colour sensors' writers */
+    snprintf(text, sizeof text, "%s/latest/result.svg", out_seq);
+    assert_true(tu_slurp(text, json, sizeof json) > 0);
+    assert_non_null(strstr(json, "phase function p(θ) per light colour (mono camera)"));
+    assert_non_null(strstr(json, "class=\"channel-b\" stroke=\"#1f77b4\""));
+    snprintf(text, sizeof text, "%s/latest/result.tabphase.xml", out_seq);
+    assert_true(tu_slurp(text, json, sizeof json) > 0);
+    assert_true(strstr(json, "id=\"phase_r\"") && strstr(json, "id=\"phase_g\"") &&
+                strstr(json, "id=\"phase_b\""));
 
     for (int c = 0; c < 3; c++) {
         char mono_ch[200], mono_header[128];
