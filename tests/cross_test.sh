@@ -36,11 +36,13 @@ main() {
     # timeouts that emulation's slowness makes flaky). The pipeline (pipeline, golden_render), the
     # simulated board end to end (sim, sim_effects, recovery), the CLI, boards, PGM, registers, the
     # real backends and the installation run.
-    # honesty (pulls over 32 simulated measurements, 1 min natively) repeats on the same code, as
+    # honesty (pulls over 80 simulated measurements, 2.5 min natively) repeats on the same code, as
     # do mie and defects (20 and 9 simulated measurements, about a minute each natively); proto_soak
     # asserts a wall-clock latency percentile that emulation cannot meet; http drives the host's
-    # Chromium against the server.
-    CROSS_SKIP=${CROSS_SKIP-alloc knobs honesty proto_server proto_clients proto_soak mie defects http}
+    # Chromium against the server; colour (per-channel measurements of full frames over seeds and
+    # four Bayer orders, 80 s natively) ran past the suite's 600 s limit under qemu, and its binning
+    # is the mono code's per channel (the mono suites run here).
+    CROSS_SKIP=${CROSS_SKIP-alloc knobs honesty proto_server proto_clients proto_soak mie defects http colour}
     all_suites=$(for f in tests/test_*.c; do f=${f#tests/test_}; echo "${f%.c}"; done)
     if [ -n "${CROSS_SUITES:-}" ]; then
         SUITES=$CROSS_SUITES
@@ -100,7 +102,7 @@ main() {
     # The suites run JOBS at a time (default: nproc), TEST_APART (tests/tests.mk) never together.
     TEST_APART=$(make -s --no-print-directory print-TEST_APART) \
     CROSS=$CROSS BOARD=rpi5 BUILD=$BUILD PHASECAM=$PWD/$wrap/phasecam PHASECAM_EMULATION=$QEMU \
-        bash tests/run_suites.sh "${bins[@]}" | tee "$BUILD/suites.log"
+        SUITE_TIMEOUT=${SUITE_TIMEOUT:-1500} bash tests/run_suites.sh "${bins[@]}" | tee "$BUILD/suites.log"
     suites_rc=${PIPESTATUS[0]}
     set -e
     t3=$(date +%s)

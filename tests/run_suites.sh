@@ -10,6 +10,7 @@
 # (stdout: each test's RUN and OK lines, its messages), NAME.time (its last wall time in ms, kept
 # from unfiltered runs: the next run starts the longest suites first).
 set -u
+suite_timeout=${SUITE_TIMEOUT:-600} # seconds a suite may take (cross_test.sh: more under qemu)
 passed=0; failed=0; logdir=${BUILD:-build}/test-logs
 jobs=${JOBS:-$(nproc 2>/dev/null || echo 1)}
 case $jobs in '' | *[!0-9]* | 0) echo "run_suites.sh: JOBS='$jobs', expected a count >= 1" >&2; exit 2 ;; esac
@@ -39,12 +40,12 @@ start() {
     local e=$1 name
     name=$(basename "${e#*:}")
     case $e in
-    check:*) timeout 600 make --no-print-directory -s "$name" >"$logdir/$name.log" 2>&1 & ;;
+    check:*) timeout "$suite_timeout" make --no-print-directory -s "$name" >"$logdir/$name.log" 2>&1 & ;;
     suite:*)
         if [ ! -x "${e#suite:}" ]; then
             echo "suite $name: not built"; failed=$((failed + 1)); return
         fi
-        timeout 600 "${e#suite:}" >"$logdir/$name.log.out" 2>"$logdir/$name.log" & ;;
+        timeout "$suite_timeout" "${e#suite:}" >"$logdir/$name.log.out" 2>"$logdir/$name.log" & ;;
     esac
     job_entry[$!]=$e; job_start[$!]=$(now_ms)
 }
@@ -57,7 +58,7 @@ finish() {
     unset "job_entry[$pid]" "job_start[$pid]"
     [ -n "${TEST_FILTER:-}" ] || echo "$ms" >"$logdir/$name.time"
     local took="$((ms / 1000)).$((ms % 1000 / 100)) s"
-    [ "$rc" = 124 ] && why=", timed out after 600 s"
+    [ "$rc" = 124 ] && why=", timed out after $suite_timeout s"
     [ "$rc" -gt 128 ] && why=", killed by SIG$(kill -l $((rc - 128)) 2>/dev/null)"
     if [ "${e%%:*}" = check ]; then
         if [ "$rc" = 0 ]; then
