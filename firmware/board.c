@@ -133,6 +133,27 @@ void fw_board_default(struct fw_board *b)
 }
 
 /* One value into its field; msg gets "what was wrong" (the caller adds path, line, expect). */
+/* The next item of the comma list v at *c into item (cap bytes), spaces trimmed, in *t; *c moves
+ * past it and its comma. An empty or overlong item, or a trailing comma, is an error. */
+static int next_item(const char **c, const char *v, char *item, size_t cap, char **t, char *msg,
+                     size_t n)
+{
+    size_t len = strcspn(*c, ",");
+    if (len == 0 || len >= cap)
+        return fw_errf(-EINVAL, msg, n, "'%s' has an empty or overlong item", v);
+    memcpy(item, *c, len);
+    item[len] = '\0';
+    *t = item;
+    while (**t == ' ') (*t)++;
+    for (size_t e = strlen(*t); e && (*t)[e - 1] == ' '; e--) (*t)[e - 1] = '\0';
+    *c += len;
+    if (**c == ',') {
+        (*c)++;
+        if (!**c) return fw_errf(-EINVAL, msg, n, "'%s' ends with a comma", v);
+    }
+    return 0;
+}
+
 static int set_value(struct fw_board *b, const struct key *k, const char *v, char *msg, size_t n)
 {
     char *field = (char *)b + k->off;
@@ -190,15 +211,9 @@ static int set_value(struct fw_board *b, const struct key *k, const char *v, cha
         uint32_t list[FW_MAX_EXPOSURES], count = 0;
         const char *c = v;
         while (*c) {
-            char item[32];
-            size_t len = strcspn(c, ",");
-            if (len == 0 || len >= sizeof item)
-                return fw_errf(-EINVAL, msg, n, "'%s' has an empty or overlong item", v);
-            memcpy(item, c, len);
-            item[len] = '\0';
-            char *t = item;
-            while (*t == ' ') t++;
-            for (size_t e = strlen(t); e && t[e - 1] == ' '; e--) t[e - 1] = '\0';
+            char item[32], *t;
+            int rc = next_item(&c, v, item, sizeof item, &t, msg, n);
+            if (rc) return rc;
             if (fw_parse_u64(t, UINT32_MAX, &u) || (double)u < k->lo || (double)u > k->hi)
                 return fw_errf(-EINVAL, msg, n, "'%s' is not a whole number from %.0f to %.0f", t,
                                k->lo, k->hi);
@@ -208,11 +223,6 @@ static int set_value(struct fw_board *b, const struct key *k, const char *v, cha
                 if (list[i] == (uint32_t)u)
                     return fw_errf(-EINVAL, msg, n, "exposure %s is listed twice", t);
             list[count++] = (uint32_t)u;
-            c += len;
-            if (*c == ',') {
-                c++;
-                if (!*c) return fw_errf(-EINVAL, msg, n, "'%s' ends with a comma", v);
-            }
         }
         if (count == 0)
             return fw_errf(-EINVAL, msg, n, "no exposure given");
@@ -225,15 +235,9 @@ static int set_value(struct fw_board *b, const struct key *k, const char *v, cha
         uint32_t count = 0;
         const char *c = v;
         while (*c) {
-            char item[16];
-            size_t len = strcspn(c, ",");
-            if (len == 0 || len >= sizeof item)
-                return fw_errf(-EINVAL, msg, n, "'%s' has an empty or overlong item", v);
-            memcpy(item, c, len);
-            item[len] = '\0';
-            char *t = item;
-            while (*t == ' ') t++;
-            for (size_t e = strlen(t); e && t[e - 1] == ' '; e--) t[e - 1] = '\0';
+            char item[16], *t;
+            int rc = next_item(&c, v, item, sizeof item, &t, msg, n);
+            if (rc) return rc;
             int which = -1;
             for (int i = 0; i < 3; i++)
                 if (strcmp(t, light_color_names[i]) == 0) which = i;
@@ -245,11 +249,6 @@ static int set_value(struct fw_board *b, const struct key *k, const char *v, cha
             if (count == FW_MAX_LIGHT_COLORS)
                 return fw_errf(-EINVAL, msg, n, "more than %d colours", FW_MAX_LIGHT_COLORS);
             list[count++] = (uint8_t)which;
-            c += len;
-            if (*c == ',') {
-                c++;
-                if (!*c) return fw_errf(-EINVAL, msg, n, "'%s' ends with a comma", v);
-            }
         }
         if (count == 0)
             return fw_errf(-EINVAL, msg, n, "no colour given");
