@@ -22,6 +22,7 @@ static const char *const light_names[] = {"sim", "gpiod", "record", "drm", NULL}
 static const char *const clock_names[] = {"sim", "system", NULL};
 /* cfa: auto, then 1 + pc_cfa (measurement.h FW_CFA_AUTO) */
 static const char *const cfa_names[] = {"auto", "mono", "RGGB", "BGGR", "GRBG", "GBRG", NULL};
+static const char *const hg_fit_names[] = {"weighted", "generalised", NULL};
 
 static const char *const light_color_names[] = {"red", "green", "blue"};
 const char *fw_light_color_name(uint32_t c) { return c < 3 ? light_color_names[c] : "?"; }
@@ -96,6 +97,7 @@ static const struct key keys[] = {
      "a comma-separated list of 1 to 3 different colours of red, green and blue"},
     {"cfa", V_ENUM, F(cfa), 0, 0, 0, cfa_names, 0,
      "auto (the camera's raw format), mono, RGGB, BGGR, GRBG or GBRG"},
+    {"hg_fit", V_ENUM, F(hg_fit), 0, 0, 0, hg_fit_names, 0, "weighted or generalised"},
 };
 #define NKEYS (sizeof keys / sizeof keys[0])
 _Static_assert(NKEYS <= FW_BOARD_KEYS_MAX, "raise FW_BOARD_KEYS_MAX");
@@ -530,6 +532,7 @@ void fw_board_settings(const struct fw_board *b, pc_settings *s)
     s->bins = b->bins;
     /* auto: mono until the camera's first frame says otherwise (measurement.c) */
     s->cfa = b->cfa > 0 && b->cfa - 1 <= PC_CFA_LAST ? b->cfa - 1 : PC_CFA_MONO;
+    s->fit_gls = b->hg_fit == 1;
     if (b->gain_dn_per_e > 0.0)
         s->gain_dn_per_e = b->gain_dn_per_e * b->analogue_gain;
 }

@@ -61,6 +61,7 @@ struct fw_board {
     uint32_t n_light_colors;
     uint8_t light_colors[FW_MAX_LIGHT_COLORS]; /* FW_LIGHT_RED, _GREEN or _BLUE (= PC_CH_*) */
     int cfa;                             /* cfa: FW_CFA_AUTO (0, the camera's), or 1 + a pc_cfa */
+    int hg_fit;                          /* 0: weighted (default), 1: generalised least squares */
     uint32_t key_line[FW_BOARD_KEYS_MAX]; /* line each key was set on, 0 = default */
 };
 

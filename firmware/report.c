@@ -378,6 +378,7 @@ static void json_measurement(FILE *fp, const pc_result *r, const char *I, const 
     kv_uint(fp, II, "n_bins", r->fit.n_bins, 0);
     kv_uint(fp, II, "at_bound", r->fit.ok && r->fit.at_bound ? 1 : 0, 0);
     kv_num(fp, II, "g_sys_ms", r->fit.g_sys_ms, 0);
+    kv_str(fp, II, "method", r->fit.generalised ? "generalised" : "weighted", 0);
     kv_uint(fp, II, "ok", r->fit.ok ? 1 : 0, 1);
     fputs("  },\n", fp);
     key(fp, I, "tthg_fit");

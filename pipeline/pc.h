@@ -86,6 +86,9 @@ typedef struct {
     int robust_annuli;          /* 1: a first pass finds each annulus's median and spread, the
                                    binning pass rejects what lies outside (pc_bin.c); 0: the
                                    neighbour test alone. Off with outlier_sigma 0 */
+    int fit_gls;                /* 1: the HG fit is generalised least squares on the bins'
+                                   covariance; 0: weighted, bins as independent, g_err from the
+                                   covariance (the sandwich) */
     int cfa;                    /* pc_cfa: PC_CFA_MONO (default) bins every pixel together; a
                                    Bayer order bins each colour channel on its own (pc_colour.c) */
 } pc_settings;
@@ -150,6 +153,10 @@ typedef struct {
     double pull_g[PC_MAX_BINS], pull_scale[PC_MAX_BINS]; /* the fit's sensitivity to each Phi */
     double pull_tthg[4][PC_MAX_BINS]; /* the two-term fit's (scale, w, g1, g2) */
     double p_before_ms[PC_MAX_BINS];  /* p before the multiple-scattering correction */
+    /* the HG fit's generalised least squares: the covariance's banded Cholesky factor */
+    double gls_chol[PC_MAX_BINS * PC_GLS_BAND];
+    uint16_t gls_index[PC_MAX_BINS];
+    double gls_pt[PC_MAX_BINS], gls_ht[PC_MAX_BINS], gls_var[PC_MAX_BINS];
     pc_annulus_hist hist;             /* the robust binning's per-bin histograms (mono; colour: r) */
     pc_annulus_hist hist_gb[PC_MAX_CHANNELS - 1]; /* a Bayer frame's g and b histograms */
     uint32_t dark_hist[65536];        /* pc_dark_stats_u16's histogram of the dark's samples */

@@ -13,6 +13,18 @@
 /* Largest half-width, in bins, of the derivative's local fit window. */
 #define PC_MAX_DERIV_HALF_WIDTH 256
 
+/* Bins of the generalised HG fit's banded covariance: correlations reaching further than this
+ * (windows wider than about half of it) fall back to the weighted fit with sandwich errors. */
+#ifndef PC_GLS_BAND
+#define PC_GLS_BAND 160
+#endif
+
+/* The generalised fit's weight matrix shrinks the bins' correlations by this share (the exact
+ * matrix is numerically singular); its g_err comes from the exact one all the same. */
+#ifndef PC_GLS_RIDGE
+#define PC_GLS_RIDGE 0.05
+#endif
+
 /* Largest number of exposures in a bracket and of reference frames. */
 #define PC_MAX_EXPOSURES 8
 /* Largest number of frames averaged at one exposure. */

@@ -1,5 +1,6 @@
-/* Henyey-Greenstein fit: weighted least squares of p = A * HG(g) over the valid bins, with the
- * scale A solved in closed form for each g and g found by a grid then golden-section search. */
+/* Henyey-Greenstein fit: least squares of p = A * HG(g) over the valid bins, with the scale A
+ * solved in closed form for each g and g found by a grid then golden-section search. Weighted
+ * (bins taken as independent) or generalised (residuals whitened by the bins' covariance). */
 #include <math.h>
 #include <string.h>
 #include "pc_internal.h"
@@ -8,7 +9,50 @@ typedef struct {
     const double *theta_deg, *p, *p_err;
     const uint8_t *valid;
     uint32_t n;
+    const pc_whitener *wh; /* NULL: weighted least squares */
 } fit_data;
+
+void pc_whiten(const pc_whitener *wh, double *v)
+{
+    for (uint32_t i = 0; i < wh->m; i++) {
+        const double *row = wh->chol + (size_t)i * wh->band;
+        double t = v[i];
+        uint32_t reach = i + 1 < wh->band ? i + 1 : wh->band;
+        for (uint32_t b = 1; b < reach; b++) t -= row[b] * v[i - b];
+        v[i] = t / row[0];
+    }
+}
+
+void pc_whiten_back(const pc_whitener *wh, double *v)
+{
+    for (uint32_t i = wh->m; i-- > 0;) {
+        double t = v[i];
+        for (uint32_t b = 1; b < wh->band && i + b < wh->m; b++) t -= wh->chol[(size_t)(i + b) * wh->band + b] * v[i + b];
+        v[i] = t / wh->chol[(size_t)i * wh->band];
+    }
+}
+
+/* generalised chi^2 at g: |L^-1 (p - a h)|^2 with the best a */
+static double chi2_whitened(const fit_data *d, double g, double *scale, double *shh_out)
+{
+    const pc_whitener *wh = d->wh;
+    for (uint32_t i = 0; i < wh->m; i++)
+        wh->ht[i] = pc_hg(g, cos(d->theta_deg[wh->index[i]] * (M_PI / 180.0)));
+    pc_whiten(wh, wh->ht);
+    double sph = 0, shh = 0;
+    for (uint32_t i = 0; i < wh->m; i++) {
+        sph += wh->ht[i] * wh->pt[i];
+        shh += wh->ht[i] * wh->ht[i];
+    }
+    double a = shh > 0 ? sph / shh : 0.0, chi2 = 0;
+    for (uint32_t i = 0; i < wh->m; i++) {
+        double r = wh->pt[i] - a * wh->ht[i];
+        chi2 += r * r;
+    }
+    if (scale) *scale = a;
+    if (shh_out) *shh_out = shh;
+    return chi2;
+}
 
 double pc_fit_weight(double p, double e)
 {
@@ -20,6 +64,7 @@ double pc_fit_weight(double p, double e)
 /* chi^2 at g with the best scale; writes the scale. */
 static double chi2_at(const fit_data *d, double g, double *scale)
 {
+    if (d->wh) return chi2_whitened(d, g, scale, NULL);
     double sph = 0, shh = 0;
     for (uint32_t i = 0; i < d->n; i++) {
         if (!d->valid[i]) continue;
@@ -43,15 +88,17 @@ static double chi2_at(const fit_data *d, double g, double *scale)
 #define G_LO (-0.95)
 #define G_HI 0.9995
 
-void pc_fit_hg(const double *theta_deg, const double *p, const double *p_err,
-               const uint8_t *valid, uint32_t n, pc_hg_fit *out)
+static void fit_hg(const fit_data *dp, pc_hg_fit *out)
 {
+    const fit_data d = *dp;
+    const double *theta_deg = d.theta_deg, *p = d.p, *p_err = d.p_err;
+    const uint8_t *valid = d.valid;
+    const uint32_t n = d.n;
     memset(out, 0, sizeof *out);
     out->g = 0.0;
     out->g_err = INFINITY;
     out->scale = 0.0;
     out->chi2_red = INFINITY;
-    fit_data d = {theta_deg, p, p_err, valid, n};
     uint32_t used = 0;
     for (uint32_t i = 0; i < n; i++)
         if (valid[i]) {
@@ -104,7 +151,12 @@ void pc_fit_hg(const double *theta_deg, const double *p, const double *p_err,
     out->g = g;
     out->g_err = ge;
     out->scale = scale;
-    {
+    out->generalised = d.wh != NULL;
+    if (d.wh) {
+        double shh;
+        chi2_whitened(&d, g, NULL, &shh);
+        out->scale_err = shh > 0 ? sqrt((out->chi2_red > 1 ? out->chi2_red : 1.0) / shh) : INFINITY;
+    } else {
         double shh = 0;
         for (uint32_t i = 0; i < n; i++) {
             if (!valid[i]) continue;
@@ -115,4 +167,20 @@ void pc_fit_hg(const double *theta_deg, const double *p, const double *p_err,
     }
     out->ok = isfinite(g) && scale > 0 && isfinite(scale) && isfinite(out->chi2_red);
     out->at_bound = g <= G_LO + 1e-6 || g >= G_HI - 1e-6;
+}
+
+void pc_fit_hg(const double *theta_deg, const double *p, const double *p_err,
+               const uint8_t *valid, uint32_t n, pc_hg_fit *out)
+{
+    fit_data d = {theta_deg, p, p_err, valid, n, NULL};
+    fit_hg(&d, out);
+}
+
+void pc_fit_hg_whitened(const double *theta_deg, const double *p, const double *p_err,
+                        const uint8_t *valid, uint32_t n, const pc_whitener *wh, pc_hg_fit *out)
+{
+    for (uint32_t i = 0; i < wh->m; i++) wh->pt[i] = p[wh->index[i]];
+    pc_whiten(wh, wh->pt);
+    fit_data d = {theta_deg, p, p_err, valid, n, wh};
+    fit_hg(&d, out);
 }

@@ -493,28 +493,47 @@ static double hg_dg(double g, double mu)
  * covariance. J'W C W J is taken back onto the independent Phi_j: each bin's sensitivity t_j =
  * sum_k (W J)_k dp_k/dPhi_j, then sum_j t_j t_j' Phi_err_j^2. The slant term's dependence on p
  * is left out (a smooth integral over many bins). Raw units, before the normalisation. */
-static void fit_covariance(pc_result *o, const double *phi_err, const double *fac, pc_workspace *ws)
+static void fit_covariance(pc_result *o, const double *phi_err, const double *fac,
+                           const pc_whitener *wh, pc_workspace *ws)
 {
     pc_hg_fit *f = &o->fit;
     if (!f->ok) return;
     const uint32_t n = o->bins;
     double m_gg = 0, m_ga = 0, m_aa = 0;
+    /* the generalised fit's weights: C^-1 J by two triangular solves, over the valid bins */
+    if (wh) {
+        for (uint32_t i = 0; i < wh->m; i++) {
+            double mu = cos(o->theta_deg[wh->index[i]] * (M_PI / 180.0));
+            wh->pt[i] = f->scale * hg_dg(f->g, mu);
+            wh->ht[i] = pc_hg(f->g, mu);
+        }
+        pc_whiten(wh, wh->pt);
+        pc_whiten_back(wh, wh->pt);
+        pc_whiten(wh, wh->ht);
+        pc_whiten_back(wh, wh->ht);
+    }
     for (uint32_t j = 0; j < n; j++) ws->pull_g[j] = ws->pull_scale[j] = 0;
-    for (uint32_t k = 0; k < n; k++) {
+    for (uint32_t k = 0, i = 0; k < n; k++) {
         if (!o->valid[k]) continue;
         double mu = cos(o->theta_deg[k] * (M_PI / 180.0));
         double jg = f->scale * hg_dg(f->g, mu), ja = pc_hg(f->g, mu);
         double w = pc_fit_weight(o->p[k], o->p_err[k]);
-        m_gg += w * jg * jg;
-        m_ga += w * jg * ja;
-        m_aa += w * ja * ja;
+        double wjg = w * jg, wja = w * ja;
+        if (wh) {
+            wjg = wh->pt[i];
+            wja = wh->ht[i];
+            i++;
+        }
+        m_gg += wjg * jg;
+        m_ga += wjg * ja;
+        m_aa += wja * ja;
         const double *pl = ws->win_poly[k], a = ws->win_a[k], cc = ws->win_c[k], rk = o->r_px[k];
         for (uint32_t j = ws->win_lo[k]; j <= ws->win_hi[k]; j++) {
             double u = o->r_px[j] - rk, mj = window_m(o->r_px[j], rk, a, cc);
             double e = phi_err[j] * mj;
             double dp = -fac[k] * mj * (pl[0] + pl[1] * u + pl[2] * u * u) / (e * e);
-            ws->pull_g[j] += w * jg * dp;
-            ws->pull_scale[j] += w * ja * dp;
+            ws->pull_g[j] += wjg * dp;
+            ws->pull_scale[j] += wja * dp;
         }
     }
     double s_gg = 0, s_ga = 0, s_aa = 0;
@@ -595,6 +614,64 @@ uint32_t pc_correlation_reach(const pc_result *o, uint32_t k)
     for (uint32_t l = k + 1; l < o->bins && l <= (uint32_t)o->window_hi[k] + 2u * PC_MAX_DERIV_HALF_WIDTH + 1u; l++)
         if (o->window_lo[l] <= o->window_hi[l] && o->window_lo[l] <= o->window_hi[k]) last = l;
     return last;
+}
+
+/* The generalised HG fit's weight matrix as a banded Cholesky factor: the valid bins' covariance
+ * p_err_k p_err_l rho_kl (rho from the windows, pc_correlation) with the correlations shrunk by
+ * PC_GLS_RIDGE (the matrix itself is numerically singular: wide windows overlapping by all but
+ * a bin). -1 when a valid bin has no window, a correlation reaches beyond PC_GLS_BAND valid
+ * bins, or the matrix is not positive. Needs keep_windows first. */
+static int build_whitener(const pc_result *o, pc_workspace *ws, pc_whitener *wh)
+{
+    uint32_t m = 0;
+    for (uint32_t k = 0; k < o->bins; k++) {
+        if (!o->valid[k]) continue;
+        if (o->window_lo[k] > o->window_hi[k] || !(o->p_err[k] > 0)) return -1;
+        ws->gls_index[m] = (uint16_t)k;
+        ws->gls_var[m] = window_variance(o, k);
+        m++;
+    }
+    if (m < 3) return -1;
+    const uint32_t band = PC_GLS_BAND;
+    double *L = ws->gls_chol;
+    for (uint32_t i = 0; i < m; i++) {
+        const uint32_t ki = ws->gls_index[i];
+        uint32_t j0 = i + 1 > band ? i + 1 - band : 0;
+        /* a window further back than the band that still overlaps bin ki's: the band is short */
+        if (j0 > 0 && o->window_hi[ws->gls_index[j0 - 1]] >= o->window_lo[ki]) return -1;
+        for (uint32_t j = j0; j <= i; j++) {
+            const uint32_t kj = ws->gls_index[j];
+            double c;
+            if (j == i) c = 1.0;
+            else if (o->window_hi[kj] < o->window_lo[ki]) c = 0.0;
+            else {
+                uint32_t lo = o->window_lo[ki] > o->window_lo[kj] ? o->window_lo[ki] : o->window_lo[kj];
+                uint32_t hi = o->window_hi[ki] < o->window_hi[kj] ? o->window_hi[ki] : o->window_hi[kj];
+                c = 0;
+                for (uint32_t q = lo; q <= hi; q++)
+                    c += window_coefficient(o, ki, q) * window_coefficient(o, kj, q);
+                c *= (1.0 - PC_GLS_RIDGE) / sqrt(ws->gls_var[i] * ws->gls_var[j]);
+            }
+            c *= o->p_err[ki] * o->p_err[kj];
+            /* L[i][j] = (C_ij - sum_q L[i][q] L[j][q]) / L[j][j], q from the band's start to j - 1 */
+            uint32_t q0 = j0 > (j + 1 > band ? j + 1 - band : 0) ? j0 : (j + 1 > band ? j + 1 - band : 0);
+            for (uint32_t q = q0; q < j; q++) c -= L[(size_t)i * band + (i - q)] * L[(size_t)j * band + (j - q)];
+            if (j == i) {
+                if (!(c > 1e-12 * o->p_err[ki] * o->p_err[ki]) || !isfinite(c)) return -1;
+                L[(size_t)i * band] = sqrt(c);
+            } else {
+                L[(size_t)i * band + (i - j)] = c / L[(size_t)j * band];
+            }
+        }
+        for (uint32_t b = i - j0 + 1; b < band; b++) L[(size_t)i * band + b] = 0.0;
+    }
+    wh->chol = L;
+    wh->index = ws->gls_index;
+    wh->m = m;
+    wh->band = band;
+    wh->pt = ws->gls_pt;
+    wh->ht = ws->gls_ht;
+    return 0;
 }
 
 /* Inverse of a symmetric positive 4 x 4 matrix by Gauss-Jordan; -1 if singular. */
@@ -762,7 +839,23 @@ pc_status pc_invert(const pc_profile *pr, const pc_settings *s, const pc_center 
         pc_fit_tthg(o->theta_deg, o->p, o->p_err, o->valid, n, &o->fit2);
     }
 
-    fit_covariance(o, phi_err, fac, ws);
+    /* g by generalised least squares where asked and possible, else weighted; either way g_err
+     * from the bins' real covariance (the sandwich: the GLS weights are a shrunk covariance) */
+    int generalised = 0;
+    if (s->fit_gls && o->fit.ok) {
+        pc_whitener wh;
+        keep_windows(o, phi_err, ws);
+        if (build_whitener(o, ws, &wh) == 0) {
+            pc_hg_fit gls;
+            pc_fit_hg_whitened(o->theta_deg, o->p, o->p_err, o->valid, n, &wh, &gls);
+            if (gls.ok) {
+                o->fit = gls;
+                fit_covariance(o, phi_err, fac, &wh, ws);
+                generalised = 1;
+            }
+        }
+    }
+    if (!generalised) fit_covariance(o, phi_err, fac, NULL, ws);
     /* normalisation: the fitted HG integrates to 4 pi, so p is in the same convention */
     if (o->fit.ok) {
         double inv = 1.0 / o->fit.scale;

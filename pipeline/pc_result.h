@@ -67,6 +67,8 @@ typedef struct {
     int ok;
     int at_bound;           /* g at the search bound (-0.95 or 0.9995): g is a limit there */
     double g_sys_ms;        /* the multiple-scattering correction's systematic in g (in g_err) */
+    int generalised;        /* 1: generalised least squares on the bins' covariance; 0: weighted,
+                               bins as independent, g_err from the covariance (the sandwich) */
 } pc_hg_fit;
 
 /* Two-term HG: p = scale * (w HG(g1) + (1 - w) HG(g2)), each with its 1-sigma uncertainty. */

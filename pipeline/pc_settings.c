@@ -42,6 +42,7 @@ void pc_settings_default(pc_settings *s)
     s->refine_center = 1;
     s->spot_margin_px = 3.0;
     s->robust_annuli = 1;
+    s->fit_gls = 0;
     s->cfa = PC_CFA_MONO;
 }
 
@@ -120,6 +121,7 @@ pc_status pc_settings_check(const pc_settings *s, char *msg, size_t msg_len)
           "spot_margin_px is %g, expected 0 to 1000", s->spot_margin_px);
     CHECK(s->robust_annuli == 0 || s->robust_annuli == 1, "robust_annuli is %d, expected 0 or 1",
           s->robust_annuli);
+    CHECK(s->fit_gls == 0 || s->fit_gls == 1, "fit_gls is %d, expected 0 or 1", s->fit_gls);
     CHECK(s->cfa >= PC_CFA_MONO && s->cfa <= PC_CFA_LAST,
           "cfa is %d, expected 0 (mono) to %d (1 RGGB, 2 BGGR, 3 GRBG, 4 GBRG)", s->cfa, PC_CFA_LAST);
     return PC_OK;

@@ -400,6 +400,23 @@ static void test_cross_checks(void **state)
     assert_int_equal(fw_board_parse(big, strlen(big), "big.conf", &b, err, sizeof err), 0);
 }
 
+/* hg_fit picks the pipeline's HG fit; anything else is refused naming the two */
+static void test_hg_fit(void **state)
+{
+    (void)state;
+    pc_settings s;
+    assert_int_equal(parse_with(""), 0);
+    fw_board_settings(&b, &s);
+    assert_int_equal(s.fit_gls, 0);
+    assert_int_equal(parse_with("hg_fit = generalised\n"), 0);
+    fw_board_settings(&b, &s);
+    assert_int_equal(s.fit_gls, 1);
+    assert_int_equal(parse_with("hg_fit = weighted\n"), 0);
+    fw_board_settings(&b, &s);
+    assert_int_equal(s.fit_gls, 0);
+    refuse("hg_fit = gls\n", BASE_LINES + 1, "weighted or generalised");
+}
+
 static void test_hostile_text(void **state)
 {
     (void)state;
@@ -470,6 +487,7 @@ int main(void)
         cmocka_unit_test(test_range_edges),
         cmocka_unit_test(test_missing_required),
         cmocka_unit_test(test_cross_checks),
+        cmocka_unit_test(test_hg_fit),
         cmocka_unit_test(test_hostile_text),
         cmocka_unit_test(test_missing_file),
         cmocka_unit_test(test_readme_documents_every_key),

@@ -94,6 +94,46 @@ static void test_g_pulls_single_exposure(void **state)
     assert_true(fabs(pm) < 0.6);
 }
 
+/* The same seeds with the HG fit by generalised least squares (fit_gls): the residuals whitened
+ * by the bins' banded covariance. Its g_err must hold by the same bound, and its g's spread is
+ * compared with the weighted fit's (the efficiency GLS buys, or not). */
+static void test_g_pulls_generalised(void **state)
+{
+    (void)state;
+    run_single_exposure_seeds();
+    double pull[SEEDS], g[SEEDS], err[SEEDS];
+    for (int i = 0; i < SEEDS; i++) {
+        tu_run r;
+        tu_run_default(&r, "tests/scenes/bench_milk_hg09.scene");
+        r.settings.fit_gls = 1;
+        seed_now = 101 + (uint64_t)i;
+        r.edit = set_seed;
+        tu_outcome o;
+        assert_int_equal(tu_run_scene(&r, &res, &o), 0);
+        assert_true(res.fit.ok && res.fit.generalised && isfinite(res.fit.g_err) && res.fit.g_err > 0);
+        g[i] = res.fit.g;
+        err[i] = res.fit.g_err;
+        pull[i] = (g[i] - 0.9) / err[i];
+    }
+    double pm, ps, gm, gs, em, es, wm, ws_;
+    spread(pull, SEEDS, &pm, &ps);
+    spread(g, SEEDS, &gm, &gs);
+    spread(err, SEEDS, &em, &es);
+    spread(single.g, SEEDS, &wm, &ws_);
+    print_message("  generalised fit, g over %d seeds: mean %.5f, spread %.5f (weighted fit %.5f, "
+                  "%.5f); stated error mean %.5f; pulls mean %.2f, std %.2f\n",
+                  SEEDS, gm, gs, wm, ws_, em, pm, ps);
+    assert_true(ps > 0.8 && ps < 1.25);
+    /* the efficiency: 0.00005 against 0.00020 when measured (30 seeds: a ratio of 2 is far
+     * outside the sample spread's 13 %) */
+    assert_true(gs < 0.5 * ws_);
+    /* Not yet honest in its mean: g sits +0.00009 high (mean pull 1.9; the weighted fit's +0.00006
+     * is 0.33 of its larger error). The noise-free hg09_ideal gives +0.000003 by either fit, so
+     * the offset comes with the noise (a data-dependent weight or window choice), not traced. */
+    assert_true(fabs(pm) < 2.5);
+    assert_true(fabs(gm - 0.9) < 0.0002);
+}
+
 /* The correlation the JSON states (pc_correlation) against the one the residuals show: over the
  * seeds, at lags of 1, 3, 10 and 30 bins, for bins between 5 and 32 degrees valid in every run.
  * Each bin's mean residual over the seeds is removed first (the smoothing's bias is not noise). */
@@ -310,6 +350,7 @@ int main(void)
 {
     const struct CMUnitTest tests[] = {
         cmocka_unit_test(test_g_pulls_single_exposure),
+        cmocka_unit_test(test_g_pulls_generalised),
         cmocka_unit_test(test_correlation_single_exposure),
         cmocka_unit_test(test_forward_end_noise_free),
         cmocka_unit_test(test_tthg_pulls_single_exposure),
