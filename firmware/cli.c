@@ -454,9 +454,10 @@ static const char usage_measure[] =
     "  the longest exposure where it is unsaturated), the same exposure twice is averaged; each\n"
     "  exposure needs a --dark FILE:US (or one dark without exposure for all). --reference gives\n"
     "  clear-water frames (extinction, glare, absolute scattering). --label names the sample in\n"
-    "  the plot and the JSON. Prints a table; writes the files asked for. --cfa ORDER (default\n"
-    "  mono) measures a colour sensor's raw Bayer frame per channel r, g, b (the 2x2 cell's colours\n"
-    "  row by row from pixel 0,0): the CSV gets a channel column, the JSON a channels object.\n";
+    "  the plot and the JSON. Prints a table; writes the files asked for. --cfa ORDER measures a\n"
+    "  colour sensor's raw Bayer frame per channel r, g, b (the 2x2 cell's colours row by row from\n"
+    "  pixel 0,0): the CSV gets a channel column, the JSON a channels object. Default: a camera\n"
+    "  raw file's own CFA pattern (DNG), mono for PGM and PNG; --cfa mono forces mono.\n";
 
 static const char usage_simulate[] =
     "phasecam simulate --scene S --out DIR [--seed N] [--exposure-us US]\n"

@@ -34,7 +34,7 @@ struct fw_measure_args {
     int st_given;
     double st_per_mm;
     const char *label;       /* the sample's name; NULL: none */
-    const char *cfa_name;    /* --cfa as given; NULL: mono */
+    const char *cfa_name;    /* --cfa as given; NULL: the first frame's CFA pattern (raw), else mono */
     int cfa;                 /* pc_cfa from it (PC_CFA_MONO when not given) */
     int help;                /* --help seen: print usage, nothing else parsed */
 };

@@ -117,16 +117,22 @@ struct file_source {
      * without reading it again; any other frame read overwrites the buffer and clears it */
     const char *preloaded;
     struct fw_pgm_info preloaded_info;
+    /* the first frame's Bayer order (enum hal_cfa, a raw file's CFA pattern; NONE: none said):
+     * every later frame that says one must say the same */
+    uint32_t cfa;
+    const char *cfa_name;
 };
 
 static uint32_t nominal_exposure(const struct fw_input *in) { return in->exposure_us ? in->exposure_us : 1; }
 
 /* An input image: PGM through pgm.c, PNG and camera raw through the replay backend's readers;
- * info->maxval is the saturation level (a PNG's sBIT or a raw file's white level). */
-static int read_image(const char *path, uint16_t *buf, struct fw_pgm_info *info, char *err,
-                      size_t err_len)
+ * info->maxval is the saturation level (a PNG's sBIT or a raw file's white level), *cfa the
+ * raw file's Bayer order from its CFA pattern (enum hal_cfa; NONE for PGM, PNG and mono raw). */
+static int read_image(const char *path, uint16_t *buf, struct fw_pgm_info *info, uint32_t *cfa,
+                      char *err, size_t err_len)
 {
     enum hal_image_format f;
+    *cfa = HAL_CFA_NONE;
     int rc = hal_image_sniff(path, &f, err, err_len);
     if (rc) return rc;
     if (f == HAL_IMAGE_PGM)
@@ -137,6 +143,7 @@ static int read_image(const char *path, uint16_t *buf, struct fw_pgm_info *info,
         return fw_errf(-EINVAL, err, err_len, "%s: saturation level %g, expected 1 to 65535", path,
                        hi.saturation_dn);
     *info = (struct fw_pgm_info){hi.width, hi.height, (uint32_t)hi.saturation_dn, 2, 0};
+    *cfa = hi.cfa <= HAL_CFA_GBRG ? hi.cfa : HAL_CFA_NONE;
     return 0;
 }
 
@@ -144,13 +151,18 @@ static int read_checked(struct file_source *fs, const char *path, uint16_t *buf,
                         size_t err_len)
 {
     struct fw_pgm_info info;
+    uint32_t cfa = fs->cfa;
     int rc = 0;
     if (buf == fw_frame_buffer() && fs->preloaded && !strcmp(fs->preloaded, path))
         info = fs->preloaded_info;
     else
-        rc = read_image(path, buf, &info, err, err_len);
+        rc = read_image(path, buf, &info, &cfa, err, err_len);
     if (buf == fw_frame_buffer()) fs->preloaded = NULL;
     if (rc) return rc;
+    if (buf == fw_frame_buffer() && cfa != HAL_CFA_NONE && fs->cfa != HAL_CFA_NONE && cfa != fs->cfa)
+        return fw_errf(-EINVAL, err, err_len, "%s: CFA pattern %s, but %s's is %s, expected the "
+                       "frames of one sensor", path, pc_cfa_name((int)cfa), fs->cfa_name,
+                       pc_cfa_name((int)fs->cfa));
     if (!fs->have_shape) {
         fs->shape = info;
         fs->shape_name = path;
@@ -229,7 +241,8 @@ int fw_cmd_measure(const struct fw_measure_args *a, FILE *out, FILE *errs)
 {
     char err[FW_ERR_MAX];
     struct fw_pgm_info fi;
-    int rc = read_image(a->frame_path, fw_frame_buffer(), &fi, err, sizeof err);
+    uint32_t file_cfa;
+    int rc = read_image(a->frame_path, fw_frame_buffer(), &fi, &file_cfa, err, sizeof err);
     if (rc)
         return fail(errs, fw_exit_status(rc, FW_ORIGIN_INPUT), err);
     if (a->center_given && (a->center_px[0] > fi.width || a->center_px[1] > fi.height)) {
@@ -251,7 +264,11 @@ int fw_cmd_measure(const struct fw_measure_args *a, FILE *out, FILE *errs)
         s.center_x_px = a->center_px[0];
         s.center_y_px = a->center_px[1];
     }
-    s.cfa = a->cfa;
+    /* no --cfa: a raw file's own CFA pattern (a PGM or PNG cannot say: mono) */
+    s.cfa = a->cfa_name ? a->cfa : (int)file_cfa;
+    if (!a->cfa_name && file_cfa != HAL_CFA_NONE)
+        fprintf(out, "%s: CFA pattern %s (a colour sensor's raw mosaic): measured per channel "
+                "(--cfa mono measures it as mono)\n", a->frame_path, pc_cfa_name(s.cfa));
     char msg[256];
     if (pc_settings_check(&s, msg, sizeof msg) != PC_OK) {
         snprintf(err, sizeof err, "settings: %s", msg);
@@ -262,7 +279,8 @@ int fw_cmd_measure(const struct fw_measure_args *a, FILE *out, FILE *errs)
     const struct fw_capture_plan no_hooks = {0};
     pc_bracket b;
     if (a->references.n > 0) {
-        struct file_source rs = {&a->references, &a->darks, {0}, NULL, 0, NULL, {0}};
+        struct file_source rs = {&a->references, &a->darks, {0}, NULL, 0, NULL, {0},
+                                 file_cfa, a->frame_path};
         struct fw_pair_source src = {file_pair, &rs, NULL};
         if ((rc = bracket_from_inputs(&a->references, "reference", &b, err, sizeof err)) ||
             (rc = fw_measure_pairs(&src, &no_hooks, &b, &s, NULL, &ref, fw_result(), err, sizeof err)))
@@ -275,7 +293,8 @@ int fw_cmd_measure(const struct fw_measure_args *a, FILE *out, FILE *errs)
     }
     /* the first frame is in the frame buffer still unless the reference's pairs took it */
     struct file_source fs = {&a->frames, &a->darks, {0}, NULL, 0,
-                             a->references.n > 0 ? NULL : a->frame_path, fi};
+                             a->references.n > 0 ? NULL : a->frame_path, fi, file_cfa,
+                             a->frame_path};
     struct fw_pair_source src = {file_pair, &fs, NULL};
     if ((rc = bracket_from_inputs(&a->frames, "frame", &b, err, sizeof err)))
         return fail(errs, FW_EXIT_USAGE, err);

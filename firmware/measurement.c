@@ -5,6 +5,7 @@
 #include <stdio.h>
 #include <string.h>
 #include "report.h"
+#include "drm/light_pattern.h"
 
 static uint16_t frame_buf[FW_FRAME_MAX_SAMPLES];
 static uint16_t dark_buf[FW_FRAME_MAX_SAMPLES];
@@ -19,8 +20,6 @@ static int last_cfa = PC_CFA_MONO;
 static pc_result colour_results[FW_MAX_LIGHT_COLORS];
 static int last_sequence;
 static uint8_t last_colours[PC_MAX_CHANNELS];
-/* >= 0: a colour frame is finished in this sensor channel alone (a light_colors colour) */
-static int only_channel = -1;
 _Static_assert(FW_MAX_LIGHT_COLORS == PC_MAX_CHANNELS && (int)FW_LIGHT_RED == (int)PC_CH_R &&
                (int)FW_LIGHT_GREEN == (int)PC_CH_G && (int)FW_LIGHT_BLUE == (int)PC_CH_B,
                "light_colors' colours are numbered as the pipeline's channels");
@@ -58,6 +57,26 @@ void fw_capture_plan_from_board(const struct fw_board *b, struct fw_capture_plan
     plan->cfa_auto = b->cfa == FW_CFA_AUTO;
     plan->n_light_colors = b->n_light_colors <= FW_MAX_LIGHT_COLORS ? b->n_light_colors : 0;
     memcpy(plan->light_colors, b->light_colors, sizeof plan->light_colors);
+    struct hal_light_pattern pattern; /* the board's light_color (checked when it was loaded) */
+    char msg[200];
+    plan->lit_channels = fw_board_light_pattern(b, &pattern, msg, sizeof msg) == 0
+                             ? fw_lit_channels(pattern.rgb) : 0;
+}
+
+uint32_t fw_lit_channels(const uint8_t rgb[3])
+{
+    uint32_t mask = 0, n = 0;
+    for (uint32_t c = 0; c < PC_MAX_CHANNELS; c++)
+        if (rgb[c]) { mask |= 1u << c; n++; }
+    return n == 1 ? mask : 0;
+}
+
+/* The one channel of a lit_channels mask, -1 if it has none or several. */
+static int single_channel(uint32_t mask)
+{
+    for (int c = 0; c < PC_MAX_CHANNELS; c++)
+        if (mask == 1u << c) return c;
+    return -1;
 }
 
 int fw_errno_from_pc(pc_status st)
@@ -319,6 +338,9 @@ int fw_measure_pairs(const struct fw_pair_source *src, const struct fw_capture_p
     /* cfa = auto with a colour reference: colour until the camera's first frame says which */
     static pc_settings provisional;
     provisional = *s;
+    /* a light of one primary: on a colour camera the centre from that channel, the result its */
+    const int lit_ch = single_channel(plan->lit_channels);
+    if (lit_ch >= 0) provisional.lit_channels = plan->lit_channels;
     if (plan->cfa_auto && !ref_out && ref && ref->valid && ref->channels > 1 &&
         provisional.cfa == PC_CFA_MONO)
         provisional.cfa = PC_CFA_RGGB;
@@ -338,11 +360,11 @@ int fw_measure_pairs(const struct fw_pair_source *src, const struct fw_capture_p
     last_channels = 1;
     last_cfa = PC_CFA_MONO;
     last_sequence = 0;
-    const int one = only_channel >= 0 && !ref_out && m->channels > 1;
+    const int one = lit_ch >= 0 && !ref_out && m->channels > 1;
     pc_status st = ref_out ? pc_measurement_finish_reference(m, ref_out, out)
-                   : one   ? pc_measurement_finish_channel(m, (uint32_t)only_channel, out)
+                   : one   ? pc_measurement_finish_channel(m, (uint32_t)lit_ch, out)
                            : pc_measurement_finish(m, out);
-    uint32_t failed_ch = one && st != PC_OK ? (uint32_t)only_channel : 0;
+    uint32_t failed_ch = one && st != PC_OK ? (uint32_t)lit_ch : 0;
     /* a colour frame: g and b, each on its own (r was the first) */
     for (uint32_t ch = 1; st == PC_OK && !ref_out && !one && ch < m->channels; ch++) {
         st = pc_measurement_finish_channel(m, ch, &channel_results[ch - 1]);
@@ -478,9 +500,8 @@ static int colour_sequence(const struct fw_devices *dev, const struct fw_capture
                          fw_errf(rc, err, err_len, "light '%s': cannot show %s (light_colors): %s "
                                  "(%d)", dev_name(dev->light.name), fw_light_color_name(colour),
                                  strerror(-rc), rc));
-        only_channel = colour;
+        p.lit_channels = 1u << colour;
         rc = on_devices(dev, &p, s, NULL, NULL, out, err, err_len);
-        only_channel = -1;
         if (rc) {
             char why[FW_ERR_MAX];
             snprintf(why, sizeof why, "%s", err ? err : "");

@@ -69,7 +69,15 @@ struct fw_capture_plan {
      * (hal_light_set_color); 0: one measurement in the light's own colour */
     uint32_t n_light_colors;
     uint8_t light_colors[FW_MAX_LIGHT_COLORS]; /* FW_LIGHT_* (= PC_CH_*) */
+    /* the colour channels the light lights (pc_settings.lit_channels: 1 << PC_CH_*; 0 white or
+     * unknown). One channel on a colour camera: the centre is searched in that channel's pixels
+     * and the result is that channel's alone (fw_lit_channels of the light's colour) */
+    uint32_t lit_channels;
 };
+
+/* The channels a light of colour rgb lights: 1 << PC_CH_* when one primary alone is non-zero
+ * (red, #800000), else 0 (white, a mix: every channel). */
+uint32_t fw_lit_channels(const uint8_t rgb[3]);
 
 /* A captured pair: views into the static buffers plus what the camera reported. */
 struct fw_capture {

@@ -424,6 +424,7 @@ static int latch_job(const struct serve *s, const struct mb_image *img, int comm
     job->light_rgb[0] = (uint8_t)(c >> 16);
     job->light_rgb[1] = (uint8_t)(c >> 8);
     job->light_rgb[2] = (uint8_t)c;
+    p->lit_channels = fw_lit_channels(job->light_rgb);
     if (memcmp(job->light_rgb, s->board_rgb, 3) && !s->light_recolors)
         return fw_errf(-EINVAL, err, err_len, "light_color 0x%06X: the light '%s' (light = %s) has "
                        "one colour, expected 0x%06X (the board's light_color)", (unsigned)c,

@@ -88,6 +88,10 @@ typedef struct {
                                    neighbour test alone. Off with outlier_sigma 0 */
     int cfa;                    /* pc_cfa: PC_CFA_MONO (default) bins every pixel together; a
                                    Bayer order bins each colour channel on its own (pc_colour.c) */
+    uint32_t lit_channels;      /* the channels the light lights, a mask of 1 << PC_CH_*: 0 (default)
+                                   or several, every channel; one (a light of one primary on a
+                                   Bayer sensor), the centre search reads that channel's pixels
+                                   alone (the others see no light: scaled up, only their noise) */
 } pc_settings;
 
 void pc_settings_default(pc_settings *s);
@@ -177,7 +181,10 @@ PC_MUST_CHECK pc_status pc_find_center_reference(const pc_frame *frame, const pc
                                                  pc_center *out);
 
 /* The same on a Bayer frame (s->cfa not mono): each pixel of the 2x2 cell times its channel's
- * scale, so the channels show one level (channel_scale: PC_MAX_CHANNELS values). Mono: as above. */
+ * scale, so the channels show one level (channel_scale: PC_MAX_CHANNELS values). Mono: as above.
+ * s->lit_channels one channel: each pixel reads its cell's pixel of that channel (the nearest
+ * one, a green its own row's), the centre corrected for that half-pixel shift, channel_scale
+ * unused. */
 PC_MUST_CHECK pc_status pc_find_center_cfa(const pc_frame *frame, const pc_frame *dark,
                                            const pc_settings *s,
                                            const double channel_scale[PC_MAX_CHANNELS],

@@ -12,10 +12,27 @@ typedef struct {
     int colour;
     double cell_scale[4];
     uint32_t cell_ch[4];     /* the cell position's channel (colour) */
+    int lit;                 /* 1: a light of one channel: each pixel reads that channel's pixel */
+    int lit_dx[4], lit_dy[4]; /* ... at this offset from the cell position (lit_pixel) */
 } csrc;
+
+/* The pixel (x, y) is read from: itself, or with lit its cell's pixel of the lit channel (kept
+ * inside the frame: two pixels back, the same channel). */
+static inline void lit_pixel(const csrc *c, uint32_t *x, uint32_t *y)
+{
+    const uint32_t i = (*x & 1u) + 2u * (*y & 1u);
+    int64_t xx = (int64_t)*x + c->lit_dx[i], yy = (int64_t)*y + c->lit_dy[i];
+    if (xx < 0) xx += 2;
+    if (xx >= (int64_t)c->f->width) xx -= 2;
+    if (yy < 0) yy += 2;
+    if (yy >= (int64_t)c->f->height) yy -= 2;
+    *x = (uint32_t)xx;
+    *y = (uint32_t)yy;
+}
 
 static inline double csample(const csrc *c, uint32_t x, uint32_t y)
 {
+    if (c->lit) lit_pixel(c, &x, &y);
     const double v = pc_sample_sub(c->f, c->d, x, y);
     return c->colour ? v * c->cell_scale[(x & 1u) + 2u * (y & 1u)] : v;
 }
@@ -43,9 +60,10 @@ static int eroded2_above(const csrc *c, uint32_t x, uint32_t y, double level)
     return 1;
 }
 
-static int is_sat(const pc_frame *f, uint32_t x, uint32_t y)
+static int is_sat(const csrc *c, uint32_t x, uint32_t y)
 {
-    return !(pc_sample(f, x, y) < f->saturation_dn);
+    if (c->lit) lit_pixel(c, &x, &y);
+    return !(pc_sample(c->f, x, y) < c->f->saturation_dn);
 }
 
 typedef struct {
@@ -83,7 +101,7 @@ static int refine_step(const csrc *src, double r_in, double r_out, pc_workspace 
             for (uint32_t x = ix0; x < ix1; x++) {
                 double dx = (double)x + 0.5 - st->cx, dy = (double)y + 0.5 - st->cy;
                 double r = sqrt(dx * dx + dy * dy);
-                if (r < r_in || r >= r_out || is_sat(f, x, y)) continue;
+                if (r < r_in || r >= r_out || is_sat(src, x, y)) continue;
                 double v = csample(src, x, y);
                 if (!isfinite(v)) continue;
                 uint32_t k = (uint32_t)((r - r_in) / dr);
@@ -152,7 +170,7 @@ static void bright_region(const csrc *src, double level, int radius2, double cx,
                 continue;
             if (radius2 ? !eroded2_above(src, x, y, level) : !(eroded(src, x, y) >= level)) continue;
             sx += px; sy += py; sxx += px * px; syy += py * py; n += 1;
-            if (is_sat(f, x, y)) nsat += 1;
+            if (is_sat(src, x, y)) nsat += 1;
         }
     out->n = n;
     out->nsat = nsat;
@@ -442,7 +460,7 @@ static void dense_projections_u16(const pc_frame *f, const pc_frame *d, double l
 static pc_status search_u16(const pc_frame *frame, const pc_frame *dark, pc_workspace *ws,
                             spot_search *out)
 {
-    const csrc mono = {frame, dark, 0, {1, 1, 1, 1}, {0, 0, 0, 0}};
+    const csrc mono = {frame, dark, 0, {1, 1, 1, 1}, {0, 0, 0, 0}, 0, {0}, {0}};
     const uint32_t w = frame->width, h = frame->height;
     double *band_max = ws->scratch_c;
     const uint32_t bands = (h + BAND_ROWS - 1) / BAND_ROWS;
@@ -522,8 +540,8 @@ static pc_status center_from_spot(const csrc *src, const pc_settings *s, pc_work
     return PC_OK;
 }
 
-/* fast: 16-bit mono frames take search_u16 (a colour frame's scaled samples need the generic
- * path) */
+/* fast: 16-bit mono frames take search_u16 (a colour frame's scaled or lit-channel samples need
+ * the generic path) */
 static pc_status find_center(const csrc *src, const pc_settings *s, pc_workspace *ws, int fast,
                              pc_center *out)
 {
@@ -535,7 +553,7 @@ static pc_status find_center(const csrc *src, const pc_settings *s, pc_workspace
     out->err_px = INFINITY;
     if (w < 5 || h < 5) return PC_ERR_NO_BEAM;
     spot_search sp;
-    pc_status st = fast && !src->colour && frame->format == PC_PIXFMT_U16
+    pc_status st = fast && !src->colour && !src->lit && frame->format == PC_PIXFMT_U16
                        ? search_u16(frame, src->d, ws, &sp)
                        : search_scalar(src, ws, &sp);
     if (st != PC_OK) return st;
@@ -545,22 +563,66 @@ static pc_status find_center(const csrc *src, const pc_settings *s, pc_workspace
 pc_status pc_find_center(const pc_frame *frame, const pc_frame *dark, const pc_settings *s,
                          pc_workspace *ws, pc_center *out)
 {
-    const csrc src = {frame, dark, 0, {1, 1, 1, 1}, {0, 0, 0, 0}};
+    const csrc src = {frame, dark, 0, {1, 1, 1, 1}, {0, 0, 0, 0}, 0, {0}, {0}};
     return find_center(&src, s, ws, 1, out);
 }
 
 pc_status pc_find_center_reference(const pc_frame *frame, const pc_frame *dark,
                                    const pc_settings *s, pc_workspace *ws, pc_center *out)
 {
-    const csrc src = {frame, dark, 0, {1, 1, 1, 1}, {0, 0, 0, 0}};
+    const csrc src = {frame, dark, 0, {1, 1, 1, 1}, {0, 0, 0, 0}, 0, {0}, {0}};
     return find_center(&src, s, ws, 0, out);
+}
+
+/* A light of channel ch alone: every pixel reads its cell's pixel of ch (a green the other pixel
+ * of its row), so the search sees that channel's samples, each standing for its cell. A sample
+ * shows up where the pixels reading it lie, on average mean(-offset) from it: the centre found is
+ * moved back by that (half a pixel per axis for r and b, none for g). Each sample is read by
+ * 4 / (its cell's pixels of ch) pixels, which the refinement counts as independent: its error
+ * times the square root of that. */
+static pc_status find_center_lit(csrc *src, const pc_settings *s, uint32_t ch, pc_workspace *ws,
+                                 pc_center *out)
+{
+    src->colour = 0;
+    src->lit = 1;
+    double mx = 0, my = 0, own = 0;
+    for (uint32_t i = 0; i < 4; i++) {
+        static const uint32_t tries[3] = {1u, 2u, 3u}; /* the row's other pixel, the column's, the diagonal */
+        int dx = 0, dy = 0;
+        if (pc_cfa_cell_channel(s->cfa, i) == ch) {
+            own += 1;
+        } else {
+            for (uint32_t t = 0; t < 3; t++) {
+                const uint32_t j = i ^ tries[t];
+                if (pc_cfa_cell_channel(s->cfa, j) != ch) continue;
+                dx = (int)(j & 1u) - (int)(i & 1u);
+                dy = (int)(j >> 1) - (int)(i >> 1);
+                break;
+            }
+        }
+        src->lit_dx[i] = dx;
+        src->lit_dy[i] = dy;
+        mx += 0.25 * dx;
+        my += 0.25 * dy;
+    }
+    pc_status st = find_center(src, s, ws, 0, out);
+    if (st != PC_OK) return st;
+    out->x_px += mx;
+    out->y_px += my;
+    if (own > 0) out->err_px *= sqrt(4.0 / own);
+    return PC_OK;
 }
 
 pc_status pc_find_center_cfa(const pc_frame *frame, const pc_frame *dark, const pc_settings *s,
                              const double channel_scale[PC_MAX_CHANNELS], pc_workspace *ws,
                              pc_center *out)
 {
-    csrc src = {frame, dark, s->cfa != PC_CFA_MONO, {1, 1, 1, 1}, {0, 0, 0, 0}};
+    csrc src = {frame, dark, s->cfa != PC_CFA_MONO, {1, 1, 1, 1}, {0, 0, 0, 0}, 0, {0}, {0}};
+    uint32_t lit_ch = PC_MAX_CHANNELS;
+    for (uint32_t ch = 0; ch < PC_MAX_CHANNELS; ch++)
+        if (s->lit_channels == 1u << ch) lit_ch = ch;
+    if (src.colour && lit_ch < PC_MAX_CHANNELS)
+        return find_center_lit(&src, s, lit_ch, ws, out);
     if (src.colour)
         for (uint32_t i = 0; i < 4; i++) {
             src.cell_ch[i] = pc_cfa_cell_channel(s->cfa, i);

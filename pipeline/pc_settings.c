@@ -43,6 +43,7 @@ void pc_settings_default(pc_settings *s)
     s->spot_margin_px = 3.0;
     s->robust_annuli = 1;
     s->cfa = PC_CFA_MONO;
+    s->lit_channels = 0;
 }
 
 /* switches, not tables of pointers: those are writable data to the loader (make check-nomalloc) */
@@ -122,5 +123,8 @@ pc_status pc_settings_check(const pc_settings *s, char *msg, size_t msg_len)
           s->robust_annuli);
     CHECK(s->cfa >= PC_CFA_MONO && s->cfa <= PC_CFA_LAST,
           "cfa is %d, expected 0 (mono) to %d (1 RGGB, 2 BGGR, 3 GRBG, 4 GBRG)", s->cfa, PC_CFA_LAST);
+    CHECK(s->lit_channels < (1u << PC_MAX_CHANNELS),
+          "lit_channels is %u, expected a mask of 1 (r), 2 (g), 4 (b), or 0 (every channel)",
+          s->lit_channels);
     return PC_OK;
 }

@@ -471,6 +471,25 @@ static void test_dng_replay_per_channel(void **state)
     snprintf(path, sizeof path, "%s/out/latest/result.csv", dir);
     assert_true(tu_slurp(path, text, sizeof text) > 0);
     assert_non_null(strstr(text, "channel,theta_deg,p,p_err,valid,resolution_deg\n"));
+    /* measure of the DNGs without --cfa: the order from the frame's CFA pattern, per channel;
+     * --cfa mono measures the mosaic as mono (and names it) */
+    char frame_dng[400], dark_dng[400];
+    snprintf(frame_dng, sizeof frame_dng, "%s/frame.dng", dir);
+    snprintf(dark_dng, sizeof dark_dng, "%s/dark.dng", dir);
+    char *dng_measure[] = {"phasecam", "measure", "--frame", frame_dng, "--dark", dark_dng,
+                           "--depth-mm", "50", "--pixel-mm", "0.05", NULL};
+    assert_int_equal(tu_fw_main_out(dng_measure, outs, errs, sizeof outs), 0);
+    assert_non_null(strstr(outs, "frame.dng: CFA pattern RGGB (a colour sensor's raw mosaic): "
+                                 "measured per channel (--cfa mono measures it as mono)"));
+    assert_non_null(strstr(outs, "channel r: g = 0.85"));
+    assert_non_null(strstr(outs, "channel g: g = 0.90"));
+    assert_non_null(strstr(outs, "channel b: g = 0.93"));
+    char *dng_mono[] = {"phasecam", "measure", "--frame", frame_dng, "--dark", dark_dng,
+                        "--depth-mm", "50", "--pixel-mm", "0.05", "--cfa", "mono", NULL};
+    (void)tu_fw_main_out(dng_mono, outs, errs, sizeof outs); /* the mosaic as mono may fit poorly */
+    assert_null(strstr(outs, "CFA pattern"));
+    assert_null(strstr(outs, "channel r:"));
+    assert_non_null(strstr(outs, "looks_like_mosaic"));
     /* the index forces mono: one channel, and the mosaic is named */
     const char *mono_index = "cfa mono\ndark.dng off file\nframe.dng on file\n";
     assert_non_null(tu_write_file(dir, "index.txt", mono_index, strlen(mono_index)));
@@ -491,6 +510,23 @@ static void test_dng_replay_per_channel(void **state)
     struct hal_image_info hi;
     assert_int_equal(hal_image_read(path, NULL, 0, &hi, err, sizeof err), 0);
     assert_int_equal(hi.cfa, HAL_CFA_BGGR);
+    /* a bracket whose frames' patterns differ is refused naming both */
+    char bggr_full[400];
+    snprintf(bggr_full, sizeof bggr_full, "%s/frame_bggr.dng", dir);
+    memcpy(dng_cfa_pattern, bggr, 4);
+    write_dng(bggr_full, px, 2028, 1520, 100, 256, 4095);
+    memcpy(dng_cfa_pattern, (const uint8_t[4]){0, 1, 1, 2}, 4);
+    char f1[420], f2[420], d1[420], d2[420];
+    snprintf(f1, sizeof f1, "%s:1000", frame_dng);
+    snprintf(f2, sizeof f2, "%s:100", bggr_full);
+    snprintf(d1, sizeof d1, "%s:1000", dark_dng);
+    snprintf(d2, sizeof d2, "%s:100", dark_dng);
+    char *mixed[] = {"phasecam", "measure", "--frame", f1, "--dark", d1, "--frame", f2, "--dark", d2,
+                     "--depth-mm", "50", "--pixel-mm", "0.05", NULL};
+    assert_int_equal(tu_fw_main_out(mixed, outs, errs, sizeof outs), 2);
+    if (!strstr(errs, "frame_bggr.dng: CFA pattern BGGR, but ") ||
+        !strstr(errs, "frame.dng's is RGGB, expected the frames of one sensor"))
+        fail_msg("frames of two CFA patterns: '%s'", errs);
     tu_rm_rf(dir);
 }
 

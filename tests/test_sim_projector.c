@@ -481,37 +481,52 @@ static double json_channel_g(const char *set_dir, const char *name, double *g_er
  * model's systematic, half the 0.01 of the red-light test) and within 5 of its stated errors
  * plus 0.002; each channel's RMS log error against HG within 1.3 times a mono run of the same
  * medium alone (the issue's bound). Without light_colors the same scene gives a mono result. */
-static void test_light_colors_sequence(void **state)
+/* The sequence tests' bench: 600x450, 12 bit, 50 mm; per colour hg g, ss, st, beam power (each
+ * channel's spot similar in DN). */
+static const double seq_media[3][4] = {{0.85, 0.003, 0.0035, 6.176e5}, {0.9, 0.004, 0.0045, 3.503e5},
+                                       {0.93, 0.005, 0.0055, 2.8e5}};
+static const char letters[3] = {'r', 'g', 'b'};
+static const char *const seq_board = "name = sim\ncamera = sim\nlight = sim\nclock = sim\n"
+                                     "sensor_width_px = 600\nsensor_height_px = 450\nbit_depth = 12\n"
+                                     "depth_mm = 50\npixel_mm = 0.1\nexposure_us = 1000\nbins = 96\n";
+
+/* The scene of the three media (bayer: an RGGB sensor, each channel seeing its primary) into
+ * scene, and, when alone is not NULL, a mono scene of each medium alone. */
+static void seq_scenes(int bayer, char scene[256], char alone[3][256])
 {
-    (void)state;
-    const char *common = "depth_mm = 50\npixel_mm = 0.1\nsensor_width_px = 600\n"
-                         "sensor_height_px = 450\nbeam_radius_mm = 0.2\nexposure_us = 1000\n"
-                         "gain_dn_per_e = 1\nblack_level_dn = 256\nread_noise_e = 2.5\n"
-                         "bit_depth = 12\nseed = 5\neffects = single_scattering direct_spot "
-                         "shot_noise read_noise black_level quantisation clipping\n";
-    /* per colour: hg g, ss, st, beam power (each channel's spot similar in DN) */
-    const double media[3][4] = {{0.85, 0.003, 0.0035, 6.176e5}, {0.9, 0.004, 0.0045, 3.503e5},
-                                {0.93, 0.005, 0.0055, 2.8e5}};
-    const char letters[3] = {'r', 'g', 'b'};
-    char text[4096], scene[256], alone[3][256];
+    char common[1024], text[4096];
+    snprintf(common, sizeof common, "depth_mm = 50\npixel_mm = 0.1\nsensor_width_px = 600\n"
+             "sensor_height_px = 450\nbeam_radius_mm = 0.2\nexposure_us = 1000\n"
+             "gain_dn_per_e = 1\nblack_level_dn = 256\nread_noise_e = 2.5\n"
+             "bit_depth = 12\nseed = 5\n%seffects = single_scattering direct_spot "
+             "shot_noise read_noise black_level quantisation clipping%s\n",
+             bayer ? "bayer_order = RGGB\n" : "", bayer ? " bayer" : "");
     int at = snprintf(text, sizeof text, "%smedium = hg 0.9\nss_per_mm = 0.004\nst_per_mm = 0.0045\n"
                       "beam_power_e_per_us = 3.503e+05\n", common);
     for (int c = 0; c < 3; c++)
         at += snprintf(text + at, sizeof text - (size_t)at, "medium_%c = hg %g\nss_%c_per_mm = %g\n"
-                       "st_%c_per_mm = %g\nbeam_power_%c_e_per_us = %g\n", letters[c], media[c][0],
-                       letters[c], media[c][1], letters[c], media[c][2], letters[c], media[c][3]);
-    snprintf(scene, sizeof scene, "%s", tu_write_file(dir, "seq.scene", text, strlen(text)));
-    for (int c = 0; c < 3; c++) {
+                       "st_%c_per_mm = %g\nbeam_power_%c_e_per_us = %g\n", letters[c], seq_media[c][0],
+                       letters[c], seq_media[c][1], letters[c], seq_media[c][2], letters[c],
+                       seq_media[c][3]);
+    snprintf(scene, 256, "%s", tu_write_file(dir, bayer ? "seq_bayer.scene" : "seq.scene", text,
+                                             strlen(text)));
+    for (int c = 0; alone && c < 3; c++) {
         char name[32];
         snprintf(text, sizeof text, "%smedium = hg %g\nss_per_mm = %g\nst_per_mm = %g\n"
-                 "beam_power_e_per_us = %g\n", common, media[c][0], media[c][1], media[c][2],
-                 media[c][3]);
+                 "beam_power_e_per_us = %g\n", common, seq_media[c][0], seq_media[c][1],
+                 seq_media[c][2], seq_media[c][3]);
         snprintf(name, sizeof name, "alone_%c.scene", letters[c]);
-        snprintf(alone[c], sizeof alone[c], "%s", tu_write_file(dir, name, text, strlen(text)));
+        snprintf(alone[c], 256, "%s", tu_write_file(dir, name, text, strlen(text)));
     }
-    const char *board = "name = sim\ncamera = sim\nlight = sim\nclock = sim\nsensor_width_px = 600\n"
-                        "sensor_height_px = 450\nbit_depth = 12\ndepth_mm = 50\npixel_mm = 0.1\n"
-                        "exposure_us = 1000\nbins = 96\n";
+}
+
+static void test_light_colors_sequence(void **state)
+{
+    (void)state;
+    const double (*const media)[4] = seq_media;
+    const char *const board = seq_board;
+    char text[4096], scene[256], alone[3][256];
+    seq_scenes(0, scene, alone);
     char board_seq[256], board_mono[256];
     snprintf(text, sizeof text, "%slight_colors = red,green,blue\n", board);
     snprintf(board_seq, sizeof board_seq, "%s", tu_write_file(dir, "seq.conf", text, strlen(text)));
@@ -604,11 +619,96 @@ static void test_light_colors_sequence(void **state)
     assert_null(strstr(json, "light_colors"));
 }
 
+/* A colour (RGGB) camera under light_colors = red,green,blue, the scene's three media, each
+ * channel's pixels seeing its primary alone: each colour measured in its matching channel, its
+ * centre searched in that channel's pixels (pc_settings.lit_channels). Each channel's RMS log
+ * error against HG within 1.3 times a mono run of its medium alone times 1/sqrt(share): under a
+ * red light only the red quarter of the pixels sees any, so noise alone makes r and b up to 2
+ * (g 1.41) times the mono error, the bound test_colour.c uses. HG g within 0.01 of its medium's
+ * and within 5 stated errors plus 0.002. Then light_color = red alone: a mono-format result of
+ * channel r, within the same bound. */
+static void test_bayer_light_colors_sequence(void **state)
+{
+    (void)state;
+    char text[4096], scene[256], alone[3][256];
+    seq_scenes(1, scene, alone);
+    seq_scenes(0, text, alone); /* the mono scenes of each medium (text: not needed) */
+    char board_seq[256], board_red[256], board_mono[256];
+    snprintf(text, sizeof text, "%slight_colors = red,green,blue\n", seq_board);
+    snprintf(board_seq, sizeof board_seq, "%s", tu_write_file(dir, "bseq.conf", text, strlen(text)));
+    snprintf(text, sizeof text, "%slight_color = red\n", seq_board);
+    snprintf(board_red, sizeof board_red, "%s", tu_write_file(dir, "bred.conf", text, strlen(text)));
+    snprintf(board_mono, sizeof board_mono, "%s", tu_write_file(dir, "bmono.conf", seq_board,
+                                                                 strlen(seq_board)));
+    static char outs[65536], errs[4096], chs[400], header[128];
+    static double theta[400], p[400];
+    static int valid[400];
+    char out_seq[320], out_red[320], out_mono[320];
+    snprintf(out_seq, sizeof out_seq, "%s/bseq", dir);
+    char *const seq_run[] = {"phasecam", "run", "--board", board_seq, "--scene", scene, "--out",
+                             out_seq, NULL};
+    int code = tu_fw_main_out(seq_run, outs, errs, sizeof outs);
+    if (code)
+        fail_msg("bayer camera, light_colors run: %d %s", code, errs);
+    int n = read_rows(out_seq, chs, theta, p, valid, 400, header, sizeof header);
+    assert_int_equal(n, 3 * 96);
+    assert_string_equal(header, "channel,theta_deg,p,p_err,valid,resolution_deg\n");
+    for (int k = 0; k < n; k++)
+        assert_int_equal(chs[k], letters[k / 96]);
+    snprintf(out_red, sizeof out_red, "%s/bred", dir);
+    char *const red_run[] = {"phasecam", "run", "--board", board_red, "--scene", scene, "--out",
+                             out_red, NULL};
+    code = tu_fw_main_out(red_run, outs, errs, sizeof outs);
+    if (code)
+        fail_msg("bayer camera, light_color = red: %d %s", code, errs);
+    static char rch[200], rheader[128];
+    static double rtheta[200], rp[200];
+    static int rvalid[200];
+    assert_int_equal(read_rows(out_red, rch, rtheta, rp, rvalid, 200, rheader, sizeof rheader), 96);
+    assert_string_equal(rheader, "theta_deg,p,p_err,valid,resolution_deg\n");
+
+    static const double share[3] = {0.25, 0.5, 0.25};
+    for (int c = 0; c < 3; c++) {
+        char mono_ch[200], mono_header[128], name[2] = {letters[c], 0};
+        double mono_theta[200], mono_p[200];
+        int mono_valid[200];
+        snprintf(out_mono, sizeof out_mono, "%s/balone_%c", dir, letters[c]);
+        char *const mono_run[] = {"phasecam", "run", "--board", board_mono, "--scene", alone[c],
+                                  "--out", out_mono, NULL};
+        code = tu_fw_main_out(mono_run, outs, errs, sizeof outs);
+        if (code)
+            fail_msg("mono run of %c's medium: %d %s", letters[c], code, errs);
+        assert_int_equal(read_rows(out_mono, mono_ch, mono_theta, mono_p, mono_valid, 200,
+                                   mono_header, sizeof mono_header), 96);
+        const double truth = seq_media[c][0], bound = 1.3 / sqrt(share[c]);
+        double rms_seq = rms_against_hg(theta, p, valid, 96 * c, 96 * (c + 1), truth);
+        double rms_mono = rms_against_hg(mono_theta, mono_p, mono_valid, 0, 96, truth);
+        double g_err = NAN, g = json_channel_g(out_seq, name, &g_err);
+        print_message("bayer, light_colors, channel %c: RMS log error %.4g, mono of its medium "
+                      "%.4g (ratio %.3g, bound %.3g), g %.4f +- %.4f, truth %g\n", letters[c],
+                      rms_seq, rms_mono, rms_seq / rms_mono, bound, g, g_err, truth);
+        if (!(rms_seq <= bound * rms_mono) || !(fabs(g - truth) < 0.01) ||
+            !(fabs(g - truth) < 5.0 * g_err + 0.002) || !(g_err > 0))
+            fail_msg("bayer, channel %c: RMS log error %g (mono of its medium %g, bound %g x), g %g "
+                     "+- %g, expected %g", letters[c], rms_seq, rms_mono, bound, g, g_err, truth);
+        if (c == 0) {
+            double rms_red = rms_against_hg(rtheta, rp, rvalid, 0, 96, truth);
+            double red_err = NAN, red_g = json_channel_g(out_red, NULL, &red_err);
+            print_message("bayer, light_color = red: RMS log error %.4g (ratio %.3g), g %.4f +- "
+                          "%.4f\n", rms_red, rms_red / rms_mono, red_g, red_err);
+            if (!(rms_red <= bound * rms_mono) || !(fabs(red_g - truth) < 0.01) ||
+                !(fabs(red_g - truth) < 5.0 * red_err + 0.002))
+                fail_msg("bayer, light_color = red: RMS log error %g (mono %g, bound %g x), g %g "
+                         "+- %g, expected %g", rms_red, rms_mono, bound, red_g, red_err, truth);
+        }
+    }
+}
+
 /* light_colors refuses a reference (one clear-water reference cannot serve several colours):
  * phasecam reference on such a board, nothing written. A colour camera measures each colour in
- * its matching channel alone: green (half the pixels) gives the medium's g within 0.01 (as the
- * red-light test); blue (a quarter, the others dark) finds no beam in the pipeline: the error
- * names the colour and the channel, and no result set is written. */
+ * its matching channel alone: green (half the pixels) and blue (a quarter, the others dark; its
+ * centre from the blue pixels alone) each give the medium's g within 0.01 (as the red-light
+ * test). */
 static void test_light_colors_refusals(void **state)
 {
     (void)state;
@@ -654,24 +754,14 @@ static void test_light_colors_refusals(void **state)
     char *const run[] = {"phasecam", "run", "--board", board_path, "--scene", scene, "--out",
                          out_dir, NULL};
     code = tu_fw_main_out(run, outs, errs, sizeof outs);
-    assert_int_not_equal(code, 0);
-    if (!strstr(errs, "light_colors, blue (colour 2 of 2): pipeline: channel b of the RGGB frame: "
-                      "no beam found"))
-        fail_msg("bayer camera, light_colors: %d '%s'", code, errs);
-    snprintf(text, sizeof text, "%s/latest", out_dir);
-    f = fopen(text, "r");
-    assert_null(f);
-    /* green alone (half the pixels lit) measures in the green channel: the medium's g */
-    snprintf(text, sizeof text, "name = sim\ncamera = sim\nlight = sim\nclock = sim\n"
-             "sensor_width_px = 300\nsensor_height_px = 240\nbit_depth = 12\ndepth_mm = 50\n"
-             "pixel_mm = 0.1\nexposure_us = 1000\nbins = 64\nlight_colors = green\n");
-    snprintf(board_path, sizeof board_path, "%s", tu_write_file(dir, "g.conf", text, strlen(text)));
-    code = tu_fw_main_out(run, outs, errs, sizeof outs);
     if (code)
-        fail_msg("bayer camera, light_colors = green: %d '%s'", code, errs);
-    double g_err = NAN, g = json_channel_g(out_dir, NULL, &g_err);
-    if (!(fabs(g - 0.9) < 0.01))
-        fail_msg("bayer camera, green light: g %g +- %g, expected the medium's 0.9", g, g_err);
+        fail_msg("bayer camera, light_colors = green,blue: %d '%s'", code, errs);
+    for (int c = 0; c < 2; c++) {
+        const char *name = c ? "b" : "g";
+        double g_err = NAN, g = json_channel_g(out_dir, name, &g_err);
+        if (!(fabs(g - 0.9) < 0.01))
+            fail_msg("bayer camera, %s light: g %g +- %g, expected the medium's 0.9", name, g, g_err);
+    }
 }
 
 /* Over Modbus (serve on a board with light_colors = red,green,blue): a measure gives channels 3
@@ -750,6 +840,7 @@ int main(void)
         cmocka_unit_test(test_light_latency_command),
         cmocka_unit_test(test_red_light_measures_the_red_medium),
         cmocka_unit_test(test_light_colors_sequence),
+        cmocka_unit_test(test_bayer_light_colors_sequence),
         cmocka_unit_test(test_light_colors_refusals),
         cmocka_unit_test(test_modbus_light_colors),
     };
