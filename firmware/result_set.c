@@ -20,7 +20,6 @@
 #define BUILDING_PREFIX ".building-"
 #define LATEST_TMP_PREFIX ".latest."
 #define LOCK_NAME ".lock"
-#define STATE_MAGIC "phasecam_result_state 1"
 
 /* ---- ids: YYYYMMDDTHHMMSSZ-NNNN (at least four digits) ---- */
 int fw_set_id_parse(const char *id, uint64_t *seq)
@@ -229,16 +228,11 @@ struct state_ctx {
 
 static void put_a(FILE *fp, const char *k, double v) { fprintf(fp, "%s %a\n", k, v); }
 
-static int state_writer(FILE *fp, void *ctx, char *err, size_t err_len)
+/* One channel's numbers (mono: the result's): from "bins" to its last "bin" line. */
+static void put_block(FILE *fp, const pc_result *r)
 {
-    (void)err;
-    (void)err_len;
-    const struct state_ctx *x = ctx;
-    const pc_result *r = x->c->r;
     uint32_t bins = r->bins <= PC_MAX_BINS ? r->bins : PC_MAX_BINS;
-    fprintf(fp, "%s\nmeasurement_id %s\nseq %" PRIu64 "\nreference_used %d\nduration_ms %" PRIu32
-            "\nbins %" PRIu32 "\nn_valid %" PRIu32 "\nglobal_flags %" PRIu32 "\nfit_ok %d\n",
-            STATE_MAGIC, x->id, x->seq, x->c->reference_used != 0, x->c->duration_ms, bins,
+    fprintf(fp, "bins %" PRIu32 "\nn_valid %" PRIu32 "\nglobal_flags %" PRIu32 "\nfit_ok %d\n", bins,
             r->n_valid <= bins ? r->n_valid : bins, r->global_flags, r->fit.ok != 0);
     put_a(fp, "hg_g", r->fit.g);
     put_a(fp, "hg_g_err", r->fit.g_err);
@@ -254,6 +248,37 @@ static int state_writer(FILE *fp, void *ctx, char *err, size_t err_len)
     for (uint32_t i = 0; i < bins; i++)
         fprintf(fp, "bin %" PRIu32 " %a %a %a %a %u %d\n", i, r->theta_deg[i], r->p[i],
                 r->p_err[i], r->p_sys_ms[i], (unsigned)r->flags[i], r->valid[i] != 0);
+}
+
+/* A channel's name in the state file: its letter (r, g, b; a light colour's in a sequence). */
+static const char *state_channel_name(const struct fw_channels *c, uint32_t ch)
+{
+    return pc_channel_name(c->light_sequence ? c->channel[ch] : ch);
+}
+
+/* Mono: version 1, as it always was. Colour (several channels): version 2, the channels named
+ * on one line, then each channel's block after a "channel NAME" line. */
+static int state_writer(FILE *fp, void *ctx, char *err, size_t err_len)
+{
+    (void)err;
+    (void)err_len;
+    const struct state_ctx *x = ctx;
+    const struct fw_channels *c = x->c->channels;
+    const uint32_t n = c && c->n > 1 && c->n <= PC_MAX_CHANNELS ? c->n : 1;
+    fprintf(fp, "phasecam_result_state %d\nmeasurement_id %s\nseq %" PRIu64 "\nreference_used %d"
+            "\nduration_ms %" PRIu32 "\n", n > 1 ? 2 : 1, x->id, x->seq,
+            x->c->reference_used != 0, x->c->duration_ms);
+    if (n == 1) {
+        put_block(fp, x->c->r);
+    } else {
+        fprintf(fp, "channels %" PRIu32, n);
+        for (uint32_t ch = 0; ch < n; ch++) fprintf(fp, " %s", state_channel_name(c, ch));
+        fputc('\n', fp);
+        for (uint32_t ch = 0; ch < n; ch++) {
+            fprintf(fp, "channel %s\n", state_channel_name(c, ch));
+            put_block(fp, ch ? c->r[ch] : x->c->r);
+        }
+    }
     fprintf(fp, "end %s\n", x->id);
     return ferror(fp) ? -EIO : 0;
 }
@@ -453,55 +478,34 @@ static int read_num(struct reader *rd, const char *key, double *v)
     return 0;
 }
 
-int fw_set_load(const char *dir, const char *id, pc_result *r, struct fw_set_meta *m, char *err,
-                size_t err_len)
+/* One channel's block (put_block) into r. */
+static int read_block(struct reader *rd, pc_result *r)
 {
-    uint64_t id_seq;
-    if (fw_set_id_parse(id, &id_seq))
-        return fw_errf(-EINVAL, err, err_len, "'%s' is no result set id, expected "
-                       "YYYYMMDDTHHMMSSZ-NNNN", id);
-    char set[PATH_MAX], path[PATH_MAX];
-    if (fw_path_join(set, sizeof set, dir, id) ||
-        fw_path_join(path, sizeof path, set, FW_SET_STATE_FILE))
-        return fw_errf(-ENAMETOOLONG, err, err_len, "%s: path too long", dir);
-    struct reader rd = {fopen(path, "re"), path, 0, "", err, err_len};
-    if (!rd.fp)
-        return fw_errf(-errno, err, err_len, "cannot read %s: %s", path, strerror(errno));
-    memset(r, 0, sizeof *r);
-    memset(m, 0, sizeof *m);
     char *rest;
     uint64_t v[8];
     double d[8];
-    int rc = next_line(&rd, "phasecam_result_state", &rest);
-    if (!rc && strcmp(rest, "1"))
-        rc = bad(&rd, "version, expected phasecam_result_state 1");
-    if (!rc && !(rc = next_line(&rd, "measurement_id", &rest)) && strcmp(rest, id))
-        rc = bad(&rd, "measurement_id differs from the set's folder name");
-    if (!rc && !(rc = read_u64(&rd, "seq", UINT64_MAX, &m->seq)) && m->seq != id_seq)
-        rc = bad(&rd, "seq differs from the set's folder name");
-    if (!rc) rc = read_u64(&rd, "reference_used", 1, &v[0]);
-    if (!rc) rc = read_u64(&rd, "duration_ms", UINT32_MAX, &v[1]);
-    if (!rc) rc = read_u64(&rd, "bins", PC_MAX_BINS, &v[2]);
-    if (!rc && v[2] == 0) rc = bad(&rd, "bins 0, expected 1 or more");
-    if (!rc) rc = read_u64(&rd, "n_valid", v[2], &v[3]);
-    if (!rc) rc = read_u64(&rd, "global_flags", UINT32_MAX, &v[4]);
-    if (!rc) rc = read_u64(&rd, "fit_ok", 1, &v[5]);
-    if (!rc) rc = read_num(&rd, "hg_g", &d[0]);
-    if (!rc) rc = read_num(&rd, "hg_g_err", &d[1]);
-    if (!rc) rc = read_num(&rd, "hg_chi2_red", &d[2]);
-    if (!rc) rc = read_u64(&rd, "st_measured", 1, &v[6]);
-    if (!rc) rc = read_num(&rd, "st_per_mm", &d[3]);
-    if (!rc) rc = read_u64(&rd, "absolute_ok", 1, &v[7]);
-    if (!rc) rc = read_num(&rd, "ss_per_mm", &d[4]);
+    memset(r, 0, sizeof *r);
+    int rc = read_u64(rd, "bins", PC_MAX_BINS, &v[2]);
+    if (!rc && v[2] == 0) rc = bad(rd, "bins 0, expected 1 or more");
+    if (!rc) rc = read_u64(rd, "n_valid", v[2], &v[3]);
+    if (!rc) rc = read_u64(rd, "global_flags", UINT32_MAX, &v[4]);
+    if (!rc) rc = read_u64(rd, "fit_ok", 1, &v[5]);
+    if (!rc) rc = read_num(rd, "hg_g", &d[0]);
+    if (!rc) rc = read_num(rd, "hg_g_err", &d[1]);
+    if (!rc) rc = read_num(rd, "hg_chi2_red", &d[2]);
+    if (!rc) rc = read_u64(rd, "st_measured", 1, &v[6]);
+    if (!rc) rc = read_num(rd, "st_per_mm", &d[3]);
+    if (!rc) rc = read_u64(rd, "absolute_ok", 1, &v[7]);
+    if (!rc) rc = read_num(rd, "ss_per_mm", &d[4]);
     uint64_t found = 0;
-    if (!rc) rc = read_u64(&rd, "center_found", 1, &found);
-    if (!rc) rc = read_num(&rd, "center_x_px", &d[5]);
-    if (!rc) rc = read_num(&rd, "center_y_px", &d[6]);
+    if (!rc) rc = read_u64(rd, "center_found", 1, &found);
+    if (!rc) rc = read_num(rd, "center_x_px", &d[5]);
+    if (!rc) rc = read_num(rd, "center_y_px", &d[6]);
     if (!rc && v[5] && !(d[0] >= -1.0 && d[0] <= 1.0))
-        rc = bad(&rd, "hg_g outside -1 to 1 with fit_ok 1");
+        rc = bad(rd, "hg_g outside -1 to 1 with fit_ok 1");
     uint32_t bins = (uint32_t)(rc ? 0 : v[2]), n_valid = 0;
     for (uint32_t i = 0; i < bins && !rc; i++) {
-        if ((rc = next_line(&rd, "bin", &rest)))
+        if ((rc = next_line(rd, "bin", &rest)))
             break;
         char *s = rest, *end;
         uint64_t k = 0;
@@ -526,7 +530,7 @@ int fw_set_load(const char *dir, const char *id, pc_result *r, struct fw_set_met
         if (!ok) {
             char msg[96];
             snprintf(msg, sizeof msg, "expected 'bin %u THETA P P_ERR P_SYS FLAGS VALID'", i);
-            rc = bad(&rd, msg);
+            rc = bad(rd, msg);
             break;
         }
         r->theta_deg[i] = t;
@@ -538,18 +542,8 @@ int fw_set_load(const char *dir, const char *id, pc_result *r, struct fw_set_met
         n_valid += (uint32_t)va;
     }
     if (!rc && n_valid != v[3])
-        rc = bad(&rd, "n_valid differs from the bins marked valid");
-    if (!rc && !(rc = next_line(&rd, "end", &rest)) && strcmp(rest, id))
-        rc = bad(&rd, "end line names another set, expected 'end ID'");
-    if (!rc && fgets(rd.buf, sizeof rd.buf, rd.fp))
-        rc = bad(&rd, "more after the end line, expected the file to end");
-    fclose(rd.fp);
-    if (rc) {
-        memset(r, 0, sizeof *r);
-        return rc;
-    }
-    m->reference_used = (int)v[0];
-    m->duration_ms = (uint32_t)v[1];
+        rc = bad(rd, "n_valid differs from the bins marked valid");
+    if (rc) return rc;
     r->bins = bins;
     r->n_valid = (uint32_t)v[3];
     r->global_flags = (uint32_t)v[4];
@@ -565,4 +559,96 @@ int fw_set_load(const char *dir, const char *id, pc_result *r, struct fw_set_met
     r->center.x_px = d[5];
     r->center.y_px = d[6];
     return 0;
+}
+
+/* "channels N NAME...": 2 or 3 distinct channel letters into m. */
+static int read_channels(struct reader *rd, struct fw_set_meta *m)
+{
+    char *rest, *end;
+    int rc = next_line(rd, "channels", &rest);
+    if (rc) return rc;
+    unsigned long n = strtoul(rest, &end, 10);
+    if (end == rest || n < 2 || n > PC_MAX_CHANNELS)
+        return bad(rd, "channels, expected 2 or 3 and their names (channels 3 r g b)");
+    m->channels = (uint32_t)n;
+    for (uint32_t ch = 0; ch < n; ch++) {
+        int known = end[0] == ' ' && end[1] && (end[2] == ' ' || end[2] == '\0');
+        uint32_t which = PC_MAX_CHANNELS;
+        for (uint32_t k = 0; known && k < PC_MAX_CHANNELS; k++)
+            if (end[1] == pc_channel_name(k)[0]) which = k;
+        for (uint32_t k = 0; which < PC_MAX_CHANNELS && k < ch; k++)
+            if (m->channel[k] == which) which = PC_MAX_CHANNELS;
+        if (which == PC_MAX_CHANNELS)
+            return bad(rd, "channels: a name that is not r, g or b, or one twice, expected "
+                           "channels N and N distinct names");
+        m->channel[ch] = (uint8_t)which;
+        end += 2;
+    }
+    if (*end) return bad(rd, "channels: more after the names, expected channels N and N names");
+    return 0;
+}
+
+int fw_set_load_channels(const char *dir, const char *id, pc_result *r,
+                         pc_result more[PC_MAX_CHANNELS - 1], struct fw_set_meta *m, char *err,
+                         size_t err_len)
+{
+    uint64_t id_seq;
+    if (fw_set_id_parse(id, &id_seq))
+        return fw_errf(-EINVAL, err, err_len, "'%s' is no result set id, expected "
+                       "YYYYMMDDTHHMMSSZ-NNNN", id);
+    char set[PATH_MAX], path[PATH_MAX];
+    if (fw_path_join(set, sizeof set, dir, id) ||
+        fw_path_join(path, sizeof path, set, FW_SET_STATE_FILE))
+        return fw_errf(-ENAMETOOLONG, err, err_len, "%s: path too long", dir);
+    struct reader rd = {fopen(path, "re"), path, 0, "", err, err_len};
+    if (!rd.fp)
+        return fw_errf(-errno, err, err_len, "cannot read %s: %s", path, strerror(errno));
+    memset(r, 0, sizeof *r);
+    memset(m, 0, sizeof *m);
+    m->channels = 1;
+    char *rest;
+    uint64_t v[2];
+    int version = 0;
+    int rc = next_line(&rd, "phasecam_result_state", &rest);
+    if (!rc) version = !strcmp(rest, "1") ? 1 : !strcmp(rest, "2") ? 2 : 0;
+    if (!rc && !version)
+        rc = bad(&rd, "version, expected phasecam_result_state 1 (mono) or 2 (channels)");
+    if (!rc && !(rc = next_line(&rd, "measurement_id", &rest)) && strcmp(rest, id))
+        rc = bad(&rd, "measurement_id differs from the set's folder name");
+    if (!rc && !(rc = read_u64(&rd, "seq", UINT64_MAX, &m->seq)) && m->seq != id_seq)
+        rc = bad(&rd, "seq differs from the set's folder name");
+    if (!rc) rc = read_u64(&rd, "reference_used", 1, &v[0]);
+    if (!rc) rc = read_u64(&rd, "duration_ms", UINT32_MAX, &v[1]);
+    if (!rc && version == 1) rc = read_block(&rd, r);
+    if (!rc && version == 2) rc = read_channels(&rd, m);
+    for (uint32_t ch = 0; !rc && version == 2 && ch < m->channels; ch++) {
+        const char *want = pc_channel_name(m->channel[ch]);
+        if (!(rc = next_line(&rd, "channel", &rest)) && strcmp(rest, want)) {
+            char msg[96];
+            snprintf(msg, sizeof msg, "channel '%.8s', expected channel %s (the channels line's "
+                     "order)", rest, want);
+            rc = bad(&rd, msg);
+        }
+        if (!rc) rc = read_block(&rd, ch ? &more[ch - 1] : r);
+    }
+    if (!rc && !(rc = next_line(&rd, "end", &rest)) && strcmp(rest, id))
+        rc = bad(&rd, "end line names another set, expected 'end ID'");
+    if (!rc && fgets(rd.buf, sizeof rd.buf, rd.fp))
+        rc = bad(&rd, "more after the end line, expected the file to end");
+    fclose(rd.fp);
+    if (rc) {
+        memset(r, 0, sizeof *r);
+        m->channels = 1;
+        return rc;
+    }
+    m->reference_used = (int)v[0];
+    m->duration_ms = (uint32_t)v[1];
+    return 0;
+}
+
+int fw_set_load(const char *dir, const char *id, pc_result *r, struct fw_set_meta *m, char *err,
+                size_t err_len)
+{
+    static pc_result more[PC_MAX_CHANNELS - 1]; /* a colour set's g and b, read and checked */
+    return fw_set_load_channels(dir, id, r, more, m, err, err_len);
 }

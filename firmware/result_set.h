@@ -22,6 +22,8 @@ struct fw_set_meta {
     uint64_t seq;
     int reference_used;
     uint32_t duration_ms;
+    uint32_t channels;                  /* 1 (mono), or a colour set's 2 or 3 */
+    uint8_t channel[PC_MAX_CHANNELS];   /* channel k's colour (PC_CH_*), which names it */
 };
 
 struct fw_set_content {
@@ -51,8 +53,13 @@ FW_MUST_CHECK int fw_set_write(const char *dir, uint64_t min_seq, const struct f
                                char *id, size_t id_len, uint64_t *seq, char *err, size_t err_len);
 
 /* Reads dir/id/result.state back into r (the fields the Modbus registers carry) and m,
- * validating every line. 0 or -errno (-EINVAL: a malformed line, named in err). */
+ * validating every line. 0 or -errno (-EINVAL: a malformed line, named in err). A colour set's
+ * state (version 2: every channel) gives its first channel in r. */
 FW_MUST_CHECK int fw_set_load(const char *dir, const char *id, pc_result *r, struct fw_set_meta *m,
                               char *err, size_t err_len);
+/* The same, a colour set's further channels (m->channels - 1 of them) into more. */
+FW_MUST_CHECK int fw_set_load_channels(const char *dir, const char *id, pc_result *r,
+                                       pc_result more[PC_MAX_CHANNELS - 1], struct fw_set_meta *m,
+                                       char *err, size_t err_len);
 
 #endif

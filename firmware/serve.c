@@ -105,6 +105,8 @@ static pc_result results[2];
 /* a colour result's g and b beside results[] (r), and each buffer's channel count */
 static pc_result results_gb[2][PC_MAX_CHANNELS - 1];
 static uint32_t result_channels[2] = {1, 1};
+/* each buffer's channel k's colour (PC_CH_*, its name): r g b, or a light sequence's order */
+static uint8_t result_colour[2][PC_MAX_CHANNELS] = {{0, 1, 2}, {0, 1, 2}};
 static pc_reference refs[2];
 static struct mb_server server;
 static struct fw_session session;
@@ -251,6 +253,8 @@ static void *worker_main(void *arg)
             chs.cfa = got.cfa;
             chs.light_sequence = got.light_sequence;
             memcpy(chs.channel, got.channel, sizeof chs.channel);
+            for (uint32_t ch = 0; ch < PC_MAX_CHANNELS; ch++)
+                result_colour[back][ch] = (uint8_t)(got.light_sequence ? got.channel[ch] : ch);
             /* light_colors: the light was left showing the last colour, not the latched one */
             if (job.plan.n_light_colors)
                 memset(s->light_rgb, 0, sizeof s->light_rgb);
@@ -581,8 +585,8 @@ static void reload_newest(struct serve *s, FILE *log)
     if (fw_sets_newest(s->out_dir, id, sizeof id, &seq))
         return; /* no set yet */
     struct fw_set_meta m;
-    result_channels[0] = 1; /* result.state holds channel r (or mono) */
-    int rc = fw_set_load(s->out_dir, id, &results[0], &m, err, sizeof err);
+    result_channels[0] = 1;
+    int rc = fw_set_load_channels(s->out_dir, id, &results[0], results_gb[0], &m, err, sizeof err);
     if (rc) {
         /* numbering goes on above it; the registers start without a result */
         fprintf(log, "phasecam serve: cannot reload the newest result set: %s; starting without "
@@ -592,6 +596,9 @@ static void reload_newest(struct serve *s, FILE *log)
     }
     s->front = 0;
     s->have_result = 1;
+    result_channels[0] = m.channels; /* a colour set: every channel, as it was published */
+    for (uint32_t ch = 0; ch < PC_MAX_CHANNELS; ch++)
+        result_colour[0][ch] = (uint8_t)(ch < m.channels ? m.channel[ch] : ch);
     s->result_seq = m.seq;
     s->reference_used = m.reference_used;
     s->duration_ms = m.duration_ms;
@@ -618,8 +625,13 @@ static void status_snapshot(void *ctx, struct fw_status_view *v, pc_result *r)
     v->result_seq = s->result_seq;
     v->duration_ms = s->duration_ms;
     v->reference_used = s->reference_used;
-    if (s->have_result)
-        memcpy(r, &results[s->front], sizeof *r);
+    v->channels = s->have_result ? result_channels[s->front] : 1;
+    memcpy(v->channel, result_colour[s->front], sizeof v->channel);
+    if (s->have_result) {
+        memcpy(&r[0], &results[s->front], sizeof r[0]);
+        for (uint32_t ch = 1; ch < v->channels && ch < PC_MAX_CHANNELS; ch++)
+            memcpy(&r[ch], &results_gb[s->front][ch - 1], sizeof r[ch]);
+    }
     pthread_mutex_unlock(&s->lock);
 }
 

@@ -21,7 +21,7 @@
 static char page[PAGE_MAX];
 static size_t page_len;
 static int page_full;
-static pc_result shown;
+static pc_result shown[PC_MAX_CHANNELS]; /* mono: [0]; a colour result's channels */
 
 static void put(const char *fmt, ...) __attribute__((format(printf, 1, 2)));
 static void put(const char *fmt, ...)
@@ -128,19 +128,11 @@ static void put_row(const char *name)
     put("</th><td>");
 }
 
-static void put_result(const struct fw_status_view *v, const pc_result *r)
+/* One value of a row, per channel. */
+typedef void (*cell_fn)(const pc_result *r);
+
+static void cell_g(const pc_result *r)
 {
-    put("<h2>Last result</h2>\n");
-    if (!v->have_result) {
-        put("<p>No result yet.</p>\n");
-        return;
-    }
-    char flags[512];
-    fw_flag_list(flags, sizeof flags, r->global_flags, 1);
-    put("<table class=\"kv\">\n");
-    put_row("result_seq");
-    put("%llu</td></tr>\n", (unsigned long long)v->result_seq);
-    put_row("g (HG)");
     if (r->fit.ok) {
         put_num(r->fit.g, "%.4f");
         put(" &plusmn; ");
@@ -150,8 +142,10 @@ static void put_result(const struct fw_status_view *v, const pc_result *r)
     } else {
         put("the fit failed");
     }
-    put("</td></tr>\n");
-    put_row("st (extinction)");
+}
+
+static void cell_st(const pc_result *r)
+{
     if (r->st_measured) {
         put_num(r->st_per_mm, "%.4g");
         put(" &plusmn; ");
@@ -160,8 +154,10 @@ static void put_result(const struct fw_status_view *v, const pc_result *r)
     } else {
         put("not measured (no reference)");
     }
-    put("</td></tr>\n");
-    put_row("ss (scattering)");
+}
+
+static void cell_ss(const pc_result *r)
+{
     if (r->absolute_ok) {
         put_num(r->ss_per_mm, "%.4g");
         put(" &plusmn; ");
@@ -170,8 +166,10 @@ static void put_result(const struct fw_status_view *v, const pc_result *r)
     } else {
         put("not measured (no unsaturated direct spot against a reference)");
     }
-    put("</td></tr>\n");
-    put_row("transmission");
+}
+
+static void cell_transmission(const pc_result *r)
+{
     if (r->st_measured) {
         put_num(r->transmission, "%.4f");
         put(" &plusmn; ");
@@ -179,13 +177,68 @@ static void put_result(const struct fw_status_view *v, const pc_result *r)
     } else {
         put("not measured");
     }
-    put("</td></tr>\n");
-    put_row("tau_s (ss Z)");
+}
+
+static void cell_tau(const pc_result *r)
+{
     if (r->absolute_ok)
         put_num(r->tau_s, "%.3g");
     else
         put("not measured");
+}
+
+static void cell_bins(const pc_result *r) { put("%u valid of %u", r->n_valid, r->bins); }
+
+static void cell_flags(const pc_result *r)
+{
+    char flags[512];
+    fw_flag_list(flags, sizeof flags, r->global_flags, 1);
+    put_text(flags[0] ? flags : "none");
+}
+
+/* A row named name with one cell per channel (mono: one). */
+static void put_cells(const char *name, const pc_result *r, uint32_t n, cell_fn cell)
+{
+    put_row(name);
+    for (uint32_t ch = 0; ch < n; ch++) {
+        if (ch) put("</td><td>");
+        cell(&r[ch]);
+    }
     put("</td></tr>\n");
+}
+
+static uint32_t channels_of(const struct fw_status_view *v)
+{
+    return v->channels > 1 && v->channels <= PC_MAX_CHANNELS ? v->channels : 1;
+}
+
+static const char *channel_of(const struct fw_status_view *v, uint32_t ch)
+{
+    return pc_channel_name(v->channel[ch] < PC_MAX_CHANNELS ? v->channel[ch] : ch);
+}
+
+/* r: channels_of(v) results (a colour result: a column per channel) */
+static void put_result(const struct fw_status_view *v, const pc_result *r)
+{
+    put("<h2>Last result</h2>\n");
+    if (!v->have_result) {
+        put("<p>No result yet.</p>\n");
+        return;
+    }
+    const uint32_t n = channels_of(v);
+    put("<table class=\"kv\">\n");
+    put_row("result_seq");
+    put("%llu</td></tr>\n", (unsigned long long)v->result_seq);
+    if (n > 1) {
+        put_row("channel");
+        for (uint32_t ch = 0; ch < n; ch++) put("%s<b>%s</b>", ch ? "</td><td>" : "", channel_of(v, ch));
+        put("</td></tr>\n");
+    }
+    put_cells("g (HG)", r, n, cell_g);
+    put_cells("st (extinction)", r, n, cell_st);
+    put_cells("ss (scattering)", r, n, cell_ss);
+    put_cells("transmission", r, n, cell_transmission);
+    put_cells("tau_s (ss Z)", r, n, cell_tau);
     put_row("beam centre");
     if (r->center.found) {
         put_num(r->center.x_px, "%.1f");
@@ -196,21 +249,24 @@ static void put_result(const struct fw_status_view *v, const pc_result *r)
         put("not found");
     }
     put("</td></tr>\n");
-    put_row("bins");
-    put("%u valid of %u</td></tr>\n", r->n_valid, r->bins);
-    put_row("flags");
-    put_text(flags[0] ? flags : "none");
-    put("</td></tr>\n");
+    put_cells("bins", r, n, cell_bins);
+    put_cells("flags", r, n, cell_flags);
     put_row("duration");
     put("%u ms%s</td></tr>\n</table>\n", v->duration_ms,
         v->reference_used ? ", against the clear-water reference" : ", without a reference");
 }
 
-static void put_bins(const pc_result *r)
+/* channel: NULL for mono, else the channel's name */
+static void put_bins(const pc_result *r, const char *channel)
 {
-    put("<details><summary>Per-bin table (%u bins)</summary>\n<table class=\"grid\">\n"
-        "<tr><th>bin</th><th>theta_deg</th><th>p</th><th>p_err</th><th>flags</th>"
-        "<th>valid</th></tr>\n", r->bins);
+    if (channel)
+        put("<details><summary>Per-bin table, channel %s (%u bins)</summary>\n"
+            "<table class=\"grid\">\n", channel, r->bins);
+    else
+        put("<details><summary>Per-bin table (%u bins)</summary>\n<table class=\"grid\">\n",
+            r->bins);
+    put("<tr><th>bin</th><th>theta_deg</th><th>p</th><th>p_err</th><th>flags</th>"
+        "<th>valid</th></tr>\n");
     for (uint32_t i = 0; i < r->bins && i < PC_MAX_BINS; i++) {
         put("<tr><td>%u</td><td>", i);
         put_num(r->theta_deg[i], "%.3f");
@@ -278,7 +334,7 @@ static void build_page(const struct fw_status_page *pg)
 {
     struct fw_status_view v;
     memset(&v, 0, sizeof v);
-    pg->snapshot(pg->ctx, &v, &shown);
+    pg->snapshot(pg->ctx, &v, shown);
     unsigned n = newest_sets(pg->out_dir);
     page_len = 0;
     page_full = 0;
@@ -318,7 +374,7 @@ static void build_page(const struct fw_status_page *pg)
     put_row("page made");
     put("%s (refreshed every 5 s)</td></tr>\n</table>\n", now);
 
-    put_result(&v, &shown);
+    put_result(&v, shown);
     if (v.have_result && n > 0 && set_has(pg->out_dir, sets[0].id, "result.svg")) {
         put("<h2>Plot</h2>\n<p><img src=\"/sets/");
         put_text(sets[0].id);
@@ -326,8 +382,8 @@ static void build_page(const struct fw_status_page *pg)
         put_text(sets[0].id);
         put("\"></p>\n");
     }
-    if (v.have_result)
-        put_bins(&shown);
+    for (uint32_t ch = 0; v.have_result && ch < channels_of(&v); ch++)
+        put_bins(&shown[ch], channels_of(&v) > 1 ? channel_of(&v, ch) : NULL);
     put_history(pg, n);
     put_registers();
     put("</body></html>\n");

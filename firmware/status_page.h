@@ -23,8 +23,11 @@ struct fw_status_view {
     uint64_t result_seq;
     uint32_t duration_ms;
     int reference_used;
+    uint32_t channels;                /* 0 or 1: mono; a colour result's 2 or 3 */
+    uint8_t channel[PC_MAX_CHANNELS]; /* channel k's colour (PC_CH_*), which names it */
 };
-/* Fills v and, when v->have_result, copies the published result into r. */
+/* Fills v and, when v->have_result, copies the published result into r[0] (a colour result's
+ * channels into r[0] to r[v->channels - 1]; r holds PC_MAX_CHANNELS). */
 typedef void (*fw_status_snapshot_fn)(void *ctx, struct fw_status_view *v, pc_result *r);
 
 struct fw_status_page {

@@ -7,6 +7,7 @@
 #include <stdarg.h>
 #include <stddef.h>
 #include <cmocka.h>
+#include <math.h>
 
 #include "http_server.h"
 #include "modbus/harness.h"
@@ -253,6 +254,91 @@ static void test_chromium(void **state)
         assert_int_equal(tu_sh("cp '%s' '%s'", shot, getenv("HTTP_SCREENSHOT")), 0);
 }
 
+/* A colour result (an RGGB sensor, cfa auto) on the page: a column per channel (r, g, b) and
+ * a per-bin table each; its result.state holds every channel (version 2), and a server started
+ * again on the same --out reloads them: the page and the Modbus channels register (input 122)
+ * say 3 again. */
+static void test_colour_result(void **state)
+{
+    (void)state;
+    char cdir[64], text[2048], scene[256], board[256];
+    assert_int_equal(tu_mkdtemp(cdir, sizeof cdir, "/tmp/phasecam-http-colour-XXXXXX"), 0);
+    snprintf(text, sizeof text, "medium = hg 0.9\nss_per_mm = 0.004\nst_per_mm = 0.0045\n"
+             "depth_mm = 50\npixel_mm = 0.1\nsensor_width_px = 300\nsensor_height_px = 240\n"
+             "beam_radius_mm = 0.2\nbeam_power_e_per_us = 3.503e+05\nexposure_us = 1000\n"
+             "gain_dn_per_e = 1\nblack_level_dn = 256\nread_noise_e = 2.5\nbit_depth = 12\n"
+             "seed = 3\nbayer_order = RGGB\neffects = single_scattering direct_spot shot_noise "
+             "read_noise black_level quantisation clipping bayer\n");
+    snprintf(scene, sizeof scene, "%s", tu_write_file(cdir, "bayer.scene", text, strlen(text)));
+    snprintf(text, sizeof text, "name = sim\ncamera = sim\nlight = sim\nclock = sim\n"
+             "sensor_width_px = 300\nsensor_height_px = 240\nbit_depth = 12\ndepth_mm = 50\n"
+             "pixel_mm = 0.1\nexposure_us = 1000\nbins = 64\n");
+    snprintf(board, sizeof board, "%s", tu_write_file(cdir, "bayer.conf", text, strlen(text)));
+    char out[128];
+    snprintf(out, sizeof out, "%s/out", cdir);
+    const char *args[] = {"--board", board, "--scene", scene, "--out", out, "--http", "127.0.0.1:0",
+                          NULL};
+    const uint16_t keep = http_port;
+    for (int round = 0; round < 2; round++) {
+        struct mh_server colour;
+        assert_int_equal(mh_start(&colour, args), 0);
+        http_port = port_from_startup(colour.startup);
+        assert_true(http_port != 0);
+        int fd = mh_connect(colour.port);
+        assert_true(fd >= 0);
+        if (round == 0) { /* measure; the second round shows what the first left on disk */
+            assert_int_equal(mh_command(fd, MB_CMD_MEASURE, 1), 0);
+            int st = mh_wait_status(fd, MB_STATUS_DONE | MB_STATUS_FAULT, 60000);
+            if (!(st >= 0 && (st & MB_STATUS_DONE))) {
+                mh_dump_log(&colour);
+                fail_msg("colour measure: status %d", st);
+            }
+        }
+        uint16_t v[2];
+        assert_int_equal(mh_read(fd, 4, 122, 2, v), 0);
+        close(fd);
+        if (v[0] != 3) {
+            mh_dump_log(&colour);
+            fail_msg("round %d: channels %u, expected 3", round, v[0]);
+        }
+        const char *body;
+        assert_int_equal(http_req("GET", "/", &body), 200);
+        const char *need[] = {"<tr><th>channel</th><td><b>r</b></td><td><b>g</b></td><td><b>b</b>",
+                              "g (HG)</th><td>0.9", "Per-bin table, channel r (64 bins)",
+                              "Per-bin table, channel g (64 bins)",
+                              "Per-bin table, channel b (64 bins)"};
+        for (size_t i = 0; i < sizeof need / sizeof need[0]; i++)
+            if (!strstr(body, need[i]))
+                fail_msg("round %d: the colour page has no '%s'", round, need[i]);
+        /* the g row: a cell per channel, each the medium's 0.9 within 0.01 */
+        const char *c = strstr(body, "g (HG)</th><td>"), *row_end = c ? strstr(c, "</tr>") : NULL;
+        int cells = 0;
+        for (c = c ? c + strlen("g (HG)</th><td>") : NULL; c && c < row_end; cells++) {
+            double g = strtod(c, NULL);
+            if (!(fabs(g - 0.9) < 0.01)) fail_msg("round %d: channel %d's g %g", round, cells, g);
+            c = strstr(c, "</td><td>");
+            if (c) c += strlen("</td><td>");
+        }
+        if (cells != 3) fail_msg("round %d: %d cells on the g (HG) row, expected 3", round, cells);
+        http_port = keep;
+        assert_int_equal(mh_stop(&colour, SIGTERM), 0);
+        if (round == 1 && !mh_log_contains(&colour, "reloaded result set")) {
+            mh_dump_log(&colour);
+            fail_msg("the second server did not reload the colour set");
+        }
+        mh_cleanup(&colour);
+        mh_server_pid = srv.pid;
+    }
+    snprintf(text, sizeof text, "%s/latest/result.state", out);
+    static char st_text[1 << 16];
+    assert_true(tu_slurp(text, st_text, sizeof st_text) > 0);
+    assert_int_equal(strncmp(st_text, "phasecam_result_state 2\n", 24), 0);
+    assert_non_null(strstr(st_text, "\nchannels 3 r g b\nchannel r\nbins 64\n"));
+    assert_non_null(strstr(st_text, "\nchannel g\nbins 64\n"));
+    assert_non_null(strstr(st_text, "\nchannel b\nbins 64\n"));
+    tu_rm_rf(cdir);
+}
+
 /* The Modbus allowlist holds for the page too: a client outside it gets no answer. */
 static void test_allowlist(void **state)
 {
@@ -280,6 +366,7 @@ int main(void)
         cmocka_unit_test(test_read_only_and_limits),
         cmocka_unit_test(test_chromium),
         cmocka_unit_test(test_allowlist),
+        cmocka_unit_test(test_colour_result),
     };
     return cmocka_run_group_tests_name("http", tests, setup, teardown);
 }

@@ -182,6 +182,88 @@ static void test_state_malformed_refused(void **state)
         fail_msg("%s", err);
 }
 
+/* A colour result's result.state (a light sequence green, blue: two channels named g and b)
+ * holds every channel (version 2) and reads back exactly, each channel its own; a channels
+ * line naming a channel twice, or the blocks out of the channels' order, is refused. A mono
+ * set stays version 1. */
+static void test_state_channels(void **state)
+{
+    (void)state;
+    const char *out = in_dir("o_channels");
+    assert_int_equal(run_into(out), 0);
+    struct sc_count c;
+    sc_check(out, &c);
+    char path[700], err[FW_ERR_MAX];
+    static char text[1 << 17], bad[1 << 17];
+    snprintf(path, sizeof path, "%s/%s/result.state", out, c.newest);
+    assert_true(tu_slurp(path, text, sizeof text) > 0);
+    assert_int_equal(strncmp(text, "phasecam_result_state 1\n", 24), 0);
+    static pc_result g_res, b_res, back, more[PC_MAX_CHANNELS - 1];
+    g_res = *fw_result();
+    b_res = g_res;
+    b_res.fit.g = 0.93; /* another channel's numbers */
+    b_res.p[3] *= 1.5;
+    b_res.valid[5] = 0;
+    b_res.n_valid--;
+    struct fw_channels chs = {2, PC_CFA_RGGB, {&g_res, &b_res, NULL}, 1, {PC_CH_G, PC_CH_B, 0}};
+    pc_settings s;
+    pc_settings_default(&s);
+    s.depth_mm = 50;
+    s.pixel_mm = 0.1;
+    struct fw_set_content content = {.r = &g_res, .s = &s, .report = {.command = "test"},
+                                     .channels = &chs};
+    char id[FW_SET_ID_MAX];
+    uint64_t seq;
+    if (fw_set_write(out, 0, &content, id, sizeof id, &seq, err, sizeof err))
+        fail_msg("%s", err);
+    snprintf(path, sizeof path, "%s/%s/result.state", out, id);
+    long n = tu_slurp(path, text, sizeof text);
+    assert_true(n > 0);
+    assert_int_equal(strncmp(text, "phasecam_result_state 2\n", 24), 0);
+    assert_non_null(strstr(text, "\nchannels 2 g b\nchannel g\nbins "));
+    struct fw_set_meta m;
+    if (fw_set_load_channels(out, id, &back, more, &m, err, sizeof err))
+        fail_msg("%s", err);
+    assert_int_equal(m.channels, 2);
+    assert_int_equal(m.channel[0], PC_CH_G);
+    assert_int_equal(m.channel[1], PC_CH_B);
+    const pc_result *want[2] = {&g_res, &b_res}, *got[2] = {&back, &more[0]};
+    for (int ch = 0; ch < 2; ch++) {
+        assert_int_equal(got[ch]->bins, want[ch]->bins);
+        assert_int_equal(got[ch]->n_valid, want[ch]->n_valid);
+        assert_true(got[ch]->fit.g == want[ch]->fit.g);
+        unsigned differ = 0;
+        for (uint32_t i = 0; i < want[ch]->bins; i++)
+            differ += got[ch]->p[i] != want[ch]->p[i] || got[ch]->valid[i] != want[ch]->valid[i] ||
+                      got[ch]->p_err[i] != want[ch]->p_err[i];
+        assert_int_equal(differ, 0);
+    }
+    /* fw_set_load: the first channel alone, every line still checked */
+    if (fw_set_load(out, id, &back, &m, err, sizeof err))
+        fail_msg("%s", err);
+    assert_true(back.fit.g == g_res.fit.g);
+    struct { const char *find, *put, *expect; } cases[] = {
+        {"\nchannels 2 g b\n", "\nchannels 2 g g\n", "one twice"},
+        {"\nchannels 2 g b\n", "\nchannels 2 b g\n", "channel 'g', expected channel b"},
+        {"\nchannels 2 g b\n", "\nchannels 4 g b\n", "expected 2 or 3"},
+        {"\nchannels 2 g b\n", "\nchannels 2 g b x\n", "more after the names"},
+    };
+    for (size_t k = 0; k < sizeof cases / sizeof cases[0]; k++) {
+        const char *at = strstr(text, cases[k].find);
+        assert_non_null(at);
+        snprintf(bad, sizeof bad, "%.*s%s%s", (int)(at - text), text, cases[k].put,
+                 at + strlen(cases[k].find));
+        FILE *f = fopen(path, "w");
+        fputs(bad, f);
+        fclose(f);
+        int rc = fw_set_load_channels(out, id, &back, more, &m, err, sizeof err);
+        if (rc != -EINVAL || !strstr(err, cases[k].expect))
+            fail_msg("case %zu: %d '%s', expected -EINVAL with '%s'", k, rc, err, cases[k].expect);
+        assert_int_equal(back.bins, 0);
+        assert_int_equal(m.channels, 1);
+    }
+}
+
 /* a pid no process has now: a child's, once reaped */
 static long dead_pid(void)
 {
@@ -348,6 +430,7 @@ int main(void)
         cmocka_unit_test(test_each_run_its_own_set),
         cmocka_unit_test(test_state_reads_back_exactly),
         cmocka_unit_test(test_state_malformed_refused),
+        cmocka_unit_test(test_state_channels),
         cmocka_unit_test(test_leftovers_removed_at_start),
         cmocka_unit_test(test_full_disk_fails_the_whole_set),
         cmocka_unit_test(test_real_full_disk_and_read_only),
