@@ -14,6 +14,7 @@ typedef struct {
     uint32_t cell_ch[4];     /* the cell position's channel (colour) */
     int lit;                 /* 1: a light of one channel: each pixel reads that channel's pixel */
     int lit_dx[4], lit_dy[4]; /* ... at this offset from the cell position (lit_pixel) */
+    double lit_mx, lit_my;   /* the mean offset: where the pixels reading a sample lie, less it */
 } csrc;
 
 /* The pixel (x, y) is read from: itself, or with lit its cell's pixel of the lit channel (kept
@@ -83,8 +84,12 @@ static int refine_step(const csrc *src, double r_in, double r_out, pc_workspace 
     /* a colour frame: a mean profile per channel (nch of them side by side), so that the
      * channels' different halos leave no pattern in the residual */
     const uint32_t nch = src->colour ? PC_MAX_CHANNELS : 1;
-    if (nb < 4 || nb * nch > PC_MAX_BINS) return -1;
+    if (nb < 4 || nb * nch > PC_MAX_BINS || (src->lit && 2 * nb > PC_MAX_BINS)) return -1;
     double *sum = ws->scratch_a, *cnt = ws->scratch_b, *grad = ws->scratch_c;
+    /* lit: a bin holds few samples of the sparse lattice, at radii that need not average to the
+     * bin's middle; the profile is taken linear about their mean radius (cnt's second half) */
+    double *rbar = src->lit ? cnt + nb : NULL;
+    if (rbar) memset(rbar, 0, sizeof(double) * nb);
     memset(sum, 0, sizeof(double) * nb * nch);
     memset(cnt, 0, sizeof(double) * nb * nch);
     double x0 = floor(st->cx - r_out), x1 = ceil(st->cx + r_out);
@@ -99,7 +104,9 @@ static int refine_step(const csrc *src, double r_in, double r_out, pc_workspace 
         double a11 = 0, a12 = 0, a22 = 0, b1 = 0, b2 = 0, rss = 0, n = 0;
         for (uint32_t y = iy0; y < iy1; y++)
             for (uint32_t x = ix0; x < ix1; x++) {
-                double dx = (double)x + 0.5 - st->cx, dy = (double)y + 0.5 - st->cy;
+                uint32_t sx = x, sy = y; /* where the sample lies (lit: its lit pixel) */
+                if (src->lit) lit_pixel(src, &sx, &sy);
+                double dx = (double)sx + 0.5 - st->cx, dy = (double)sy + 0.5 - st->cy;
                 double r = sqrt(dx * dx + dy * dy);
                 if (r < r_in || r >= r_out || is_sat(src, x, y)) continue;
                 double v = csample(src, x, y);
@@ -110,9 +117,11 @@ static int refine_step(const csrc *src, double r_in, double r_out, pc_workspace 
                 if (pass == 0) {
                     sum[k] += v;
                     cnt[k] += 1;
+                    if (rbar) rbar[k] += r;
                     continue;
                 }
                 double res = v - sum[k];
+                if (rbar) res -= grad[k] * (r - rbar[k]);
                 if (st->res_rms > 0 && fabs(res) > 6.0 * st->res_rms) continue; /* hot or dead */
                 double jx = -grad[k] * dx / r, jy = -grad[k] * dy / r;
                 a11 += jx * jx; a12 += jx * jy; a22 += jy * jy;
@@ -120,6 +129,7 @@ static int refine_step(const csrc *src, double r_in, double r_out, pc_workspace 
                 rss += res * res; n += 1;
             }
         if (pass == 0) {
+            for (uint32_t k = 0; rbar && k < nb; k++) rbar[k] = cnt[k] > 0 ? rbar[k] / cnt[k] : 0.0;
             for (uint32_t k = 0; k < nb * nch; k++) sum[k] = cnt[k] > 0 ? sum[k] / cnt[k] : NAN;
             for (uint32_t c0 = 0; c0 < nb * nch; c0 += nb)
                 for (uint32_t k = 0; k < nb; k++) {
@@ -460,7 +470,7 @@ static void dense_projections_u16(const pc_frame *f, const pc_frame *d, double l
 static pc_status search_u16(const pc_frame *frame, const pc_frame *dark, pc_workspace *ws,
                             spot_search *out)
 {
-    const csrc mono = {frame, dark, 0, {1, 1, 1, 1}, {0, 0, 0, 0}, 0, {0}, {0}};
+    const csrc mono = {frame, dark, 0, {1, 1, 1, 1}, {0, 0, 0, 0}, 0, {0}, {0}, 0, 0};
     const uint32_t w = frame->width, h = frame->height;
     double *band_max = ws->scratch_c;
     const uint32_t bands = (h + BAND_ROWS - 1) / BAND_ROWS;
@@ -498,7 +508,9 @@ static pc_status center_from_spot(const csrc *src, const pc_settings *s, pc_work
                                   const spot_search *sp, pc_center *out)
 {
     const uint32_t w = src->f->width, h = src->f->height;
-    const double n = sp->rg.n, nsat = sp->rg.nsat, cx = sp->rg.cx, cy = sp->rg.cy;
+    /* lit: the region's pixels stand for samples lit_mx, lit_my from them */
+    const double n = sp->rg.n, nsat = sp->rg.nsat, cx = sp->rg.cx + src->lit_mx,
+                 cy = sp->rg.cy + src->lit_my;
     out->found = 1;
     /* a saturated spot is the saturated region (halo below saturation stays usable) */
     out->spot_radius_px = sqrt((nsat > 0 ? nsat : n) / M_PI);
@@ -563,23 +575,24 @@ static pc_status find_center(const csrc *src, const pc_settings *s, pc_workspace
 pc_status pc_find_center(const pc_frame *frame, const pc_frame *dark, const pc_settings *s,
                          pc_workspace *ws, pc_center *out)
 {
-    const csrc src = {frame, dark, 0, {1, 1, 1, 1}, {0, 0, 0, 0}, 0, {0}, {0}};
+    const csrc src = {frame, dark, 0, {1, 1, 1, 1}, {0, 0, 0, 0}, 0, {0}, {0}, 0, 0};
     return find_center(&src, s, ws, 1, out);
 }
 
 pc_status pc_find_center_reference(const pc_frame *frame, const pc_frame *dark,
                                    const pc_settings *s, pc_workspace *ws, pc_center *out)
 {
-    const csrc src = {frame, dark, 0, {1, 1, 1, 1}, {0, 0, 0, 0}, 0, {0}, {0}};
+    const csrc src = {frame, dark, 0, {1, 1, 1, 1}, {0, 0, 0, 0}, 0, {0}, {0}, 0, 0};
     return find_center(&src, s, ws, 0, out);
 }
 
 /* A light of channel ch alone: every pixel reads its cell's pixel of ch (a green the other pixel
  * of its row), so the search sees that channel's samples, each standing for its cell. A sample
- * shows up where the pixels reading it lie, on average mean(-offset) from it: the centre found is
- * moved back by that (half a pixel per axis for r and b, none for g). Each sample is read by
- * 4 / (its cell's pixels of ch) pixels, which the refinement counts as independent: its error
- * times the square root of that. */
+ * shows up where the pixels reading it lie, on average mean(-offset) from it: the bright
+ * region's centroid is moved back by that (half a pixel per axis for r and b, none for g), and
+ * the refinement takes each sample at its own pixel. Each sample is read by 4 / (its cell's
+ * pixels of ch) pixels, which the refinement counts as independent: its error times the square
+ * root of that. */
 static pc_status find_center_lit(csrc *src, const pc_settings *s, uint32_t ch, pc_workspace *ws,
                                  pc_center *out)
 {
@@ -605,10 +618,10 @@ static pc_status find_center_lit(csrc *src, const pc_settings *s, uint32_t ch, p
         mx += 0.25 * dx;
         my += 0.25 * dy;
     }
+    src->lit_mx = mx;
+    src->lit_my = my;
     pc_status st = find_center(src, s, ws, 0, out);
     if (st != PC_OK) return st;
-    out->x_px += mx;
-    out->y_px += my;
     if (own > 0) out->err_px *= sqrt(4.0 / own);
     return PC_OK;
 }
@@ -617,7 +630,7 @@ pc_status pc_find_center_cfa(const pc_frame *frame, const pc_frame *dark, const 
                              const double channel_scale[PC_MAX_CHANNELS], pc_workspace *ws,
                              pc_center *out)
 {
-    csrc src = {frame, dark, s->cfa != PC_CFA_MONO, {1, 1, 1, 1}, {0, 0, 0, 0}, 0, {0}, {0}};
+    csrc src = {frame, dark, s->cfa != PC_CFA_MONO, {1, 1, 1, 1}, {0, 0, 0, 0}, 0, {0}, {0}, 0, 0};
     uint32_t lit_ch = PC_MAX_CHANNELS;
     for (uint32_t ch = 0; ch < PC_MAX_CHANNELS; ch++)
         if (s->lit_channels == 1u << ch) lit_ch = ch;

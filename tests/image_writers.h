@@ -110,11 +110,14 @@ static void put_values(FILE *fp, const struct tiff_tag *t)
  * come sorted; the strip offset (tag 273) is filled in here. */
 /* The CFA pattern write_dng writes (TIFF/EP: 0 red, 1 green, 2 blue, row by row): RGGB. */
 static uint8_t dng_cfa_pattern[4] = {0, 1, 1, 2};
+/* 1: a monochrome sensor's DNG instead (LinearRaw, one sample per pixel, no CFA pattern). */
+static int dng_mono;
 
 static void write_dng(const char *path, const uint16_t *px, uint32_t w, uint32_t h,
                       uint32_t exposure_den, uint16_t black, uint16_t white)
 {
     static const uint16_t one16[] = {1}, bps[] = {16}, cfa_photo[] = {32803}, cfa_dim[] = {2, 2};
+    static const uint16_t linear_photo[] = {34892};
     static const uint8_t dng_ver[] = {1, 4, 0, 0};
     const uint8_t *cfa = dng_cfa_pattern;
     static const int32_t identity[18] = {1, 1, 0, 1, 0, 1, 0, 1, 1, 1, 0, 1, 0, 1, 0, 1, 1, 1};
@@ -130,7 +133,17 @@ static void write_dng(const char *path, const uint16_t *px, uint32_t w, uint32_t
         {33434, 5, 1, exposure},   {50706, 1, 4, dng_ver},    {50708, 2, 18, "Phasecam Test DNG"},
         {50714, 3, 1, black_v},    {50717, 3, 1, white_v},    {50721, 10, 9, identity},
     };
-    const size_t n = sizeof tags / sizeof tags[0];
+    size_t n = sizeof tags / sizeof tags[0];
+    if (dng_mono) { /* LinearRaw, and the two CFA tags left out */
+        size_t k = 0;
+        for (size_t i = 0; i < n; i++) {
+            if (tags[i].tag == 33421 || tags[i].tag == 33422) continue;
+            tags[k] = tags[i];
+            if (tags[k].tag == 262) tags[k].data = linear_photo;
+            k++;
+        }
+        n = k;
+    }
     uint32_t data_at = 8u + 2u + (uint32_t)n * 12u + 4u, extra = 0;
     for (size_t i = 0; i < n; i++) {
         size_t len = type_size(tags[i].type) * tags[i].count;

@@ -625,6 +625,56 @@ static void test_board_cfa_key(void **state)
     assert_non_null(strstr(err, "auto (the camera's raw format), mono, RGGB, BGGR, GRBG or GBRG"));
 }
 
+/* The centre under a light of one primary (pc_settings.lit_channels): a noise-free frame, the
+ * spot and halo I(r) = 3000 exp(-r^2 / 8) + 400 / (1 + (r / 6)^2) DN sampled at each lit pixel's
+ * centre, the other channels at 0 DN; in each order, each channel lit alone, the beam at
+ * (100.3, 80.6). The lit channel's samples alone (with the half-pixel shift corrected for r
+ * and b) find it within 0.05 px; the channels scaled to one level find nothing there (a red
+ * pixel's four neighbours are dark), which is why the lit channel is searched alone. */
+static void test_centre_lit_channel(void **state)
+{
+    (void)state;
+    enum { W = 200, H = 160 };
+    static uint16_t px[W * H];
+    static pc_workspace ws;
+    const double x0 = 100.3, y0 = 80.6;
+    for (int o = 0; o < 4; o++)
+        for (uint32_t lit = 0; lit < PC_MAX_CHANNELS; lit++) {
+            for (uint32_t y = 0; y < H; y++)
+                for (uint32_t x = 0; x < W; x++) {
+                    const double dx = x + 0.5 - x0, dy = y + 0.5 - y0, r2 = dx * dx + dy * dy;
+                    const double v = 3000.0 * exp(-r2 / 8.0) + 400.0 / (1.0 + r2 / 36.0);
+                    px[y * W + x] = pc_cfa_channel(order_cfa[o], x, y) == lit
+                                        ? (uint16_t)lround(v) : 0;
+                }
+            const pc_frame f = {px, PC_PIXFMT_U16, W, H, W, 4095};
+            pc_settings s;
+            pc_settings_default(&s);
+            s.depth_mm = 50;
+            s.pixel_mm = 0.1;
+            s.cfa = order_cfa[o];
+            s.lit_channels = 1u << lit;
+            const double scale[PC_MAX_CHANNELS] = {1, 1, 1};
+            pc_center c;
+            assert_int_equal(pc_find_center_cfa(&f, NULL, &s, scale, &ws, &c), PC_OK);
+            const double err = hypot(c.x_px - x0, c.y_px - y0);
+            if (!(err < 0.05) || !(c.err_px > 0) || !(c.spot_radius_px > 1.0))
+                fail_msg("%s, channel %s lit: centre (%.3f, %.3f), %.3f px from the beam's, "
+                         "stated %.3g px, spot radius %.2f", pc_cfa_name(order_cfa[o]),
+                         pc_channel_name(lit), c.x_px, c.y_px, err, c.err_px, c.spot_radius_px);
+            if (lit != PC_CH_G) { /* every channel at one level: no spot survives the erosion */
+                s.lit_channels = 0;
+                assert_int_equal(pc_find_center_cfa(&f, NULL, &s, scale, &ws, &c), PC_ERR_NO_BEAM);
+            }
+        }
+    pc_settings s;
+    pc_settings_default(&s);
+    s.lit_channels = 8;
+    char msg[160];
+    assert_int_equal(pc_settings_check(&s, msg, sizeof msg), PC_ERR_ARGUMENT);
+    assert_non_null(strstr(msg, "lit_channels is 8, expected a mask of 1 (r), 2 (g), 4 (b)"));
+}
+
 int main(void)
 {
     const struct CMUnitTest tests[] = {
@@ -638,6 +688,7 @@ int main(void)
         cmocka_unit_test(test_modbus_channels),
         cmocka_unit_test(test_libcamera_order),
         cmocka_unit_test(test_board_cfa_key),
+        cmocka_unit_test(test_centre_lit_channel),
     };
     return cmocka_run_group_tests(tests, mono_baseline, NULL);
 }

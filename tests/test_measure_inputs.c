@@ -74,8 +74,11 @@ static void test_png_and_dng_measure_as_pgm(void **state)
     struct png_spec sp = {16, PNG_COLOR_TYPE_GRAY, PNG_INTERLACE_NONE, 12, NULL};
     write_png(tmp_path("f.png"), up_f, W, H, &sp);
     write_png(tmp_path("d.png"), up_d, W, H, &sp);
+    /* a monochrome sensor's DNG: a Bayer one would be measured per channel (its CFA pattern) */
+    dng_mono = 1;
     write_dng(tmp_path("f.dng"), frame, W, H, 100, 64, MAXVAL);
     write_dng(tmp_path("d.dng"), dark, W, H, 100, 64, MAXVAL);
+    dng_mono = 0;
 
     int rc = measure(tmp_path("f.pgm"), tmp_path("d.pgm"), tmp_path("pgm.csv"));
     if (rc)
