@@ -16,6 +16,7 @@ static pc_result result;
 static pc_result channel_results[PC_MAX_CHANNELS - 1];
 static uint32_t last_channels = 1;
 static int last_cfa = PC_CFA_MONO;
+static uint32_t last_lit; /* a colour frame's one channel, measured alone (1 << PC_CH_*); 0 */
 /* a light_colors sequence: each colour's result, then its colours as the channels' names */
 static pc_result colour_results[FW_MAX_LIGHT_COLORS];
 static int last_sequence;
@@ -360,6 +361,7 @@ int fw_measure_pairs(const struct fw_pair_source *src, const struct fw_capture_p
     last_channels = 1;
     last_cfa = PC_CFA_MONO;
     last_sequence = 0;
+    last_lit = 0;
     const int one = lit_ch >= 0 && !ref_out && m->channels > 1;
     pc_status st = ref_out ? pc_measurement_finish_reference(m, ref_out, out)
                    : one   ? pc_measurement_finish_channel(m, (uint32_t)lit_ch, out)
@@ -376,6 +378,7 @@ int fw_measure_pairs(const struct fw_pair_source *src, const struct fw_capture_p
     if (!ref_out) {
         last_channels = one ? 1 : m->channels;
         last_cfa = m->settings.cfa;
+        last_lit = one ? 1u << lit_ch : 0;
     }
     progress(plan, 100);
     if (st == PC_OK) return 0;
@@ -556,5 +559,6 @@ void fw_channels_of(const pc_result *out, struct fw_channels *c)
     c->r[0] = out;
     for (uint32_t ch = 1; ch < c->n && ch < PC_MAX_CHANNELS; ch++) c->r[ch] = &channel_results[ch - 1];
     c->light_sequence = last_sequence;
+    c->lit_channels = c->n == 1 ? last_lit : 0;
     if (last_sequence) memcpy(c->channel, last_colours, sizeof c->channel);
 }

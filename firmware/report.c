@@ -475,8 +475,13 @@ static int json_settings(FILE *fp, const pc_settings *s)
     kv_uint(fp, II, "refine_center", s->refine_center ? 1 : 0, 0);
     kv_num(fp, II, "spot_margin_px", s->spot_margin_px, 0);
     kv_uint(fp, II, "robust_annuli", s->robust_annuli ? 1 : 0, s->cfa == PC_CFA_MONO);
+    int lit = -1; /* a light of one primary on a colour sensor: the channel measured */
+    for (int ch = 0; ch < PC_MAX_CHANNELS; ch++)
+        if (s->lit_channels == 1u << ch) lit = ch;
     if (s->cfa != PC_CFA_MONO)
-        kv_str(fp, II, "cfa", pc_cfa_name(s->cfa), 1);
+        kv_str(fp, II, "cfa", pc_cfa_name(s->cfa), lit < 0);
+    if (s->cfa != PC_CFA_MONO && lit >= 0)
+        kv_str(fp, II, "lit_channel", pc_channel_name((uint32_t)lit), 1);
     fputs("  }\n}\n", fp);
     return stream_status(fp);
 }
@@ -493,6 +498,12 @@ int fw_report_write_json(FILE *fp, const pc_result *r, const pc_settings *s,
 int fw_report_write_json_channels(FILE *fp, const struct fw_channels *c, const pc_settings *s,
                                   const struct fw_report_meta *meta)
 {
+    if (c->n <= 1 && c->cfa != PC_CFA_MONO && s) { /* one channel of a colour frame (lit) */
+        pc_settings q = *s;
+        q.cfa = c->cfa;
+        q.lit_channels = c->lit_channels;
+        return fw_report_write_json(fp, c->r[0], &q, meta);
+    }
     if (c->n <= 1) return fw_report_write_json(fp, c->r[0], s, meta);
     static const struct fw_report_meta none = {0};
     json_head(fp, meta ? meta : &none);
@@ -1402,6 +1413,11 @@ void fw_report_channel_lines(FILE *fp, const struct fw_channels *c)
 void fw_report_table_channels(FILE *fp, const struct fw_channels *c, unsigned max_rows)
 {
     if (c->n <= 1) {
+        for (uint32_t ch = 0; c->cfa != PC_CFA_MONO && ch < PC_MAX_CHANNELS; ch++)
+            if (c->lit_channels == 1u << ch)
+                fprintf(fp, "phasecam: colour frame (%s) under a light of one colour: channel %s "
+                        "alone (the pixels that light reaches)\n", pc_cfa_name(c->cfa),
+                        pc_channel_name(ch));
         fw_report_table(fp, c->r[0], max_rows);
         return;
     }
@@ -1537,6 +1553,12 @@ int fw_report_write_set_file_channels(FILE *fp, enum fw_set_file which, const st
                                       const pc_settings *s, const struct fw_report_meta *meta,
                                       char *err, size_t err_len)
 {
+    if (c->n <= 1 && c->cfa != PC_CFA_MONO && s) { /* one channel of a colour frame (lit) */
+        pc_settings q = *s;
+        q.cfa = c->cfa;
+        q.lit_channels = c->lit_channels;
+        return fw_report_write_set_file(fp, which, c->r[0], &q, meta, err, err_len);
+    }
     if (c->n <= 1) return fw_report_write_set_file(fp, which, c->r[0], s, meta, err, err_len);
     const char *id = meta && meta->measurement_id ? meta->measurement_id : "none";
     struct channels_ctx x = {c, s, meta};

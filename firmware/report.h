@@ -54,6 +54,9 @@ struct fw_channels {
      * (PC_CH_*), which names it; 0: r[ch] is the Bayer channel ch */
     int light_sequence;
     uint8_t channel[PC_MAX_CHANNELS];
+    /* n 1 of a colour frame (cfa not mono): the channel measured alone, 1 << PC_CH_* (a light of
+     * that colour alone); 0 otherwise */
+    uint32_t lit_channels;
 };
 
 /* A bin is valid if the pipeline says so and both p and p_err are finite. */

@@ -291,7 +291,7 @@ struct file_ctx {
 static int set_file_writer(FILE *fp, void *ctx, char *err, size_t err_len)
 {
     const struct file_ctx *f = ctx;
-    if (f->c->channels && f->c->channels->n > 1)
+    if (f->c->channels && (f->c->channels->n > 1 || f->c->channels->lit_channels))
         return fw_report_write_set_file_channels(fp, f->which, f->c->channels, f->c->s,
                                                  &f->c->report, err, err_len);
     return fw_report_write_set_file(fp, f->which, f->c->r, f->c->s, &f->c->report, err, err_len);

@@ -235,7 +235,7 @@ static void *worker_main(void *arg)
             else
                 memcpy(s->light_rgb, job.light_rgb, 3);
         }
-        struct fw_channels chs = {1, PC_CFA_MONO, {&results[back], NULL, NULL}, 0, {0, 1, 2}};
+        struct fw_channels chs = {1, PC_CFA_MONO, {&results[back], NULL, NULL}, 0, {0, 1, 2}, 0};
         if (rc) {
             /* nothing captured */
         } else if (job.command == MB_CMD_MEASURE) {
@@ -252,6 +252,7 @@ static void *worker_main(void *arg)
             chs.n = result_channels[back];
             chs.cfa = got.cfa;
             chs.light_sequence = got.light_sequence;
+            chs.lit_channels = got.lit_channels;
             memcpy(chs.channel, got.channel, sizeof chs.channel);
             for (uint32_t ch = 0; ch < PC_MAX_CHANNELS; ch++)
                 result_colour[back][ch] = (uint8_t)(got.light_sequence ? got.channel[ch] : ch);
