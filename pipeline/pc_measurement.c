@@ -22,6 +22,15 @@ void pc_bracket_single(pc_bracket *b, uint32_t exposure_us)
 
 static uint32_t ref_channels(const pc_reference *r) { return r->channels ? r->channels : 1; }
 
+/* A Bayer measurement under a light of one primary (lit_channels one channel): that channel
+ * alone is measured, and its reference is a one-channel one (PC_MAX_CHANNELS if not lit). */
+static uint32_t lit_channel(const pc_settings *s)
+{
+    for (uint32_t ch = 0; ch < PC_MAX_CHANNELS; ch++)
+        if (s->cfa != PC_CFA_MONO && s->lit_channels == 1u << ch) return ch;
+    return PC_MAX_CHANNELS;
+}
+
 static pc_status check_reference(const pc_reference *r, uint32_t channels, char *msg, size_t msg_len)
 {
     if (ref_channels(r) != channels)
@@ -61,7 +70,8 @@ pc_status pc_measurement_init(pc_measurement *m, const pc_settings *s, const pc_
         FAIL("%u frames per exposure, expected 1 to %d", b->frames_per_exposure,
              PC_MAX_FRAMES_PER_EXPOSURE);
     if (ref && !ref->valid) ref = NULL;
-    if (ref && check_reference(ref, pc_cfa_channels(s->cfa), msg, msg_len) != PC_OK)
+    if (ref && check_reference(ref, lit_channel(s) < PC_MAX_CHANNELS ? 1 : pc_cfa_channels(s->cfa),
+                               msg, msg_len) != PC_OK)
         return PC_ERR_ARGUMENT;
     memset(m, 0, offsetof(pc_measurement, annuli));
     m->channels = pc_cfa_channels(s->cfa);
@@ -393,18 +403,20 @@ static int spot(const pc_measurement *m, uint32_t ch, double *d_us, double *d_er
     return ok;
 }
 
-/* The reference's profile and spot for channel ch. */
+/* The reference's profile and spot for channel ch (a one-channel reference: its one, the lit
+ * channel's). */
 static const pc_profile *ref_profile(const pc_reference *r, uint32_t ch)
 {
-    return ch == 0 ? &r->profile : &r->colour[ch - 1].profile;
+    return ch == 0 || ref_channels(r) == 1 ? &r->profile : &r->colour[ch - 1].profile;
 }
 static double ref_spot(const pc_reference *r, uint32_t ch)
 {
-    return ch == 0 ? r->spot_dn_per_us : r->colour[ch - 1].spot_dn_per_us;
+    return ch == 0 || ref_channels(r) == 1 ? r->spot_dn_per_us : r->colour[ch - 1].spot_dn_per_us;
 }
 static double ref_spot_err(const pc_reference *r, uint32_t ch)
 {
-    return ch == 0 ? r->spot_err_dn_per_us : r->colour[ch - 1].spot_err_dn_per_us;
+    return ch == 0 || ref_channels(r) == 1 ? r->spot_err_dn_per_us
+                                           : r->colour[ch - 1].spot_err_dn_per_us;
 }
 
 pc_status pc_measurement_finish_reference(pc_measurement *m, pc_reference *ref, pc_result *out)
@@ -413,8 +425,11 @@ pc_status pc_measurement_finish_reference(pc_measurement *m, pc_reference *ref, 
     pc_status st = ready(m, out);
     if (st != PC_OK) return st;
     int all_ok = 1;
-    ref->channels = m->channels;
-    for (uint32_t ch = m->channels; ch-- > 1;) { /* g and b first: out keeps r's */
+    /* a light of one primary on a Bayer sensor: the lit channel's reference alone, one channel */
+    const uint32_t lit = m->channels > 1 ? lit_channel(&m->settings) : PC_MAX_CHANNELS;
+    const uint32_t first = lit < PC_MAX_CHANNELS ? lit : 0;
+    ref->channels = lit < PC_MAX_CHANNELS ? 1 : m->channels;
+    for (uint32_t ch = ref->channels; ch-- > 1;) { /* g and b first: out keeps r's */
         merge_exposures(m, ch, out);
         double du, de;
         all_ok &= spot(m, ch, &du, &de);
@@ -422,9 +437,9 @@ pc_status pc_measurement_finish_reference(pc_measurement *m, pc_reference *ref, 
         ref->colour[ch - 1].spot_dn_per_us = du;
         ref->colour[ch - 1].spot_err_dn_per_us = de;
     }
-    merge_exposures(m, 0, out);
+    merge_exposures(m, first, out);
     double d_us, d_err;
-    const int spot_ok = spot(m, 0, &d_us, &d_err) && all_ok;
+    const int spot_ok = spot(m, first, &d_us, &d_err) && all_ok;
     ref->profile = m->ws->merged;
     ref->spot_dn_per_us = d_us;
     ref->spot_err_dn_per_us = d_err;

@@ -100,8 +100,10 @@ PC_MUST_CHECK pc_status pc_measurement_finish(pc_measurement *m, pc_result *out)
 PC_MUST_CHECK pc_status pc_measurement_finish_channel(pc_measurement *m, uint32_t ch,
                                                       pc_result *out);
 
-/* The pairs were clear water: the reference (colour: every channel), and in out the centre and
- * the spot (colour: r's; spot_saturated if any channel's saturated). PC_OK;
+/* The pairs were clear water: the reference (colour: every channel; a colour frame under a
+ * light of one primary, settings.lit_channels: that channel's alone, a one-channel reference a
+ * measurement with the same lit channel takes), and in out the centre and the spot (colour:
+ * r's, or the lit channel's; spot_saturated if any channel's saturated). PC_OK;
  * PC_ERR_NO_BEAM (no direct spot: a reference needs one); PC_ERR_NO_DATA when the spot
  * saturated in the shortest exposure (reference not valid); PC_ERR_ARGUMENT as above. */
 PC_MUST_CHECK pc_status pc_measurement_finish_reference(pc_measurement *m, pc_reference *ref,

@@ -205,7 +205,7 @@ static void test_state_channels(void **state)
     b_res.p[3] *= 1.5;
     b_res.valid[5] = 0;
     b_res.n_valid--;
-    struct fw_channels chs = {2, PC_CFA_RGGB, {&g_res, &b_res, NULL}, 1, {PC_CH_G, PC_CH_B, 0}};
+    struct fw_channels chs = {2, PC_CFA_RGGB, {&g_res, &b_res, NULL}, 1, {PC_CH_G, PC_CH_B, 0}, 0};
     pc_settings s;
     pc_settings_default(&s);
     s.depth_mm = 50;

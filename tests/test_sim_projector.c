@@ -704,6 +704,74 @@ static void test_bayer_light_colors_sequence(void **state)
     }
 }
 
+/* The first number after key in a result set's JSON (NaN if none). */
+static double json_key(const char *set_dir, const char *key)
+{
+    static char text[400000];
+    char path[512], k[64];
+    snprintf(path, sizeof path, "%s/latest/result.json", set_dir);
+    snprintf(k, sizeof k, "\"%s\":", key);
+    if (tu_slurp(path, text, sizeof text) < 0) return NAN;
+    const char *at = strstr(text, k);
+    return at ? strtod(at + strlen(k), NULL) : NAN;
+}
+
+/* A clear-water reference under light_color = red on a colour (RGGB) camera: the red channel's
+ * alone, a one-channel reference (the others saw no light: their spots would be noise), which a
+ * measurement under the same light takes. A 16-bit sensor and a bracket of 1 and 1000 us (the
+ * spot unsaturated at 1 us). ss within 5 % of a mono camera's on the same bench (both read the
+ * medium's 0.004 about 9 % low here, the small bench's multiple scattering); st within 25 % of
+ * the truth 0.0045: the colour path's spot in a quarter of the pixels reads it low on this
+ * 2-px beam (white light, channel r: 0.0040; red light: 0.0037 +- 0.00014; mono 0.00451). */
+static void test_bayer_red_light_reference(void **state)
+{
+    (void)state;
+    const char *bench = "depth_mm = 50\npixel_mm = 0.1\nsensor_width_px = 300\n"
+                        "sensor_height_px = 240\nbeam_radius_mm = 0.2\n"
+                        "beam_power_e_per_us = 3.503e+05\nexposure_us = 1000\ngain_dn_per_e = 1\n"
+                        "black_level_dn = 256\nread_noise_e = 2.5\nbit_depth = 16\nseed = 3\n"
+                        "effects = single_scattering direct_spot shot_noise read_noise black_level "
+                        "quantisation clipping";
+    char text[2048], path[6][256];
+    const char *names[4] = {"ref_bayer.scene", "ref_clear.scene", "ref_mono.scene",
+                            "ref_clear_mono.scene"};
+    for (int k = 0; k < 4; k++) {
+        snprintf(text, sizeof text, "%s%s\n%s%s", bench, k < 2 ? " bayer\nbayer_order = RGGB" : "",
+                 k % 2 ? "medium = none\nss_per_mm = 0\nst_per_mm = 0\n"
+                       : "medium = hg 0.9\nss_per_mm = 0.004\nst_per_mm = 0.0045\n", "");
+        snprintf(path[k], sizeof path[k], "%s", tu_write_file(dir, names[k], text, strlen(text)));
+    }
+    const char *board = "name = sim\ncamera = sim\nlight = sim\nclock = sim\nsensor_width_px = 300\n"
+                        "sensor_height_px = 240\nbit_depth = 16\ndepth_mm = 50\npixel_mm = 0.1\n"
+                        "exposures_us = 1,1000\nbins = 64\n";
+    snprintf(text, sizeof text, "%slight_color = red\n", board);
+    snprintf(path[4], sizeof path[4], "%s", tu_write_file(dir, "ref_red.conf", text, strlen(text)));
+    snprintf(path[5], sizeof path[5], "%s", tu_write_file(dir, "ref_white.conf", board, strlen(board)));
+    static char outs[65536], errs[4096], ref_text[65536];
+    char ref[2][320], out[2][320];
+    for (int k = 0; k < 2; k++) { /* 0: the colour camera under red, 1: a mono camera */
+        snprintf(ref[k], sizeof ref[k], "%s/red%d.ref", dir, k);
+        snprintf(out[k], sizeof out[k], "%s/red_ref%d", dir, k);
+        char *const take[] = {"phasecam", "reference", "--board", path[4 + k], "--scene",
+                              path[1 + 2 * k], "--out", ref[k], NULL};
+        int code = tu_fw_main_out(take, outs, errs, sizeof outs);
+        if (code) fail_msg("reference %d: %d %s", k, code, errs);
+        char *const run[] = {"phasecam", "run", "--board", path[4 + k], "--scene", path[2 * k],
+                             "--reference", ref[k], "--out", out[k], NULL};
+        code = tu_fw_main_out(run, outs, errs, sizeof outs);
+        if (code) fail_msg("run %d with its reference: %d %s", k, code, errs);
+    }
+    assert_true(tu_slurp(ref[0], ref_text, sizeof ref_text) > 0);
+    assert_null(strstr(ref_text, "channels = 3")); /* one channel: the red one */
+    assert_null(strstr(ref_text, "channel = g"));
+    const double st = json_key(out[0], "st_per_mm"), st_err = json_key(out[0], "st_err_per_mm");
+    const double ss = json_key(out[0], "ss_per_mm"), ss_mono = json_key(out[1], "ss_per_mm");
+    print_message("bayer, red light with its reference: st %.5f +- %.5f (truth 0.0045, mono %.5f), "
+                  "ss %.5f (mono %.5f)\n", st, st_err, json_key(out[1], "st_per_mm"), ss, ss_mono);
+    if (!(fabs(st - 0.0045) < 0.25 * 0.0045) || !(st_err > 0) || !(fabs(ss / ss_mono - 1) < 0.05))
+        fail_msg("bayer, red light: st %g +- %g, ss %g (mono %g)", st, st_err, ss, ss_mono);
+}
+
 /* light_colors refuses a reference (one clear-water reference cannot serve several colours):
  * phasecam reference on such a board, nothing written. A colour camera measures each colour in
  * its matching channel alone: green (half the pixels) and blue (a quarter, the others dark; its
@@ -841,6 +909,7 @@ int main(void)
         cmocka_unit_test(test_red_light_measures_the_red_medium),
         cmocka_unit_test(test_light_colors_sequence),
         cmocka_unit_test(test_bayer_light_colors_sequence),
+        cmocka_unit_test(test_bayer_red_light_reference),
         cmocka_unit_test(test_light_colors_refusals),
         cmocka_unit_test(test_modbus_light_colors),
     };
