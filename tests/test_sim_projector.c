@@ -885,6 +885,50 @@ static void test_modbus_light_colors(void **state)
     mh_cleanup(&srv);
 }
 
+/* Over Modbus on a colour camera (cfa auto): light_color (holding 33-34) red makes a measure
+ * of the red channel alone (channels 1, input 122; its HG g the medium's within 0.01); white
+ * again gives the three channels. */
+static void test_modbus_red_light_colour_camera(void **state)
+{
+    (void)state;
+    char text[2048], scene_path[256], board_path[256];
+    snprintf(text, sizeof text, "medium = hg 0.9\nss_per_mm = 0.004\nst_per_mm = 0.0045\n"
+             "depth_mm = 50\npixel_mm = 0.1\nsensor_width_px = 300\nsensor_height_px = 240\n"
+             "beam_radius_mm = 0.2\nbeam_power_e_per_us = 3.503e+05\nexposure_us = 1000\n"
+             "gain_dn_per_e = 1\nblack_level_dn = 256\nread_noise_e = 2.5\nbit_depth = 12\n"
+             "seed = 3\nbayer_order = RGGB\neffects = single_scattering direct_spot shot_noise "
+             "read_noise black_level quantisation clipping bayer\n");
+    snprintf(scene_path, sizeof scene_path, "%s", tu_write_file(dir, "mbred.scene", text, strlen(text)));
+    snprintf(text, sizeof text, "name = sim\ncamera = sim\nlight = sim\nclock = sim\n"
+             "sensor_width_px = 300\nsensor_height_px = 240\nbit_depth = 12\ndepth_mm = 50\n"
+             "pixel_mm = 0.1\nexposure_us = 1000\nbins = 64\n");
+    snprintf(board_path, sizeof board_path, "%s", tu_write_file(dir, "mbred.conf", text, strlen(text)));
+    static struct mh_server srv;
+    const char *const args[] = {"--board", board_path, "--scene", scene_path, NULL};
+    if (mh_start(&srv, args) != 0) fail_msg("server did not start");
+    int fd = mh_connect(srv.port);
+    static const uint16_t colours[2][2] = {{0x00FF, 0x0000}, {0x00FF, 0xFFFF}}; /* red, white */
+    static const uint16_t want_channels[2] = {1, 3};
+    for (int round = 0; round < 2; round++) {
+        assert_int_equal(mh_write(fd, 33, 2, colours[round]), 0);
+        assert_int_equal(mh_command(fd, MB_CMD_MEASURE, (uint16_t)(round + 1)), 0);
+        int st = mh_wait_status(fd, MB_STATUS_DONE | MB_STATUS_FAULT, 60000);
+        if (!(st >= 0 && (st & MB_STATUS_DONE))) {
+            mh_dump_log(&srv);
+            fail_msg("measure %d: status %d", round + 1, st);
+        }
+        uint16_t v[2];
+        assert_int_equal(mh_read(fd, 4, 122, 1, v), 0);
+        assert_int_equal(v[0], want_channels[round]);
+        assert_int_equal(mh_read(fd, 4, 106, 2, v), 0);
+        double g = mh_f32(v);
+        if (!(fabs(g - 0.9) < 0.01))
+            fail_msg("measure %d: hg_g %g, expected the medium's 0.9", round + 1, g);
+    }
+    close(fd);
+    mh_cleanup(&srv);
+}
+
 static int setup(void **state)
 {
     (void)state;
@@ -912,6 +956,7 @@ int main(void)
         cmocka_unit_test(test_bayer_red_light_reference),
         cmocka_unit_test(test_light_colors_refusals),
         cmocka_unit_test(test_modbus_light_colors),
+        cmocka_unit_test(test_modbus_red_light_colour_camera),
     };
     return cmocka_run_group_tests_name("sim_projector", tests, setup, teardown);
 }
