@@ -471,6 +471,25 @@ static void test_dng_replay_per_channel(void **state)
     snprintf(path, sizeof path, "%s/out/latest/result.csv", dir);
     assert_true(tu_slurp(path, text, sizeof text) > 0);
     assert_non_null(strstr(text, "channel,theta_deg,p,p_err,valid,resolution_deg\n"));
+    /* measure of the DNGs without --cfa: the order from the frame's CFA pattern, per channel;
+     * --cfa mono measures the mosaic as mono (and names it) */
+    char frame_dng[400], dark_dng[400];
+    snprintf(frame_dng, sizeof frame_dng, "%s/frame.dng", dir);
+    snprintf(dark_dng, sizeof dark_dng, "%s/dark.dng", dir);
+    char *dng_measure[] = {"phasecam", "measure", "--frame", frame_dng, "--dark", dark_dng,
+                           "--depth-mm", "50", "--pixel-mm", "0.05", NULL};
+    assert_int_equal(tu_fw_main_out(dng_measure, outs, errs, sizeof outs), 0);
+    assert_non_null(strstr(outs, "frame.dng: CFA pattern RGGB (a colour sensor's raw mosaic): "
+                                 "measured per channel (--cfa mono measures it as mono)"));
+    assert_non_null(strstr(outs, "channel r: g = 0.85"));
+    assert_non_null(strstr(outs, "channel g: g = 0.90"));
+    assert_non_null(strstr(outs, "channel b: g = 0.93"));
+    char *dng_mono[] = {"phasecam", "measure", "--frame", frame_dng, "--dark", dark_dng,
+                        "--depth-mm", "50", "--pixel-mm", "0.05", "--cfa", "mono", NULL};
+    (void)tu_fw_main_out(dng_mono, outs, errs, sizeof outs); /* the mosaic as mono may fit poorly */
+    assert_null(strstr(outs, "CFA pattern"));
+    assert_null(strstr(outs, "channel r:"));
+    assert_non_null(strstr(outs, "looks_like_mosaic"));
     /* the index forces mono: one channel, and the mosaic is named */
     const char *mono_index = "cfa mono\ndark.dng off file\nframe.dng on file\n";
     assert_non_null(tu_write_file(dir, "index.txt", mono_index, strlen(mono_index)));
@@ -491,6 +510,23 @@ static void test_dng_replay_per_channel(void **state)
     struct hal_image_info hi;
     assert_int_equal(hal_image_read(path, NULL, 0, &hi, err, sizeof err), 0);
     assert_int_equal(hi.cfa, HAL_CFA_BGGR);
+    /* a bracket whose frames' patterns differ is refused naming both */
+    char bggr_full[400];
+    snprintf(bggr_full, sizeof bggr_full, "%s/frame_bggr.dng", dir);
+    memcpy(dng_cfa_pattern, bggr, 4);
+    write_dng(bggr_full, px, 2028, 1520, 100, 256, 4095);
+    memcpy(dng_cfa_pattern, (const uint8_t[4]){0, 1, 1, 2}, 4);
+    char f1[420], f2[420], d1[420], d2[420];
+    snprintf(f1, sizeof f1, "%s:1000", frame_dng);
+    snprintf(f2, sizeof f2, "%s:100", bggr_full);
+    snprintf(d1, sizeof d1, "%s:1000", dark_dng);
+    snprintf(d2, sizeof d2, "%s:100", dark_dng);
+    char *mixed[] = {"phasecam", "measure", "--frame", f1, "--dark", d1, "--frame", f2, "--dark", d2,
+                     "--depth-mm", "50", "--pixel-mm", "0.05", NULL};
+    assert_int_equal(tu_fw_main_out(mixed, outs, errs, sizeof outs), 2);
+    if (!strstr(errs, "frame_bggr.dng: CFA pattern BGGR, but ") ||
+        !strstr(errs, "frame.dng's is RGGB, expected the frames of one sensor"))
+        fail_msg("frames of two CFA patterns: '%s'", errs);
     tu_rm_rf(dir);
 }
 
@@ -589,6 +625,56 @@ static void test_board_cfa_key(void **state)
     assert_non_null(strstr(err, "auto (the camera's raw format), mono, RGGB, BGGR, GRBG or GBRG"));
 }
 
+/* The centre under a light of one primary (pc_settings.lit_channels): a noise-free frame, the
+ * spot and halo I(r) = 3000 exp(-r^2 / 8) + 400 / (1 + (r / 6)^2) DN sampled at each lit pixel's
+ * centre, the other channels at 0 DN; in each order, each channel lit alone, the beam at
+ * (100.3, 80.6). The lit channel's samples alone (with the half-pixel shift corrected for r
+ * and b) find it within 0.05 px; the channels scaled to one level find nothing there (a red
+ * pixel's four neighbours are dark), which is why the lit channel is searched alone. */
+static void test_centre_lit_channel(void **state)
+{
+    (void)state;
+    enum { W = 200, H = 160 };
+    static uint16_t px[W * H];
+    static pc_workspace ws;
+    const double x0 = 100.3, y0 = 80.6;
+    for (int o = 0; o < 4; o++)
+        for (uint32_t lit = 0; lit < PC_MAX_CHANNELS; lit++) {
+            for (uint32_t y = 0; y < H; y++)
+                for (uint32_t x = 0; x < W; x++) {
+                    const double dx = x + 0.5 - x0, dy = y + 0.5 - y0, r2 = dx * dx + dy * dy;
+                    const double v = 3000.0 * exp(-r2 / 8.0) + 400.0 / (1.0 + r2 / 36.0);
+                    px[y * W + x] = pc_cfa_channel(order_cfa[o], x, y) == lit
+                                        ? (uint16_t)lround(v) : 0;
+                }
+            const pc_frame f = {px, PC_PIXFMT_U16, W, H, W, 4095};
+            pc_settings s;
+            pc_settings_default(&s);
+            s.depth_mm = 50;
+            s.pixel_mm = 0.1;
+            s.cfa = order_cfa[o];
+            s.lit_channels = 1u << lit;
+            const double scale[PC_MAX_CHANNELS] = {1, 1, 1};
+            pc_center c;
+            assert_int_equal(pc_find_center_cfa(&f, NULL, &s, scale, &ws, &c), PC_OK);
+            const double err = hypot(c.x_px - x0, c.y_px - y0);
+            if (!(err < 0.05) || !(c.err_px > 0) || !(c.spot_radius_px > 1.0))
+                fail_msg("%s, channel %s lit: centre (%.3f, %.3f), %.3f px from the beam's, "
+                         "stated %.3g px, spot radius %.2f", pc_cfa_name(order_cfa[o]),
+                         pc_channel_name(lit), c.x_px, c.y_px, err, c.err_px, c.spot_radius_px);
+            if (lit != PC_CH_G) { /* every channel at one level: no spot survives the erosion */
+                s.lit_channels = 0;
+                assert_int_equal(pc_find_center_cfa(&f, NULL, &s, scale, &ws, &c), PC_ERR_NO_BEAM);
+            }
+        }
+    pc_settings s;
+    pc_settings_default(&s);
+    s.lit_channels = 8;
+    char msg[160];
+    assert_int_equal(pc_settings_check(&s, msg, sizeof msg), PC_ERR_ARGUMENT);
+    assert_non_null(strstr(msg, "lit_channels is 8, expected a mask of 1 (r), 2 (g), 4 (b)"));
+}
+
 int main(void)
 {
     const struct CMUnitTest tests[] = {
@@ -602,6 +688,7 @@ int main(void)
         cmocka_unit_test(test_modbus_channels),
         cmocka_unit_test(test_libcamera_order),
         cmocka_unit_test(test_board_cfa_key),
+        cmocka_unit_test(test_centre_lit_channel),
     };
     return cmocka_run_group_tests(tests, mono_baseline, NULL);
 }
