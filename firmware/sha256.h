@@ -13,9 +13,14 @@ struct fw_sha256 {
     uint64_t total_bytes;
     unsigned char block[64];
     size_t used;
+    int portable; /* 1: the portable compression whatever the CPU has */
 };
 
+/* The fastest compression the CPU has; _portable: the portable C one, the reference. */
 void fw_sha256_init(struct fw_sha256 *c);
+void fw_sha256_init_portable(struct fw_sha256 *c);
+/* What fw_sha256_init uses on this CPU, for the bench and the tests' messages. */
+const char *fw_sha256_engine(void);
 void fw_sha256_update(struct fw_sha256 *c, const void *data, size_t n);
 /* The digest as 64 lower-case hex digits. */
 void fw_sha256_final_hex(struct fw_sha256 *c, char hex[FW_SHA256_HEX_LEN]);

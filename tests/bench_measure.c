@@ -28,6 +28,22 @@ static pc_result res, fitted;
 static pc_profile profile;
 static struct fw_measure_args args;
 
+/* a file's SHA-256 by the portable compression, as fw_sha256_file reads it */
+static int hash_file_portable(const char *path, char hex[FW_SHA256_HEX_LEN])
+{
+    FILE *fp = fopen(path, "rb");
+    if (!fp) return -1;
+    struct fw_sha256 c;
+    static unsigned char buf[16384];
+    size_t n;
+    fw_sha256_init_portable(&c);
+    while ((n = fread(buf, 1, sizeof buf, fp)) > 0) fw_sha256_update(&c, buf, n);
+    int bad = ferror(fp);
+    fclose(fp);
+    fw_sha256_final_hex(&c, hex);
+    return bad ? -1 : 0;
+}
+
 static int capture(const char *dir, char *fpath, char *dpath, size_t n, struct sim_scene *sc)
 {
     char err[512];
@@ -97,7 +113,7 @@ int main(int argc, char **argv)
     pc_settings_default(&s);
     s.depth_mm = sc.depth_mm;
     s.pixel_mm = sc.pixel_mm;
-    enum { READ, DARK, CENTRE, BIN, INVERT, FITS, MS, WRITE, HASH, WHOLE, N_STAGES };
+    enum { READ, DARK, CENTRE, BIN, INVERT, FITS, MS, WRITE, HASH, HASH_PORTABLE, WHOLE, N_STAGES };
     static const char *name[N_STAGES] = {
         "read and parse the two PGM files (fw_pgm_read x 2): baseline",
         "dark statistics (pc_dark_stats_u16, one pass)",
@@ -108,6 +124,7 @@ int main(int argc, char **argv)
         "multiple-scattering correction (pc_ms_correct)",
         "write CSV + JSON + SVG (fw_report_*)",
         "SHA-256 of the two input files (the report's provenance, fw_sha256_file)",
+        "the same SHA-256 by the portable C compression (the reference; not in the whole)",
         "whole measure (fw_cmd_measure: all but the MS correction, which a single pair does not "
         "run; its spot aperture finds the centre again)"};
     double t[N_STAGES][RUNS];
@@ -161,10 +178,15 @@ int main(int argc, char **argv)
             return 1;
         }
         double t8b = bu_now_s();
+        if (hash_file_portable(fpath, hash) || hash_file_portable(dpath, hash)) {
+            fprintf(stderr, "bench_measure: cannot read %s or %s\n", fpath, dpath);
+            return 1;
+        }
+        double t8c = bu_now_s();
         if (fw_cmd_measure(&args, null, stderr) != 0) { fprintf(stderr, "bench_measure: measure failed\n"); return 1; }
         double t9 = bu_now_s();
         if (ms != PC_OK && r == 0) printf("(pc_ms_correct returned %s: its time is of a failed correction)\n", pc_status_str(ms));
-        double ts[N_STAGES + 1] = {t0, t1, t2, t3, t4, t5, t6, t7, t8, t8b, t9};
+        double ts[N_STAGES + 1] = {t0, t1, t2, t3, t4, t5, t6, t7, t8, t8b, t8c, t9};
         for (int k = 0; k < N_STAGES; k++) t[k][r] = ts[k + 1] - ts[k];
     }
     double base = bu_median(t[READ], RUNS);

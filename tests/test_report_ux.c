@@ -81,6 +81,47 @@ static void test_sha256(void **state)
     assert_non_null(strstr(err, "missing: cannot open for its SHA-256"));
 }
 
+/* The CPU's SHA-256 instructions (when fw_sha256_init finds them) against the portable
+ * compression: every length from 0 to 300 bytes, fed whole and in pieces of 1, 7 and 64, and
+ * 3 MB of varied bytes; on a CPU without them both are the portable one and this is a no-op
+ * comparison, so the engine is printed. */
+static void test_sha256_engines_agree(void **state)
+{
+    (void)state;
+    static unsigned char data[3 << 20];
+    uint64_t x = 88172645463325252u;
+    for (size_t i = 0; i < sizeof data; i++) {
+        x ^= x << 13; x ^= x >> 7; x ^= x << 17;
+        data[i] = (unsigned char)x;
+    }
+    print_message("  SHA-256 engine: %s\n", fw_sha256_engine());
+    const size_t pieces[] = {1, 7, 64, 100000};
+    for (size_t len = 0; len <= 300; len++)
+        for (size_t q = 0; q < sizeof pieces / sizeof pieces[0]; q++) {
+            struct fw_sha256 fast, ref;
+            fw_sha256_init(&fast);
+            fw_sha256_init_portable(&ref);
+            for (size_t done = 0; done < len; done += pieces[q]) {
+                size_t n = len - done < pieces[q] ? len - done : pieces[q];
+                fw_sha256_update(&fast, data + done, n);
+                fw_sha256_update(&ref, data + done, n);
+            }
+            char a[FW_SHA256_HEX_LEN], b[FW_SHA256_HEX_LEN];
+            fw_sha256_final_hex(&fast, a);
+            fw_sha256_final_hex(&ref, b);
+            if (strcmp(a, b) != 0) fail_msg("length %zu in pieces of %zu: %s against %s", len, pieces[q], a, b);
+        }
+    char a[FW_SHA256_HEX_LEN], b[FW_SHA256_HEX_LEN];
+    struct fw_sha256 fast, ref;
+    fw_sha256_init(&fast);
+    fw_sha256_init_portable(&ref);
+    fw_sha256_update(&fast, data + 3, sizeof data - 3); /* unaligned */
+    fw_sha256_update(&ref, data + 3, sizeof data - 3);
+    fw_sha256_final_hex(&fast, a);
+    fw_sha256_final_hex(&ref, b);
+    assert_string_equal(a, b);
+}
+
 /* ---- --label ---- */
 static void test_label(void **state)
 {
@@ -404,6 +445,7 @@ int main(void)
 {
     const struct CMUnitTest tests[] = {
         cmocka_unit_test(test_sha256),
+        cmocka_unit_test(test_sha256_engines_agree),
         cmocka_unit_test(test_label),
         cmocka_unit_test(test_svg_contents),
         cmocka_unit_test(test_svg_layout),
