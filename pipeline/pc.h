@@ -109,6 +109,8 @@ typedef struct {
     uint32_t outliers[PC_MAX_BINS];   /* rejected: hot or dead */
     double pixel_share;               /* share of the frame's pixels binned here: 0 or 1 all (mono),
                                          a Bayer channel 1/4 (r, b) or 1/2 (g) */
+    uint32_t reference_kernel;        /* 1: the plain scalar row kernels, the reference the fast
+                                         16-bit ones are tested against (pc_bin.c); reset: 0 */
 } pc_annuli;
 
 /* The robust annular statistics' working memory (pc_bin_annuli_robust_add): per bin, a histogram

@@ -15,6 +15,7 @@ typedef struct {
     uint32_t bins;
     const double *edge2;             /* bins + 1 squared edges */
     const pc_annulus_hist *win;      /* the robust windows; NULL: neighbour test alone */
+    uint32_t reference;              /* 1: the plain scalar kernels (pc_annuli.reference_kernel) */
 } bin_ctx;
 
 /* Sum one usable sample into bin k; q = r^2 - edge2[k] keeps the r^2 sums well conditioned. */
@@ -100,13 +101,14 @@ static inline int stands_out(double v, double lo, double hi, const bin_ctx *c)
         }                                                                                          \
     }
 
-DEFINE_BIN_ROW(bin_row_u16, uint16_t)
+DEFINE_BIN_ROW(bin_row_u16_reference, uint16_t)
 DEFINE_BIN_ROW(bin_row_f32, float)
 
 /* The histogram's noise units: u(v) has unit noise for shot plus read noise, u = v / s0 below 0
  * and (2 / g) (sqrt(s0^2 + g v) - s0) above (s0^2 the read variance, g the gain, DN per e-). */
 typedef struct {
     double s0, s0sq, g, u_lo, cell_u, inv_cell_u, inv_s0, two_over_g;
+    int32_t cell_v[PC_HIST_CELLS + 1]; /* 16-bit path: cell j holds the integer v in [cell_v[j], cell_v[j + 1]) */
 } hist_ctx;
 
 static inline double u_of_v(double v, const hist_ctx *h)
@@ -146,8 +148,236 @@ static inline double v_of_u(double u, const hist_ctx *h)
         }                                                                                          \
     }
 
-DEFINE_HIST_ROW(hist_row_u16, uint16_t)
+DEFINE_HIST_ROW(hist_row_u16_reference, uint16_t)
 DEFINE_HIST_ROW(hist_row_f32, float)
+
+/* ---- the fast row kernels for 16-bit frames ----
+ * The same decisions as the reference kernels, sample for sample, with the per-pixel work cut
+ * down: a bin's sums are kept in registers while the row stays in it (the reference's six
+ * read-modify-writes of memory per pixel, each waiting on the previous pixel's, are one flush per
+ * run of pixels in a bin); sum v and sum v^2 in int64 (exact, as the reference's doubles are below
+ * 2^53); the bin is tested against its two squared edges only; the neighbour test's bound
+ * k2 var(v_left) computed once per usable sample; the robust histogram's cell found from integer
+ * cell boundaries (no sqrt per pixel) and counted once per run of equal cells. The r^2 moments
+ * differ from the reference's by summation order alone (tests/test_pipeline.c states the
+ * tolerance). The reference kernels stay, selected by pc_annuli.reference_kernel; float frames
+ * always take them. */
+
+/* Samples at or above this are saturated (raw < sat as the reference compares, for integers). */
+static inline int32_t sat_u16(double sat)
+{
+    return sat > 65536.0 ? 65536 : sat > 0.0 ? (int32_t)ceil(sat) : 0;
+}
+
+/* The reference's whole decision on the saturated sample at x in bin k (its q given): counted as
+ * an outlier or as saturation. */
+static void saturated_u16(const uint16_t *row, const uint16_t *drow, size_t stride, uint32_t width,
+                          int has_up, int has_down, uint32_t x, uint32_t k, double q,
+                          const bin_ctx *c, pc_annuli *a)
+{
+    if (c->win && c->win->level[k] + c->win->slope[k] * q + sqrt(c->win->half_width2[k]) +
+                          (drow ? (double)drow[x] : 0.0) < c->sat) {
+        a->outliers[k]++;
+        return;
+    }
+    int neighbour_sat = (x > 0 && !((double)row[x - 1] < c->sat)) ||
+                        (x + 1 < width && !((double)row[x + 1] < c->sat)) ||
+                        (has_up && !((double)row[x - stride] < c->sat)) ||
+                        (has_down && !((double)row[x + stride] < c->sat));
+    if (neighbour_sat) a->saturated[k]++; else a->outliers[k]++;
+}
+
+/* The reference's four-neighbour test of v at x (an inner pixel of an inner row). */
+static int stands_out_u16(const uint16_t *row, const uint16_t *drow, size_t stride, uint32_t x,
+                          double v, const bin_ctx *c)
+{
+    double n0 = (double)row[x - 1], n1 = (double)row[x + 1];
+    double n2 = (double)row[x - stride], n3 = (double)row[x + stride];
+    if (drow) {
+        n0 -= (double)drow[x - 1]; n1 -= (double)drow[x + 1];
+        n2 -= (double)drow[x - stride]; n3 -= (double)drow[x + stride];
+    }
+    double lo = n0 < n1 ? n0 : n1, hi = n0 < n1 ? n1 : n0;
+    lo = n2 < lo ? n2 : lo; hi = n2 > hi ? n2 : hi;
+    lo = n3 < lo ? n3 : lo; hi = n3 > hi ? n3 : hi;
+    return stands_out(v, lo, hi, c);
+}
+
+/* A bin's sums while the row is in it. */
+typedef struct {
+    int64_t n, s_v, s_vv;
+    double s_q, s_qq, s_vq;
+} bin_run;
+
+static inline void flush_run(pc_annuli *a, uint32_t k, bin_run *r)
+{
+    if (r->n) {
+        a->count[k] += (uint32_t)r->n;
+        a->sum[k] += (double)r->s_v;
+        a->sum_sq[k] += (double)r->s_vv;
+        a->sum_r2[k] += r->s_q;
+        a->sum_r4[k] += r->s_qq;
+        a->sum_v_r2[k] += r->s_vq;
+    }
+    *r = (bin_run){0, 0, 0, 0, 0, 0};
+}
+
+static void bin_row_u16_fast(const uint16_t *f, const uint16_t *d, size_t stride, uint32_t width,
+                             uint32_t height, uint32_t y, uint32_t x0, uint32_t x1,
+                             const bin_ctx *c, pc_annuli *a)
+{
+    const uint16_t *row = f + (size_t)y * stride, *drow = d ? d + (size_t)y * stride : NULL;
+    const int has_up = y > 0, has_down = y + 1 < height;
+    const int inner_row = has_up && has_down && c->k2 > 0;
+    const double dy = (double)y + 0.5 - c->cy, dy2 = dy * dy;
+    const int32_t sat = sat_u16(c->sat);
+    /* the current bin k: [lo2, hi2) in r^2 and its window (none: level 0, width infinite) */
+    uint32_t k = 0;
+    double lo2 = 1, hi2 = 0, level = 0, slope = 0, hw2 = INFINITY;
+    double v_left = NAN, left_lim = 0; /* the previous usable sample, k2 var at its level */
+    bin_run run = {0, 0, 0, 0, 0, 0};
+    double xh = (double)x0 + 0.5;      /* (double)x + 0.5, exactly */
+    for (uint32_t x = x0; x < x1; x++, xh += 1.0) {
+        const double dx = xh - c->cx, r2 = dx * dx + dy2;
+        if (!(r2 >= lo2 && r2 < hi2)) {
+            flush_run(a, k, &run);
+            if (!(r2 < c->r2_max)) {
+                lo2 = 1, hi2 = 0;
+                if (dx < 0) continue;
+                break;
+            }
+            while (k > 0 && r2 < c->edge2[k]) k--;
+            while (k + 1 < c->bins && r2 >= c->edge2[k + 1]) k++;
+            lo2 = c->edge2[k];
+            hi2 = c->edge2[k + 1];
+            if (c->win) {
+                level = c->win->level[k];
+                slope = c->win->slope[k];
+                hw2 = c->win->half_width2[k];
+            }
+        }
+        const double q = r2 - lo2;
+        const int32_t raw = row[x], v = raw - (drow ? (int32_t)drow[x] : 0);
+        if (raw >= sat) {
+            saturated_u16(row, drow, stride, width, has_up, has_down, x, k, q, c, a);
+            continue;
+        }
+        const double vd = (double)v;
+        const double dv = vd - (level + slope * q);
+        if (dv * dv > hw2) { a->outliers[k]++; continue; }
+        const double dl = vd - v_left;
+        if (!(dl * dl <= left_lim) && inner_row && x > 0 && x + 1 < width &&
+            stands_out_u16(row, drow, stride, x, vd, c)) {
+            a->outliers[k]++;
+            continue;
+        }
+        v_left = vd;
+        left_lim = c->k2 * (c->var_read + c->gain * (vd > 0 ? vd : 0));
+        run.n++;
+        run.s_v += v;
+        run.s_vv += (int64_t)v * v;
+        run.s_q += q;
+        run.s_qq += q * q;
+        run.s_vq += vd * q;
+    }
+    flush_run(a, k, &run);
+}
+
+static void bin_row_u16(const uint16_t *f, const uint16_t *d, size_t stride, uint32_t width,
+                        uint32_t height, uint32_t y, uint32_t x0, uint32_t x1, const bin_ctx *c,
+                        pc_annuli *a)
+{
+    if (c->reference)
+        bin_row_u16_reference(f, d, stride, width, height, y, x0, x1, c, a);
+    else
+        bin_row_u16_fast(f, d, stride, width, height, y, x0, x1, c, a);
+}
+
+/* The reference's histogram cell of a finite unsaturated sample. */
+static uint32_t cell_of_v(double v, const hist_ctx *h)
+{
+    const double t = (u_of_v(v, h) - h->u_lo) * h->inv_cell_u + 1.0;
+    return t < 1.0 ? 0 : t < (double)(PC_HIST_CELLS - 1) ? (uint32_t)t : PC_HIST_CELLS - 1;
+}
+
+/* cell_v: the smallest integer sample of each cell by bisection on cell_of_v (which rises with
+ * v), so the 16-bit histogram pass needs no sqrt per pixel. */
+static void hist_cells_u16(hist_ctx *h)
+{
+    h->cell_v[0] = INT32_MIN;
+    h->cell_v[PC_HIST_CELLS] = INT32_MAX;
+    for (uint32_t j = 1; j < PC_HIST_CELLS; j++) {
+        int32_t lo = -65536, hi = 65536; /* the smallest v in (lo, hi] with cell >= j */
+        if (cell_of_v((double)hi, h) < j) { h->cell_v[j] = hi + 1; continue; }
+        if (cell_of_v((double)lo, h) >= j) { h->cell_v[j] = lo; continue; }
+        while (hi - lo > 1) {
+            const int32_t mid = lo + (hi - lo) / 2;
+            if (cell_of_v((double)mid, h) >= j) hi = mid; else lo = mid;
+        }
+        h->cell_v[j] = hi;
+    }
+}
+
+/* The histogram pass: the row in runs of one half-bin (j: bin j / 2, its outer half j & 1, split
+ * where r^2 + r^2 >= edge2[k] + edge2[k + 1] as in the reference), the cell from cell_v, a cell's
+ * count added once per run of samples in it. */
+static void hist_row_u16_fast(const uint16_t *f, const uint16_t *d, size_t stride, uint32_t y,
+                              uint32_t x0, uint32_t x1, const bin_ctx *c, const hist_ctx *h,
+                              pc_annulus_hist *o)
+{
+    const uint16_t *row = f + (size_t)y * stride, *drow = d ? d + (size_t)y * stride : NULL;
+    const double dy = (double)y + 0.5 - c->cy, dy2 = dy * dy;
+    const int32_t sat = sat_u16(c->sat);
+    const uint32_t halves = 2 * c->bins;
+    uint32_t j = 0, cell = 0, run_cell = 0, run = 0;
+    uint32_t *cells = o->cells[0][0];
+    double lo2 = 1, hi2 = 0;
+#define HALF_LO(j) ((j) & 1u ? (c->edge2[(j) >> 1] + c->edge2[((j) >> 1) + 1]) * 0.5 : c->edge2[(j) >> 1])
+    double xh = (double)x0 + 0.5;
+    for (uint32_t x = x0; x < x1; x++, xh += 1.0) {
+        const double dx = xh - c->cx, r2 = dx * dx + dy2;
+        if (!(r2 >= lo2 && r2 < hi2)) {
+            cells[run_cell] += run;
+            run = 0;
+            if (!(r2 < c->r2_max)) {
+                lo2 = 1, hi2 = 0;
+                if (dx < 0) continue;
+                break;
+            }
+            while (j > 0 && r2 < HALF_LO(j)) j--;
+            while (j + 1 < halves && r2 >= HALF_LO(j + 1)) j++;
+            lo2 = HALF_LO(j);
+            hi2 = HALF_LO(j + 1);
+            cells = o->cells[j >> 1][j & 1u];
+        }
+        const int32_t raw = row[x];
+        if (raw >= sat) {
+            cell = PC_HIST_CELLS - 1;
+        } else {
+            const int32_t v = raw - (drow ? (int32_t)drow[x] : 0);
+            while (v < h->cell_v[cell]) cell--;
+            while (v >= h->cell_v[cell + 1]) cell++;
+        }
+        if (cell != run_cell) {
+            cells[run_cell] += run;
+            run_cell = cell;
+            run = 0;
+        }
+        run++;
+    }
+    cells[run_cell] += run;
+#undef HALF_LO
+}
+
+static void hist_row_u16(const uint16_t *f, const uint16_t *d, size_t stride, uint32_t y,
+                         uint32_t x0, uint32_t x1, const bin_ctx *c, const hist_ctx *h,
+                         pc_annulus_hist *o)
+{
+    if (c->reference)
+        hist_row_u16_reference(f, d, stride, y, x0, x1, c, h, o);
+    else
+        hist_row_u16_fast(f, d, stride, y, x0, x1, c, h, o);
+}
 
 /* The p-quantile of one half's histogram in u; 0 in *inside when it falls outside the range. */
 static double quantile_u(const uint32_t *cells, double n, double p, const hist_ctx *h, int *inside)
@@ -274,6 +504,7 @@ static void make_ctx(const pc_frame *frame, double cx_px, double cy_px, double o
         .k2 = 2.0 * outlier_sigma * outlier_sigma,
         .var_read = 2.0 * read_noise_dn * read_noise_dn + 1.0 / 6.0, /* two reads + quantisation */
         .gain = gain_dn_per_e, .sat = frame->saturation_dn, .bins = bins, .edge2 = edge2,
+        .reference = out->reference_kernel,
     };
 }
 
@@ -307,6 +538,7 @@ void pc_bin_annuli_robust_add(const pc_frame *frame, const pc_frame *dark, doubl
     const double u_hi = isfinite(c.sat) && c.sat > 0 ? u_of_v(c.sat, &h) : INFINITY;
     h.cell_u = (u_hi - h.u_lo) / (double)(PC_HIST_CELLS - 2);
     h.inv_cell_u = 1.0 / h.cell_u;
+    hist_cells_u16(&h);
     hist->windows = 0;
     if (outlier_sigma > 0 && h.cell_u <= HIST_MAX_CELL_U) {
         memset(hist->cells, 0, (size_t)c.bins * sizeof hist->cells[0]);

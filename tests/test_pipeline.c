@@ -303,6 +303,123 @@ static void test_binning_u16_equals_f32(void **state)
     }
 }
 
+/* The fast 16-bit row kernels against the plain scalar reference (pc_annuli.reference_kernel 1)
+ * on frames with everything the tests can reject: noise on a steep profile, hot and dead
+ * pixels, 3x3 clusters, a saturated region, saturated pairs and lone stuck pixels, a random
+ * dark (v below 0 in places) or none, centres inside, at the corner and outside the frame, few
+ * and many bins, the neighbour test on and off, plain and robust. Counts, rejections, the sums
+ * of v and v^2 (exact integers in both) and the robust pass's histograms must be equal; the r^2
+ * moments (closed forms per run against a sum per pixel) within 1e-10 of their scale (the
+ * samples the bin saw times its range of q = r^2 - edge^2, or q^2, or |v| q): each is rounded
+ * to about 1e-16 of r_max^2 per pixel, in the reference's r^2 and in the closed forms. A
+ * float frame takes the reference kernels in both settings: identical. */
+static void expect_same_annuli(const pc_annuli *fa, const pc_annuli *ra, const char *what)
+{
+    assert_int_equal(fa->bins, ra->bins);
+    for (uint32_t k = 0; k < ra->bins; k++) {
+        if (fa->count[k] != ra->count[k] || fa->outliers[k] != ra->outliers[k] ||
+            fa->saturated[k] != ra->saturated[k] || fa->sum[k] != ra->sum[k] ||
+            fa->sum_sq[k] != ra->sum_sq[k])
+            fail_msg("%s: bin %u: count %u/%u outliers %u/%u saturated %u/%u sum %.17g/%.17g "
+                     "sum_sq %.17g/%.17g (fast/reference)", what, k, fa->count[k], ra->count[k],
+                     fa->outliers[k], ra->outliers[k], fa->saturated[k], ra->saturated[k],
+                     fa->sum[k], ra->sum[k], fa->sum_sq[k], ra->sum_sq[k]);
+        /* the scale: every sample the bin saw (the rejected are taken back out), its q range */
+        const double e0 = ra->dr_px * k, e1 = ra->dr_px * (k + 1), q_range = e1 * e1 - e0 * e0;
+        const double seen = (double)ra->count[k] + ra->outliers[k] + ra->saturated[k];
+        const double s_q = seen * q_range + 1.0, s_q2 = seen * q_range * q_range + 1.0;
+        const double s_vq = sqrt(ra->sum_sq[k] * seen) * q_range + 1.0;
+        if (!(fabs(fa->sum_r2[k] - ra->sum_r2[k]) <= 1e-10 * s_q) ||
+            !(fabs(fa->sum_r4[k] - ra->sum_r4[k]) <= 1e-10 * s_q2) ||
+            !(fabs(fa->sum_v_r2[k] - ra->sum_v_r2[k]) <= 1e-10 * s_vq))
+            fail_msg("%s: bin %u: r^2 moments %.17g/%.17g %.17g/%.17g %.17g/%.17g", what, k,
+                     fa->sum_r2[k], ra->sum_r2[k], fa->sum_r4[k], ra->sum_r4[k], fa->sum_v_r2[k],
+                     ra->sum_v_r2[k]);
+    }
+}
+
+static void render_defective_u16(double cx, double cy, int with_dark)
+{
+    for (uint32_t y = 0; y < H; y++)
+        for (uint32_t x = 0; x < W; x++) {
+            double dx = x + 0.5 - cx, dy = y + 0.5 - cy, r2 = dx * dx + dy * dy;
+            double dark = with_dark ? 100.0 + 3.0 * nrand() : 0.0;
+            double v = 30000.0 / (1.0 + r2 / 400.0) + 20.0 + dark;
+            v += sqrt(v) * nrand();
+            udark[y * W + x] = (uint16_t)(with_dark ? lround(dark) : 0);
+            ubuf[y * W + x] = (uint16_t)lround(v < 0 ? 0 : v > 65535 ? 65535 : v);
+        }
+    for (int i = 0; i < 300; i++) { /* hot, dead, stuck */
+        uint32_t x = (uint32_t)(urand() * W), y = (uint32_t)(urand() * H);
+        double u = urand();
+        ubuf[y * W + x] = (uint16_t)(u < 0.4 ? 60000 : u < 0.8 ? 0 : 4095);
+    }
+    for (int i = 0; i < 12; i++) { /* 3x3 clusters */
+        uint32_t x = 1 + (uint32_t)(urand() * (W - 3)), y = 1 + (uint32_t)(urand() * (H - 3));
+        for (uint32_t j = 0; j < 9; j++) ubuf[(y - 1 + j / 3) * W + x - 1 + j % 3] = 50000;
+    }
+    for (uint32_t y = 10; y < 16; y++) /* a saturated region at the frame's edge */
+        for (uint32_t x = 0; x < 20; x++) ubuf[y * W + x] = 4095;
+    ubuf[100 * W + 50] = ubuf[100 * W + 51] = 4095; /* a saturated pair */
+    ubuf[0] = 4095;                                  /* the corners */
+    ubuf[W * H - 1] = 0;
+}
+
+static void test_binning_fast_equals_reference(void **state)
+{
+    (void)state;
+    static pc_annuli fast, ref;
+    static pc_annulus_hist hist_ref;
+    const double centres[][2] = {{81.3, 57.6}, {2.3, 3.7}, {157.9, 118.2}, {-20.5, 60.2},
+                                 {170.0, 130.0}, {80.0, 60.0}};
+    const uint32_t bins[] = {10, 37, 160};
+    const double sigmas[] = {6.0, 0.0};
+    char what[160];
+    for (int dk = 0; dk < 2; dk++)
+        for (size_t ci = 0; ci < sizeof centres / sizeof centres[0]; ci++) {
+            const double cx = centres[ci][0], cy = centres[ci][1];
+            render_defective_u16(cx, cy, dk);
+            pc_frame f = {ubuf, PC_PIXFMT_U16, W, H, W, 4095}, d = f;
+            d.data = udark;
+            for (size_t bi = 0; bi < 3; bi++)
+                for (size_t si = 0; si < 2; si++)
+                    for (int robust = 0; robust < 2; robust++) {
+                        const double r_max = 120.0;
+                        snprintf(what, sizeof what, "u16 dark %d centre (%g, %g) %u bins sigma %g %s",
+                                 dk, cx, cy, bins[bi], sigmas[si], robust ? "robust" : "plain");
+                        pc_annuli_reset(&fast, r_max, bins[bi]);
+                        pc_annuli_reset(&ref, r_max, bins[bi]);
+                        ref.reference_kernel = 1;
+                        if (robust) {
+                            pc_bin_annuli_robust_add(&f, dk ? &d : NULL, cx, cy, sigmas[si], 1.0, 2.5,
+                                                     &ws.hist, &fast);
+                            pc_bin_annuli_robust_add(&f, dk ? &d : NULL, cx, cy, sigmas[si], 1.0, 2.5,
+                                                     &hist_ref, &ref);
+                            assert_int_equal(ws.hist.windows, hist_ref.windows);
+                            assert_memory_equal(ws.hist.cells, hist_ref.cells,
+                                                bins[bi] * sizeof hist_ref.cells[0]);
+                        } else {
+                            pc_bin_annuli_add(&f, dk ? &d : NULL, cx, cy, sigmas[si], 1.0, 2.5, &fast);
+                            pc_bin_annuli_add(&f, dk ? &d : NULL, cx, cy, sigmas[si], 1.0, 2.5, &ref);
+                        }
+                        expect_same_annuli(&fast, &ref, what);
+                    }
+        }
+    /* a float frame: the reference kernels either way */
+    render_defective_u16(81.3, 57.6, 1);
+    for (int i = 0; i < W * H; i++) { fbuf[i] = ubuf[i]; dbuf[i] = udark[i]; }
+    pc_frame ff = frame_f32(fbuf, W, H, 4095), df = frame_f32(dbuf, W, H, 4095);
+    pc_annuli_reset(&fast, 120.0, 37);
+    pc_annuli_reset(&ref, 120.0, 37);
+    ref.reference_kernel = 1;
+    pc_bin_annuli_robust_add(&ff, &df, 81.3, 57.6, 6.0, 1.0, 2.5, &ws.hist, &fast);
+    pc_bin_annuli_robust_add(&ff, &df, 81.3, 57.6, 6.0, 1.0, 2.5, &hist_ref, &ref);
+    for (uint32_t k = 0; k < 37; k++) {
+        assert_true(fast.sum_r2[k] == ref.sum_r2[k] && fast.sum_v_r2[k] == ref.sum_v_r2[k]);
+        assert_true(fast.count[k] == ref.count[k] && fast.outliers[k] == ref.outliers[k]);
+    }
+}
+
 /* Centre within 0.05 px of the truth, saturated spot, at several sub-pixel offsets and near the
  * frame's edge; the halo's symmetry does the refinement. */
 static void test_center_subpixel_saturated(void **state)
@@ -600,6 +717,7 @@ int main(void)
         cmocka_unit_test(test_center_with_noise_and_hot_pixels),
         cmocka_unit_test(test_center_none_in_flat_or_noise),
         cmocka_unit_test(test_center_fast_equals_reference),
+        cmocka_unit_test(test_binning_fast_equals_reference),
         cmocka_unit_test(test_fit_hg_exact),
         cmocka_unit_test(test_fit_hg_uncertainty_calibrated),
         cmocka_unit_test(test_fit_tthg_exact),
