@@ -109,6 +109,7 @@ DEFINE_BIN_ROW(bin_row_f32, float)
 typedef struct {
     double s0, s0sq, g, u_lo, cell_u, inv_cell_u, inv_s0, two_over_g;
     int32_t cell_v[PC_HIST_CELLS + 1]; /* 16-bit path: cell j holds the integer v in [cell_v[j], cell_v[j + 1]) */
+    double half2[2 * PC_MAX_BINS + 1]; /* 16-bit path: half-bin j is [half2[j], half2[j + 1]) in r^2 */
 } hist_ctx;
 
 static inline double u_of_v(double v, const hist_ctx *h)
@@ -301,9 +302,15 @@ static uint32_t cell_of_v(double v, const hist_ctx *h)
 }
 
 /* cell_v: the smallest integer sample of each cell by bisection on cell_of_v (which rises with
- * v), so the 16-bit histogram pass needs no sqrt per pixel. */
-static void hist_cells_u16(hist_ctx *h)
+ * v), so the 16-bit histogram pass needs no sqrt per pixel; half2: the half-bins' edges, each
+ * bin split where r^2 + r^2 >= edge2[k] + edge2[k + 1] as in the reference. */
+static void hist_prepare_u16(hist_ctx *h, const bin_ctx *c)
 {
+    for (uint32_t k = 0; k < c->bins; k++) {
+        h->half2[2 * k] = c->edge2[k];
+        h->half2[2 * k + 1] = (c->edge2[k] + c->edge2[k + 1]) * 0.5;
+    }
+    h->half2[2 * c->bins] = c->edge2[c->bins];
     h->cell_v[0] = INT32_MIN;
     h->cell_v[PC_HIST_CELLS] = INT32_MAX;
     for (uint32_t j = 1; j < PC_HIST_CELLS; j++) {
@@ -318,9 +325,8 @@ static void hist_cells_u16(hist_ctx *h)
     }
 }
 
-/* The histogram pass: the row in runs of one half-bin (j: bin j / 2, its outer half j & 1, split
- * where r^2 + r^2 >= edge2[k] + edge2[k + 1] as in the reference), the cell from cell_v, a cell's
- * count added once per run of samples in it. */
+/* The histogram pass: the row in runs of one half-bin (j: bin j / 2, its outer half j & 1), the
+ * cell from cell_v, a cell's count added once per run of samples in it. */
 static void hist_row_u16_fast(const uint16_t *f, const uint16_t *d, size_t stride, uint32_t y,
                               uint32_t x0, uint32_t x1, const bin_ctx *c, const hist_ctx *h,
                               pc_annulus_hist *o)
@@ -332,7 +338,6 @@ static void hist_row_u16_fast(const uint16_t *f, const uint16_t *d, size_t strid
     uint32_t j = 0, cell = 0, run_cell = 0, run = 0;
     uint32_t *cells = o->cells[0][0];
     double lo2 = 1, hi2 = 0;
-#define HALF_LO(j) ((j) & 1u ? (c->edge2[(j) >> 1] + c->edge2[((j) >> 1) + 1]) * 0.5 : c->edge2[(j) >> 1])
     double xh = (double)x0 + 0.5;
     for (uint32_t x = x0; x < x1; x++, xh += 1.0) {
         const double dx = xh - c->cx, r2 = dx * dx + dy2;
@@ -344,10 +349,10 @@ static void hist_row_u16_fast(const uint16_t *f, const uint16_t *d, size_t strid
                 if (dx < 0) continue;
                 break;
             }
-            while (j > 0 && r2 < HALF_LO(j)) j--;
-            while (j + 1 < halves && r2 >= HALF_LO(j + 1)) j++;
-            lo2 = HALF_LO(j);
-            hi2 = HALF_LO(j + 1);
+            while (j > 0 && r2 < h->half2[j]) j--;
+            while (j + 1 < halves && r2 >= h->half2[j + 1]) j++;
+            lo2 = h->half2[j];
+            hi2 = h->half2[j + 1];
             cells = o->cells[j >> 1][j & 1u];
         }
         const int32_t raw = row[x];
@@ -366,7 +371,6 @@ static void hist_row_u16_fast(const uint16_t *f, const uint16_t *d, size_t strid
         run++;
     }
     cells[run_cell] += run;
-#undef HALF_LO
 }
 
 static void hist_row_u16(const uint16_t *f, const uint16_t *d, size_t stride, uint32_t y,
@@ -538,7 +542,7 @@ void pc_bin_annuli_robust_add(const pc_frame *frame, const pc_frame *dark, doubl
     const double u_hi = isfinite(c.sat) && c.sat > 0 ? u_of_v(c.sat, &h) : INFINITY;
     h.cell_u = (u_hi - h.u_lo) / (double)(PC_HIST_CELLS - 2);
     h.inv_cell_u = 1.0 / h.cell_u;
-    hist_cells_u16(&h);
+    hist_prepare_u16(&h, &c);
     hist->windows = 0;
     if (outlier_sigma > 0 && h.cell_u <= HIST_MAX_CELL_U) {
         memset(hist->cells, 0, (size_t)c.bins * sizeof hist->cells[0]);
