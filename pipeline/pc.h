@@ -229,6 +229,19 @@ void pc_bin_annuli_cfa_add(const pc_frame *frame, const pc_frame *dark, int cfa,
                            double read_noise_dn, int robust, pc_annulus_hist *const *hist,
                            pc_annuli *const *out);
 
+/* The exact geometry of each bin (bins of width dr_px about the centre) inside a width x height
+ * frame: the area of its annulus inside the frame and the mean r^2 over that area, px^2
+ * (pc_flux.c; 0 for an annulus wholly outside). Once per geometry. */
+void pc_annulus_geometry(double cx_px, double cy_px, uint32_t width, uint32_t height,
+                         double dr_px, uint32_t bins, double *area_px2, double *mean_r2_px2);
+/* Each bin's annular flux, the integral of the dark-subtracted light over its annulus inside
+ * the frame, DN px^2 per frame, with its statistical error: the bin's line in r^2 read at the
+ * area's mean r^2, less the pixels' own averaging (from the line's slope and the profile's
+ * curvature across the bin and its neighbours), times the exact area (pc_annulus_geometry's).
+ * 0 for a bin with fewer than 3 samples or no area. */
+void pc_annular_flux(const pc_annuli *a, const double *area_px2, const double *mean_r2_px2,
+                     double *flux_dn, double *flux_err_dn);
+
 /* Profile of the annuli, per microsecond of exposure_us (> 0). */
 void pc_profile_from_annuli(const pc_annuli *a, double exposure_us, pc_profile *out);
 /* Exposure bracket (docs/PHYSICS.md "Dynamic range"): each bin of `merged` takes the longest exposure

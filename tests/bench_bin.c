@@ -1,7 +1,8 @@
 /* make bench-pyfai, our half: the analytic frame (bench_frame.h) binned at 64, 256 and 1024 bins
  * by pc_bin_annuli (neighbour test) and the robust binning `measure` uses, each timed against a
  * plain sum of the same two buffers in the same process (medians of interleaved runs, wall
- * clock, one thread). Writes DIR/frame.u16 and DIR/dark.u16 (raw, native order) for pyFAI and
+ * clock, one thread), and the robust binning followed by the exact annular flux (pc_flux.c; its
+ * geometry once per geometry, the setup). Writes DIR/frame.u16 and DIR/dark.u16 (raw, native order) for pyFAI and
  * DIR/ours.tsv: one line per method and bins with the times and the per-bin sums and counts;
  * tests/bench_pyfai.py prints the table. Usage: bench_bin DIR */
 #include <stdio.h>
@@ -37,13 +38,23 @@ static int write_raw(const char *dir, const char *name, const uint16_t *b, size_
     return 0;
 }
 
+/* One line of ours.tsv: sums and what they are the sums of (counts, or for the exact flux the
+ * exact areas), so that the table's means are sums / areas. */
+static void print_line(FILE *out, const char *method, uint32_t bins, double setup_s, double frame_s,
+                       double plain_s, const double *sums, const double *areas)
+{
+    fprintf(out, "ours\t%s\t%u\t1\t%.9g\t%.9g\t%.9g\t", method, bins, setup_s, frame_s, plain_s);
+    for (uint32_t k = 0; k < bins; k++) fprintf(out, "%s%.17g", k ? "," : "", sums[k]);
+    fputc('\t', out);
+    for (uint32_t k = 0; k < bins; k++) fprintf(out, "%s%.17g", k ? "," : "", areas[k]);
+    fputc('\n', out);
+}
+
 static void print_row(FILE *out, const char *method, uint32_t bins, double frame_s, double plain_s)
 {
-    fprintf(out, "ours\t%s\t%u\t1\t0\t%.9g\t%.9g\t", method, bins, frame_s, plain_s);
-    for (uint32_t k = 0; k < bins; k++) fprintf(out, "%s%.17g", k ? "," : "", annuli.sum[k]);
-    fputc('\t', out);
-    for (uint32_t k = 0; k < bins; k++) fprintf(out, "%s%u", k ? "," : "", annuli.count[k]);
-    fputc('\n', out);
+    static double counts[PC_MAX_BINS];
+    for (uint32_t k = 0; k < bins; k++) counts[k] = annuli.count[k];
+    print_line(out, method, bins, 0, frame_s, plain_s, annuli.sum, counts);
 }
 
 int main(int argc, char **argv)
@@ -69,7 +80,11 @@ int main(int argc, char **argv)
     const uint32_t bin_counts[3] = {64, 256, 1024};
     for (int b = 0; b < 3; b++) {
         const uint32_t bins = bin_counts[b];
-        double t_plain[RUNS], t_bin[RUNS], t_robust[RUNS];
+        double t_plain[RUNS], t_bin[RUNS], t_robust[RUNS], t_flux[RUNS];
+        static double area[PC_MAX_BINS], mean_r2[PC_MAX_BINS], flux[PC_MAX_BINS], flux_err[PC_MAX_BINS];
+        const double g0 = bu_now_s();
+        pc_annulus_geometry(BF_CX, BF_CY, BF_W, BF_H, BF_R_MAX / bins, bins, area, mean_r2);
+        const double setup_s = bu_now_s() - g0;
         for (int r = 0; r < RUNS; r++) {
             bu_progress("bench_bin: %u bins, run %d of %d", bins, r + 1, RUNS);
             double t0 = bu_now_s();
@@ -80,10 +95,14 @@ int main(int argc, char **argv)
             pc_annuli_reset(&annuli, BF_R_MAX, bins);
             pc_bin_annuli_robust_add(&f, &d, BF_CX, BF_CY, 6.0, 1.0, 2.5, &ws.hist, &annuli);
             double t3 = bu_now_s();
-            t_plain[r] = t1 - t0; t_bin[r] = t2 - t1; t_robust[r] = t3 - t2;
+            pc_annular_flux(&annuli, area, mean_r2, flux, flux_err);
+            double t4 = bu_now_s();
+            t_plain[r] = t1 - t0; t_bin[r] = t2 - t1; t_robust[r] = t3 - t2; t_flux[r] = t4 - t2;
         }
         double mp = bu_median(t_plain, RUNS);
         print_row(out, "robust binning (measure's), pixel centres", bins, bu_median(t_robust, RUNS), mp);
+        print_line(out, "robust binning + exact annular flux (pc_annular_flux)", bins, setup_s,
+                   bu_median(t_flux, RUNS), mp, flux, area);
         pc_bin_annuli(&f, &d, BF_CX, BF_CY, BF_R_MAX, bins, 6.0, 1.0, 2.5, &annuli);
         print_row(out, "pc_bin_annuli, neighbour test, pixel centres", bins, bu_median(t_bin, RUNS), mp);
     }

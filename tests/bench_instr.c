@@ -42,6 +42,9 @@ int main(void)
     STAGE("bin_annuli_256", pc_bin_annuli(&f, &d, BF_CX, BF_CY, BF_R_MAX, 256, 6.0, 1.0, 2.5, &annuli));
     STAGE("bin_robust_256", (pc_annuli_reset(&annuli, BF_R_MAX, 256),
                              pc_bin_annuli_robust_add(&f, &d, BF_CX, BF_CY, 6.0, 1.0, 2.5, &ws.hist, &annuli)));
+    static double area[PC_MAX_BINS], mean_r2[PC_MAX_BINS], flux[PC_MAX_BINS], flux_err[PC_MAX_BINS];
+    STAGE("annulus_geometry_256", pc_annulus_geometry(BF_CX, BF_CY, BF_W, BF_H, BF_R_MAX / 256, 256, area, mean_r2));
+    STAGE("annular_flux_256", pc_annular_flux(&annuli, area, mean_r2, flux, flux_err));
     if (st1 != PC_OK || st2 != PC_OK) {
         fprintf(stderr, "bench_instr: no centre found in the analytic frame\n");
         return 1;

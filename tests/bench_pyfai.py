@@ -76,7 +76,7 @@ def main():
             ours.append(dict(method=f[1], bins=int(f[2]), threads=f[3], setup=float(f[4]),
                              frame_s=float(f[5]), plain_s=float(f[6]),
                              sums=np.array([float(v) for v in f[7].split(",")]),
-                             counts=np.array([int(v) for v in f[8].split(",")])))
+                             counts=np.array([float(v) for v in f[8].split(",")])))
     # 1 mm pixels and the radius in the detector plane: r_mm is the radius in pixels; the PONI
     # (the beam's foot) at the centre, pixel (i, j) covering [i, i+1) x [j, j+1) as ours
     det = Detector(pixel1=1e-3, pixel2=1e-3, max_shape=(H, W))
@@ -117,7 +117,7 @@ def main():
                   % (name, tag, bins, threads, setup, 1e3 * per, mpix / per, per / t_ref,
                      per / plain, es, eo, rms_rel(means, gm)))
         for o in [o for o in ours if o["bins"] == bins]:
-            means = o["sums"] / np.maximum(o["counts"], 1)
+            means = o["sums"] / np.maximum(o["counts"], 1e-300)  # counts, or the exact areas
             print("| ours: %s | %d | %s | %.3f | %.2f | %.0f | %.2f | %.1f | %.2e | %.2e | %.2e |"
                   % (o["method"], bins, o["threads"], o["setup"], 1e3 * o["frame_s"],
                      mpix / o["frame_s"], o["frame_s"] / t_ref, o["frame_s"] / o["plain_s"],
@@ -125,7 +125,8 @@ def main():
         print("| plain sum of frame - dark (ours' baseline) | %d | 1 | 0 | %.2f | %.0f | %.2f | 1.0 | | | |"
               % (bins, 1e3 * plain, mpix / plain, plain / t_ref))
     print("(ratio to pyFAI's fastest below 1: faster than pyFAI; pixel-centre binning's sums err "
-          "by the annuli's pixelisation, which exact splitting removes)")
+          "by the annuli's pixelisation, which exact splitting and the exact annular flux remove; "
+          "ours' setup: the annuli's exact geometry, once per geometry)")
 
 
 if __name__ == "__main__":

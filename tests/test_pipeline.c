@@ -645,6 +645,149 @@ static void assert_result_finite(const pc_result *r)
     assert_true(isfinite(r->fit.g) || !r->fit.ok);
 }
 
+/* ---- exact annular flux (pc_flux.c) ----
+ * The analytic frame of tests/bench_frame.h, I = A / (1 + r^2 / a^2), as floats (no rounding to
+ * integers), each pixel its area average by 4x4 Gauss-Legendre. The golden flux of annulus
+ * [r1, r2) inside the frame is integrated here in polar coordinates, independently of
+ * pc_flux.c's chords: the angle of each circle inside the frame from its crossings with the
+ * four sides, times I r, over r in 64 five-point Gauss-Legendre panels between the distances to
+ * the sides and corners (where that angle has kinks); without clipping it matches the closed
+ * form pi A a^2 ln((a^2 + r2^2) / (a^2 + r1^2)) to 1e-10. */
+#define AF_W 2028
+#define AF_H 1520
+#define AF_A 60000.0
+#define AF_WIDTH 60.0
+static float af_frame[AF_W * AF_H];
+
+static double af_profile(double r2) { return AF_A / (1.0 + r2 / (AF_WIDTH * AF_WIDTH)); }
+
+static double af_angle_inside(double cx, double cy, double r)
+{
+    double ang[8];
+    int n = 0;
+    const double sides[4] = {-cx, AF_W - cx, -cy, AF_H - cy};
+    for (int i = 0; i < 4; i++)
+        if (fabs(sides[i]) < r) {
+            const double t = acos(sides[i] / r);
+            ang[n++] = i < 2 ? t : M_PI / 2 - t;
+            ang[n++] = i < 2 ? -t : M_PI / 2 + t;
+        }
+    if (n == 0) return cx > 0 && cx < AF_W && cy > 0 && cy < AF_H ? 2 * M_PI : 0;
+    for (int i = 0; i < n; i++) ang[i] = fmod(ang[i] + 4 * M_PI, 2 * M_PI);
+    for (int i = 1; i < n; i++)
+        for (int j = i; j > 0 && ang[j] < ang[j - 1]; j--) { double t = ang[j]; ang[j] = ang[j - 1]; ang[j - 1] = t; }
+    double total = 0;
+    for (int i = 0; i < n; i++) {
+        const double t0 = ang[i], t1 = i + 1 < n ? ang[i + 1] : ang[0] + 2 * M_PI, tm = 0.5 * (t0 + t1);
+        const double x = cx + r * cos(tm), y = cy + r * sin(tm);
+        if (x > 0 && x < AF_W && y > 0 && y < AF_H) total += t1 - t0;
+    }
+    return total;
+}
+
+static double af_golden(double cx, double cy, double r1, double r2)
+{
+    static const double x5[5] = {-0.9061798459386640, -0.5384693101056831, 0, 0.5384693101056831, 0.9061798459386640};
+    static const double w5[5] = {0.2369268850561891, 0.4786286704993665, 0.5688888888888889, 0.4786286704993665, 0.2369268850561891};
+    double cuts[10] = {r1, r2};
+    int n = 2;
+    const double d[8] = {cx, AF_W - cx, cy, AF_H - cy, hypot(cx, cy), hypot(AF_W - cx, cy),
+                         hypot(cx, AF_H - cy), hypot(AF_W - cx, AF_H - cy)};
+    for (int i = 0; i < 8; i++) if (d[i] > r1 && d[i] < r2) cuts[n++] = d[i];
+    for (int i = 1; i < n; i++)
+        for (int j = i; j > 0 && cuts[j] < cuts[j - 1]; j--) { double t = cuts[j]; cuts[j] = cuts[j - 1]; cuts[j - 1] = t; }
+    double total = 0;
+    for (int p = 0; p + 1 < n; p++) {
+        const double h = (cuts[p + 1] - cuts[p]) / 64;
+        for (int i = 0; i < 64; i++)
+            for (int q = 0; q < 5; q++) {
+                const double r = cuts[p] + i * h + 0.5 * h * (1 + x5[q]);
+                total += 0.5 * h * w5[q] * af_profile(r * r) * r * af_angle_inside(cx, cy, r);
+            }
+    }
+    return total;
+}
+
+static void af_render(double cx, double cy)
+{
+    static const double n4[4] = {-0.8611363115940526, -0.3399810435848563, 0.3399810435848563, 0.8611363115940526};
+    static const double w4[4] = {0.3478548451374538, 0.6521451548625461, 0.6521451548625461, 0.3478548451374538};
+    for (uint32_t y = 0; y < AF_H; y++)
+        for (uint32_t x = 0; x < AF_W; x++) {
+            double v = 0;
+            for (int i = 0; i < 4; i++)
+                for (int j = 0; j < 4; j++) {
+                    const double dx = x + 0.5 + 0.5 * n4[i] - cx, dy = y + 0.5 + 0.5 * n4[j] - cy;
+                    v += 0.25 * w4[i] * w4[j] * af_profile(dx * dx + dy * dy);
+                }
+            af_frame[(size_t)y * AF_W + x] = (float)v;
+        }
+}
+
+/* The exact geometry: a disc inside the frame has area pi R^2 and mean r^2 R^2 / 2 summed over
+ * its annuli; annuli past the farthest corner have none, and all of them together cover the
+ * frame. */
+static void test_annulus_geometry_exact(void **state)
+{
+    (void)state;
+    static double area[PC_MAX_BINS], mean_r2[PC_MAX_BINS];
+    pc_annulus_geometry(1001.3, 772.6, AF_W, AF_H, 747.0 / 256, 256, area, mean_r2);
+    double total = 0, moment = 0;
+    for (uint32_t k = 0; k < 256; k++) {
+        const double r1 = 747.0 / 256 * k, r2 = r1 + 747.0 / 256;
+        assert_true(fabs(area[k] - M_PI * (r2 * r2 - r1 * r1)) <= 1e-9 * area[k]);
+        total += area[k];
+        moment += area[k] * mean_r2[k];
+    }
+    assert_true(fabs(total - M_PI * 747.0 * 747.0) <= 1e-10 * total);
+    assert_true(fabs(moment - M_PI * pow(747.0, 4) / 2) <= 1e-10 * moment);
+    pc_annulus_geometry(300.7, 200.2, AF_W, AF_H, 10.0, 256, area, mean_r2);
+    total = 0;
+    for (uint32_t k = 0; k < 256; k++) total += area[k];
+    assert_true(fabs(total - (double)AF_W * AF_H) <= 1e-9 * total); /* 2560 px > the farthest corner */
+    assert_true(area[255] == 0.0);
+}
+
+/* Per-bin relative error of the exact flux at most 1e-5 at 256 bins, centre inside the frame,
+ * every annulus inside it (bench_frame.h's geometry) and annuli cut by the frame (centre near a
+ * corner, r up to 1500 px). Measured: 3.3e-6 and 6.3e-6 at most (RMS 5e-7, 8e-7); what is left
+ * is the pixels' fourth-order averaging and the profile's third derivative across a bin, and
+ * the float samples' rounding (6e-8). The sum over pixel centres errs by more than 1e-3 in some
+ * bin of both, which the bound tells apart. (64 bins: 1.4e-5 at most; a centre outside the frame:
+ * 4e-5 in its first bins, slivers; 1024 bins: bins with fewer than 3 pixel centres get none.) */
+static void test_annular_flux_exact(void **state)
+{
+    (void)state;
+    static double area[PC_MAX_BINS], mean_r2[PC_MAX_BINS], flux[PC_MAX_BINS], flux_err[PC_MAX_BINS];
+    const double geo[2][3] = {{1001.3, 772.6, 747.0}, {300.7, 200.2, 1500.0}};
+    /* the golden itself against the closed form, no clipping */
+    const double a2 = AF_WIDTH * AF_WIDTH;
+    assert_true(fabs(af_golden(1001.3, 772.6, 100, 103) /
+                     (M_PI * AF_A * a2 * log((a2 + 103.0 * 103.0) / (a2 + 100.0 * 100.0))) - 1) < 1e-10);
+    for (int g = 0; g < 2; g++) {
+        const double cx = geo[g][0], cy = geo[g][1], r_max = geo[g][2];
+        af_render(cx, cy);
+        pc_frame f = frame_f32(af_frame, AF_W, AF_H, 1e30);
+        pc_bin_annuli(&f, NULL, cx, cy, r_max, 256, 6.0, 1.0, 2.5, &tu_annuli);
+        pc_annulus_geometry(cx, cy, AF_W, AF_H, tu_annuli.dr_px, 256, area, mean_r2);
+        pc_annular_flux(&tu_annuli, area, mean_r2, flux, flux_err);
+        double worst = 0, worst_sum = 0;
+        uint32_t at = 0;
+        for (uint32_t k = 0; k < 256; k++) {
+            const double r1 = tu_annuli.dr_px * k, gold = af_golden(cx, cy, r1, r1 + tu_annuli.dr_px);
+            assert_true(gold > 0);
+            const double e = fabs(flux[k] / gold - 1), es = fabs(tu_annuli.sum[k] / gold - 1);
+            if (e > worst) { worst = e; at = k; }
+            if (es > worst_sum) worst_sum = es;
+            assert_true(flux_err[k] > 0 && flux_err[k] < 1e-3 * flux[k]);
+        }
+        printf("  centre (%.1f, %.1f), r < %.0f px, 256 bins: exact flux err %.2e at most (bin %u), "
+               "pixel-centre sums %.2e\n", cx, cy, r_max, worst, at, worst_sum);
+        assert_true(worst <= 1e-5);
+        assert_true(worst_sum > 1e-3);
+    }
+}
+
 /* Hard inputs end with finite outputs or flags, never a crash. */
 static void test_measure_hard_inputs(void **state)
 {
@@ -723,6 +866,8 @@ int main(void)
         cmocka_unit_test(test_fit_tthg_exact),
         cmocka_unit_test(test_fit_hg_too_few_bins),
         cmocka_unit_test(test_measure_hard_inputs),
+        cmocka_unit_test(test_annulus_geometry_exact),
+        cmocka_unit_test(test_annular_flux_exact),
     };
     return cmocka_run_group_tests_name("pipeline", tests, NULL, NULL);
 }
