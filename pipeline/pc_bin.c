@@ -223,11 +223,19 @@ static inline void flush_run(pc_annuli *a, uint32_t k, bin_run *r)
     *r = (bin_run){0, 0, 0, 0, 0, 0};
 }
 
-static void bin_row_u16_fast(const uint16_t *f, const uint16_t *d, size_t stride, uint32_t width,
-                             uint32_t height, uint32_t y, uint32_t x0, uint32_t x1,
-                             const bin_ctx *c, pc_annuli *a)
+/* Inlined once per (dark, windows) pair, so the loop tests neither. */
+#if defined(__GNUC__)
+#define PC_ALWAYS_INLINE inline __attribute__((always_inline))
+#else
+#define PC_ALWAYS_INLINE inline
+#endif
+static PC_ALWAYS_INLINE void bin_row_u16_run(const uint16_t *f, const uint16_t *d, size_t stride,
+                                             uint32_t width, uint32_t height, uint32_t y,
+                                             uint32_t x0, uint32_t x1, const bin_ctx *c,
+                                             pc_annuli *a, const int with_dark,
+                                             const int with_window)
 {
-    const uint16_t *row = f + (size_t)y * stride, *drow = d ? d + (size_t)y * stride : NULL;
+    const uint16_t *row = f + (size_t)y * stride, *drow = with_dark ? d + (size_t)y * stride : NULL;
     const int has_up = y > 0, has_down = y + 1 < height;
     const int inner_row = has_up && has_down && c->k2 > 0;
     const double dy = (double)y + 0.5 - c->cy, dy2 = dy * dy;
@@ -235,7 +243,12 @@ static void bin_row_u16_fast(const uint16_t *f, const uint16_t *d, size_t stride
     /* the current bin k: [lo2, hi2) in r^2 and its window (none: level 0, width infinite) */
     uint32_t k = 0;
     double lo2 = 1, hi2 = 0, level = 0, slope = 0, hw2 = INFINITY;
-    double v_left = NAN, left_lim = 0; /* the previous usable sample, k2 var at its level */
+    /* the previous usable sample; left_floor: at most the reference's k2 var_l at its level, so
+     * that (v - v_left)^2 <= left_floor is "near" without computing var_l: var_l at v_left
+     * itself after a bin change, else bin_floor, var_l at the lowest sample the bin's window
+     * lets through (var_read alone without a window or for a gain below 0) */
+    double v_left = NAN, left_floor = -1, bin_floor = -1;
+    const int floor_ok = c->gain >= 0;
     bin_run run = {0, 0, 0, 0, 0, 0};
     double xh = (double)x0 + 0.5;      /* (double)x + 0.5, exactly */
     for (uint32_t x = x0; x < x1; x++, xh += 1.0) {
@@ -251,29 +264,38 @@ static void bin_row_u16_fast(const uint16_t *f, const uint16_t *d, size_t stride
             while (k + 1 < c->bins && r2 >= c->edge2[k + 1]) k++;
             lo2 = c->edge2[k];
             hi2 = c->edge2[k + 1];
-            if (c->win) {
+            double v_floor = 0;
+            if (with_window) {
                 level = c->win->level[k];
                 slope = c->win->slope[k];
                 hw2 = c->win->half_width2[k];
+                const double l_min = level + (slope < 0 ? slope * (hi2 - lo2) : 0);
+                v_floor = hw2 < INFINITY ? l_min - sqrt(hw2) * (1 + 1e-12) - 1e-9 * fabs(l_min) - 1e-6 : 0;
+                if (!(v_floor > 0)) v_floor = 0;
             }
+            bin_floor = floor_ok ? c->k2 * (c->var_read + c->gain * v_floor) * (1 - 1e-12) : -1;
+            left_floor = c->k2 * (c->var_read + c->gain * (v_left > 0 ? v_left : 0));
         }
         const double q = r2 - lo2;
-        const int32_t raw = row[x], v = raw - (drow ? (int32_t)drow[x] : 0);
+        const int32_t raw = row[x], v = raw - (with_dark ? (int32_t)drow[x] : 0);
         if (raw >= sat) {
             saturated_u16(row, drow, stride, width, has_up, has_down, x, k, q, c, a);
             continue;
         }
         const double vd = (double)v;
-        const double dv = vd - (level + slope * q);
-        if (dv * dv > hw2) { a->outliers[k]++; continue; }
+        if (with_window) {
+            const double dv = vd - (level + slope * q);
+            if (dv * dv > hw2) { a->outliers[k]++; continue; }
+        }
         const double dl = vd - v_left;
-        if (!(dl * dl <= left_lim) && inner_row && x > 0 && x + 1 < width &&
-            stands_out_u16(row, drow, stride, x, vd, c)) {
+        if (!(dl * dl <= left_floor) &&
+            !(dl * dl <= c->k2 * (c->var_read + c->gain * (v_left > 0 ? v_left : 0))) &&
+            inner_row && x > 0 && x + 1 < width && stands_out_u16(row, drow, stride, x, vd, c)) {
             a->outliers[k]++;
             continue;
         }
         v_left = vd;
-        left_lim = c->k2 * (c->var_read + c->gain * (vd > 0 ? vd : 0));
+        left_floor = bin_floor;
         run.n++;
         run.s_v += v;
         run.s_vv += (int64_t)v * v;
@@ -282,6 +304,16 @@ static void bin_row_u16_fast(const uint16_t *f, const uint16_t *d, size_t stride
         run.s_vq += vd * q;
     }
     flush_run(a, k, &run);
+}
+
+static void bin_row_u16_fast(const uint16_t *f, const uint16_t *d, size_t stride, uint32_t width,
+                             uint32_t height, uint32_t y, uint32_t x0, uint32_t x1,
+                             const bin_ctx *c, pc_annuli *a)
+{
+    if (d && c->win) bin_row_u16_run(f, d, stride, width, height, y, x0, x1, c, a, 1, 1);
+    else if (d) bin_row_u16_run(f, d, stride, width, height, y, x0, x1, c, a, 1, 0);
+    else if (c->win) bin_row_u16_run(f, d, stride, width, height, y, x0, x1, c, a, 0, 1);
+    else bin_row_u16_run(f, d, stride, width, height, y, x0, x1, c, a, 0, 0);
 }
 
 static void bin_row_u16(const uint16_t *f, const uint16_t *d, size_t stride, uint32_t width,
@@ -327,15 +359,17 @@ static void hist_prepare_u16(hist_ctx *h, const bin_ctx *c)
 
 /* The histogram pass: the row in runs of one half-bin (j: bin j / 2, its outer half j & 1), the
  * cell from cell_v, a cell's count added once per run of samples in it. */
-static void hist_row_u16_fast(const uint16_t *f, const uint16_t *d, size_t stride, uint32_t y,
-                              uint32_t x0, uint32_t x1, const bin_ctx *c, const hist_ctx *h,
-                              pc_annulus_hist *o)
+static PC_ALWAYS_INLINE void hist_row_u16_run(const uint16_t *f, const uint16_t *d, size_t stride,
+                                              uint32_t y, uint32_t x0, uint32_t x1,
+                                              const bin_ctx *c, const hist_ctx *h,
+                                              pc_annulus_hist *o, const int with_dark)
 {
-    const uint16_t *row = f + (size_t)y * stride, *drow = d ? d + (size_t)y * stride : NULL;
+    const uint16_t *row = f + (size_t)y * stride, *drow = with_dark ? d + (size_t)y * stride : NULL;
     const double dy = (double)y + 0.5 - c->cy, dy2 = dy * dy;
     const int32_t sat = sat_u16(c->sat);
     const uint32_t halves = 2 * c->bins;
     uint32_t j = 0, cell = 0, run_cell = 0, run = 0;
+    uint32_t cell_lo = 0, cell_span = 0; /* run_cell's samples: v - cell_lo < cell_span (mod 2^32) */
     uint32_t *cells = o->cells[0][0];
     double lo2 = 1, hi2 = 0;
     double xh = (double)x0 + 0.5;
@@ -355,22 +389,32 @@ static void hist_row_u16_fast(const uint16_t *f, const uint16_t *d, size_t strid
             hi2 = h->half2[j + 1];
             cells = o->cells[j >> 1][j & 1u];
         }
-        const int32_t raw = row[x];
-        if (raw >= sat) {
-            cell = PC_HIST_CELLS - 1;
-        } else {
-            const int32_t v = raw - (drow ? (int32_t)drow[x] : 0);
-            while (v < h->cell_v[cell]) cell--;
-            while (v >= h->cell_v[cell + 1]) cell++;
-        }
-        if (cell != run_cell) {
+        const int32_t raw = row[x], v = raw - (with_dark ? (int32_t)drow[x] : 0);
+        if (raw >= sat || (uint32_t)v - cell_lo >= cell_span) {
             cells[run_cell] += run;
-            run_cell = cell;
             run = 0;
+            if (raw >= sat) {
+                run_cell = PC_HIST_CELLS - 1;
+                cell_span = 0; /* the next sample looks again */
+            } else {
+                while (v < h->cell_v[cell]) cell--;
+                while (v >= h->cell_v[cell + 1]) cell++;
+                run_cell = cell;
+                cell_lo = (uint32_t)h->cell_v[cell];
+                cell_span = (uint32_t)h->cell_v[cell + 1] - cell_lo;
+            }
         }
         run++;
     }
     cells[run_cell] += run;
+}
+
+static void hist_row_u16_fast(const uint16_t *f, const uint16_t *d, size_t stride, uint32_t y,
+                              uint32_t x0, uint32_t x1, const bin_ctx *c, const hist_ctx *h,
+                              pc_annulus_hist *o)
+{
+    if (d) hist_row_u16_run(f, d, stride, y, x0, x1, c, h, o, 1);
+    else hist_row_u16_run(f, d, stride, y, x0, x1, c, h, o, 0);
 }
 
 static void hist_row_u16(const uint16_t *f, const uint16_t *d, size_t stride, uint32_t y,
