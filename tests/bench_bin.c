@@ -1,7 +1,8 @@
 /* make bench-pyfai, our half: the analytic frame (bench_frame.h) binned at 64, 256 and 1024 bins
  * by pc_bin_annuli (neighbour test) and the robust binning `measure` uses, each timed against a
  * plain sum of the same two buffers in the same process (medians of interleaved runs, wall
- * clock, one thread), and the robust binning followed by the exact annular flux (pc_flux.c; its
+ * clock, one thread), the robust binning through the scalar reference kernels (the code before
+ * the fast 16-bit kernels, pc_annuli.reference_kernel), and the robust binning followed by the exact annular flux (pc_flux.c; its
  * geometry once per geometry, the setup). Writes DIR/frame.u16 and DIR/dark.u16 (raw, native order) for pyFAI and
  * DIR/ours.tsv: one line per method and bins with the times and the per-bin sums and counts;
  * tests/bench_pyfai.py prints the table. Usage: bench_bin DIR */
@@ -80,7 +81,7 @@ int main(int argc, char **argv)
     const uint32_t bin_counts[3] = {64, 256, 1024};
     for (int b = 0; b < 3; b++) {
         const uint32_t bins = bin_counts[b];
-        double t_plain[RUNS], t_bin[RUNS], t_robust[RUNS], t_flux[RUNS];
+        double t_plain[RUNS], t_bin[RUNS], t_robust[RUNS], t_flux[RUNS], t_ref[RUNS];
         static double area[PC_MAX_BINS], mean_r2[PC_MAX_BINS], flux[PC_MAX_BINS], flux_err[PC_MAX_BINS];
         const double g0 = bu_now_s();
         pc_annulus_geometry(BF_CX, BF_CY, BF_W, BF_H, BF_R_MAX / bins, bins, area, mean_r2);
@@ -97,9 +98,18 @@ int main(int argc, char **argv)
             double t3 = bu_now_s();
             pc_annular_flux(&annuli, area, mean_r2, flux, flux_err);
             double t4 = bu_now_s();
+            pc_annuli_reset(&annuli, BF_R_MAX, bins);
+            annuli.reference_kernel = 1;
+            pc_bin_annuli_robust_add(&f, &d, BF_CX, BF_CY, 6.0, 1.0, 2.5, &ws.hist, &annuli);
+            double t5 = bu_now_s();
             t_plain[r] = t1 - t0; t_bin[r] = t2 - t1; t_robust[r] = t3 - t2; t_flux[r] = t4 - t2;
+            t_ref[r] = t5 - t4;
         }
         double mp = bu_median(t_plain, RUNS);
+        print_row(out, "robust binning, the scalar reference kernels", bins, bu_median(t_ref, RUNS), mp);
+        pc_annuli_reset(&annuli, BF_R_MAX, bins);
+        pc_bin_annuli_robust_add(&f, &d, BF_CX, BF_CY, 6.0, 1.0, 2.5, &ws.hist, &annuli);
+        pc_annular_flux(&annuli, area, mean_r2, flux, flux_err);
         print_row(out, "robust binning (measure's), pixel centres", bins, bu_median(t_robust, RUNS), mp);
         print_line(out, "robust binning + exact annular flux (pc_annular_flux)", bins, setup_s,
                    bu_median(t_flux, RUNS), mp, flux, area);

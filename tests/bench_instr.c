@@ -39,6 +39,10 @@ int main(void)
     STAGE("dark_stats_u16", pc_dark_stats_u16(&d, &ws, &mean, &spread));
     STAGE("find_center_reference", st1 = pc_find_center_reference(&f, &d, &s, &ws, &c1));
     STAGE("find_center", st2 = pc_find_center(&f, &d, &s, &ws, &c2));
+    STAGE("bin_annuli_256_reference_kernels", (pc_annuli_reset(&annuli, BF_R_MAX, 256), annuli.reference_kernel = 1,
+                                               pc_bin_annuli_add(&f, &d, BF_CX, BF_CY, 6.0, 1.0, 2.5, &annuli)));
+    STAGE("bin_robust_256_reference_kernels", (pc_annuli_reset(&annuli, BF_R_MAX, 256), annuli.reference_kernel = 1,
+                                               pc_bin_annuli_robust_add(&f, &d, BF_CX, BF_CY, 6.0, 1.0, 2.5, &ws.hist, &annuli)));
     STAGE("bin_annuli_256", pc_bin_annuli(&f, &d, BF_CX, BF_CY, BF_R_MAX, 256, 6.0, 1.0, 2.5, &annuli));
     STAGE("bin_robust_256", (pc_annuli_reset(&annuli, BF_R_MAX, 256),
                              pc_bin_annuli_robust_add(&f, &d, BF_CX, BF_CY, 6.0, 1.0, 2.5, &ws.hist, &annuli)));
