@@ -307,12 +307,12 @@ static void test_binning_u16_equals_f32(void **state)
  * on frames with everything the tests can reject: noise on a steep profile, hot and dead
  * pixels, 3x3 clusters, a saturated region, saturated pairs and lone stuck pixels, a random
  * dark (v below 0 in places) or none, centres inside, at the corner and outside the frame, few
- * and many bins, the neighbour test on and off, plain and robust. Counts, rejections, the sums
- * of v and v^2 (exact integers in both) and the robust pass's histograms must be equal; the r^2
- * moments (closed forms per run against a sum per pixel) within 1e-10 of their scale (the
- * samples the bin saw times its range of q = r^2 - edge^2, or q^2, or |v| q): each is rounded
- * to about 1e-16 of r_max^2 per pixel, in the reference's r^2 and in the closed forms. A
- * float frame takes the reference kernels in both settings: identical. */
+ * and many bins, a frame narrower than its stride, the neighbour test on and off, plain and
+ * robust. Counts, rejections, the sums of v and v^2 (exact integers in both) and the robust
+ * pass's histograms must be equal; the r^2 moments (summed per run of a bin, then added, against
+ * added pixel by pixel) within 1e-10 of their scale (the samples the bin saw times its range of
+ * q = r^2 - edge^2, or q^2, or |v| q): the orders of summation differ by rounding, about 1e-16
+ * of that. A float frame takes the reference kernels in both settings: identical. */
 static void expect_same_annuli(const pc_annuli *fa, const pc_annuli *ra, const char *what)
 {
     assert_int_equal(fa->bins, ra->bins);
@@ -405,6 +405,24 @@ static void test_binning_fast_equals_reference(void **state)
                         expect_same_annuli(&fast, &ref, what);
                     }
         }
+    /* a frame narrower than its rows (stride past the width) */
+    render_defective_u16(60.2, 57.6, 1);
+    pc_frame fn = {ubuf, PC_PIXFMT_U16, W - 37, H - 5, W, 4095}, dn = fn;
+    dn.data = udark;
+    for (int robust = 0; robust < 2; robust++) {
+        pc_annuli_reset(&fast, 80.0, 50);
+        pc_annuli_reset(&ref, 80.0, 50);
+        ref.reference_kernel = 1;
+        if (robust) {
+            pc_bin_annuli_robust_add(&fn, &dn, 60.2, 57.6, 6.0, 1.0, 2.5, &ws.hist, &fast);
+            pc_bin_annuli_robust_add(&fn, &dn, 60.2, 57.6, 6.0, 1.0, 2.5, &hist_ref, &ref);
+            assert_memory_equal(ws.hist.cells, hist_ref.cells, 50 * sizeof hist_ref.cells[0]);
+        } else {
+            pc_bin_annuli_add(&fn, &dn, 60.2, 57.6, 6.0, 1.0, 2.5, &fast);
+            pc_bin_annuli_add(&fn, &dn, 60.2, 57.6, 6.0, 1.0, 2.5, &ref);
+        }
+        expect_same_annuli(&fast, &ref, robust ? "stride, robust" : "stride, plain");
+    }
     /* a float frame: the reference kernels either way */
     render_defective_u16(81.3, 57.6, 1);
     for (int i = 0; i < W * H; i++) { fbuf[i] = ubuf[i]; dbuf[i] = udark[i]; }
