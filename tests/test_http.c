@@ -263,16 +263,9 @@ static void test_colour_result(void **state)
     (void)state;
     char cdir[64], text[2048], scene[256], board[256];
     assert_int_equal(tu_mkdtemp(cdir, sizeof cdir, "/tmp/phasecam-http-colour-XXXXXX"), 0);
-    snprintf(text, sizeof text, "medium = hg 0.9\nss_per_mm = 0.004\nst_per_mm = 0.0045\n"
-             "depth_mm = 50\npixel_mm = 0.1\nsensor_width_px = 300\nsensor_height_px = 240\n"
-             "beam_radius_mm = 0.2\nbeam_power_e_per_us = 3.503e+05\nexposure_us = 1000\n"
-             "gain_dn_per_e = 1\nblack_level_dn = 256\nread_noise_e = 2.5\nbit_depth = 12\n"
-             "seed = 3\nbayer_order = RGGB\neffects = single_scattering direct_spot shot_noise "
-             "read_noise black_level quantisation clipping bayer\n");
+    snprintf(text, sizeof text, "%s", tu_bayer_scene_300x240);
     snprintf(scene, sizeof scene, "%s", tu_write_file(cdir, "bayer.scene", text, strlen(text)));
-    snprintf(text, sizeof text, "name = sim\ncamera = sim\nlight = sim\nclock = sim\n"
-             "sensor_width_px = 300\nsensor_height_px = 240\nbit_depth = 12\ndepth_mm = 50\n"
-             "pixel_mm = 0.1\nexposure_us = 1000\nbins = 64\n");
+    snprintf(text, sizeof text, "%s", tu_sim_board_300x240);
     snprintf(board, sizeof board, "%s", tu_write_file(cdir, "bayer.conf", text, strlen(text)));
     char out[128];
     snprintf(out, sizeof out, "%s/out", cdir);

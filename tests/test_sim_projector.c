@@ -782,16 +782,9 @@ static void test_light_colors_refusals(void **state)
     (void)state;
     char text[2048], scene[256], board_path[256], ref_out[256], out_dir[256];
     static char outs[65536], errs[4096];
-    snprintf(text, sizeof text, "medium = hg 0.9\nss_per_mm = 0.004\nst_per_mm = 0.0045\n"
-             "depth_mm = 50\npixel_mm = 0.1\nsensor_width_px = 300\nsensor_height_px = 240\n"
-             "beam_radius_mm = 0.2\nbeam_power_e_per_us = 3.503e+05\nexposure_us = 1000\n"
-             "gain_dn_per_e = 1\nblack_level_dn = 256\nread_noise_e = 2.5\nbit_depth = 12\n"
-             "seed = 3\nbayer_order = RGGB\neffects = single_scattering direct_spot shot_noise "
-             "read_noise black_level quantisation clipping bayer\n");
+    snprintf(text, sizeof text, "%s", tu_bayer_scene_300x240);
     snprintf(scene, sizeof scene, "%s", tu_write_file(dir, "bayer.scene", text, strlen(text)));
-    snprintf(text, sizeof text, "name = sim\ncamera = sim\nlight = sim\nclock = sim\n"
-             "sensor_width_px = 300\nsensor_height_px = 240\nbit_depth = 12\ndepth_mm = 50\n"
-             "pixel_mm = 0.1\nexposure_us = 1000\nbins = 64\nlight_colors = green,blue\n");
+    snprintf(text, sizeof text, "%slight_colors = green,blue\n", tu_sim_board_300x240);
     snprintf(board_path, sizeof board_path, "%s", tu_write_file(dir, "gb.conf", text, strlen(text)));
     snprintf(ref_out, sizeof ref_out, "%s/gb.ref", dir);
     char *const ref_run[] = {"phasecam", "reference", "--board", board_path, "--scene", scene,
@@ -832,6 +825,17 @@ static void test_light_colors_refusals(void **state)
     }
 }
 
+/* Measure command `seq` over fd and its end: done, or the server's log and a failure. */
+static void measure_over_modbus(struct mh_server *srv, int fd, int seq)
+{
+    assert_int_equal(mh_command(fd, MB_CMD_MEASURE, (uint16_t)seq), 0);
+    int st = mh_wait_status(fd, MB_STATUS_DONE | MB_STATUS_FAULT, 60000);
+    if (!(st >= 0 && (st & MB_STATUS_DONE))) {
+        mh_dump_log(srv);
+        fail_msg("measure %d: status %d", seq, st);
+    }
+}
+
 /* Over Modbus (serve on a board with light_colors = red,green,blue): a measure gives channels 3
  * (input 122), result_channel (holding 67) selects each, its HG g (input 106) its medium's
  * within 0.01 (as test_colour's Bayer one); measured twice, the same colours (the light shown
@@ -863,12 +867,7 @@ static void test_modbus_light_colors(void **state)
     for (int round = 0; round < 2; round++) {
         uint16_t v[4];
         assert_int_equal(mh_write1(fd, 67, 0), 0);
-        assert_int_equal(mh_command(fd, MB_CMD_MEASURE, (uint16_t)(round + 1)), 0);
-        int st = mh_wait_status(fd, MB_STATUS_DONE | MB_STATUS_FAULT, 60000);
-        if (!(st >= 0 && (st & MB_STATUS_DONE))) {
-            mh_dump_log(&srv);
-            fail_msg("measure %d: status %d", round + 1, st);
-        }
+        measure_over_modbus(&srv, fd, round + 1);
         for (uint16_t ch = 0; ch < 3; ch++) {
             if (ch) assert_int_equal(mh_write1(fd, 67, ch), 0);
             assert_int_equal(mh_read(fd, 4, 122, 2, v), 0);
@@ -892,16 +891,9 @@ static void test_modbus_red_light_colour_camera(void **state)
 {
     (void)state;
     char text[2048], scene_path[256], board_path[256];
-    snprintf(text, sizeof text, "medium = hg 0.9\nss_per_mm = 0.004\nst_per_mm = 0.0045\n"
-             "depth_mm = 50\npixel_mm = 0.1\nsensor_width_px = 300\nsensor_height_px = 240\n"
-             "beam_radius_mm = 0.2\nbeam_power_e_per_us = 3.503e+05\nexposure_us = 1000\n"
-             "gain_dn_per_e = 1\nblack_level_dn = 256\nread_noise_e = 2.5\nbit_depth = 12\n"
-             "seed = 3\nbayer_order = RGGB\neffects = single_scattering direct_spot shot_noise "
-             "read_noise black_level quantisation clipping bayer\n");
+    snprintf(text, sizeof text, "%s", tu_bayer_scene_300x240);
     snprintf(scene_path, sizeof scene_path, "%s", tu_write_file(dir, "mbred.scene", text, strlen(text)));
-    snprintf(text, sizeof text, "name = sim\ncamera = sim\nlight = sim\nclock = sim\n"
-             "sensor_width_px = 300\nsensor_height_px = 240\nbit_depth = 12\ndepth_mm = 50\n"
-             "pixel_mm = 0.1\nexposure_us = 1000\nbins = 64\n");
+    snprintf(text, sizeof text, "%s", tu_sim_board_300x240);
     snprintf(board_path, sizeof board_path, "%s", tu_write_file(dir, "mbred.conf", text, strlen(text)));
     static struct mh_server srv;
     const char *const args[] = {"--board", board_path, "--scene", scene_path, NULL};
@@ -911,12 +903,7 @@ static void test_modbus_red_light_colour_camera(void **state)
     static const uint16_t want_channels[2] = {1, 3};
     for (int round = 0; round < 2; round++) {
         assert_int_equal(mh_write(fd, 33, 2, colours[round]), 0);
-        assert_int_equal(mh_command(fd, MB_CMD_MEASURE, (uint16_t)(round + 1)), 0);
-        int st = mh_wait_status(fd, MB_STATUS_DONE | MB_STATUS_FAULT, 60000);
-        if (!(st >= 0 && (st & MB_STATUS_DONE))) {
-            mh_dump_log(&srv);
-            fail_msg("measure %d: status %d", round + 1, st);
-        }
+        measure_over_modbus(&srv, fd, round + 1);
         uint16_t v[2];
         assert_int_equal(mh_read(fd, 4, 122, 1, v), 0);
         assert_int_equal(v[0], want_channels[round]);

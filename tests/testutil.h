@@ -71,6 +71,11 @@ typedef struct {
 /* The shipped measurement loop (fw_measure_pairs, pc_measurement) on the simulated bench: one
  * noise-free float pair when the scene has no quantisation (ideal scenes), else the run's
  * bracket of 16-bit pairs captured through the HAL. */
+/* A small colour bench (300x240 RGGB, HG 0.9 in every channel, 12-bit) and a simulated board of
+ * its size and 64 bins, as scene and board file texts. */
+extern const char tu_bayer_scene_300x240[];
+extern const char tu_sim_board_300x240[];
+
 /* A measurement instance for tests that call the pipeline directly (pc_measure). */
 pc_measurement *tu_measurement(void);
 int tu_run_scene(const tu_run *run, pc_result *res, tu_outcome *o);
