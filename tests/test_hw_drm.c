@@ -24,6 +24,7 @@
 #include <stdlib.h>
 #include <string.h>
 #include <sys/mman.h>
+#include <sys/resource.h>
 #include <sys/stat.h>
 #include <sys/wait.h>
 #include <unistd.h>
@@ -761,11 +762,13 @@ static void test_flip_that_times_out(void **state)
     assert_int_equal(held(), 0);
 }
 
-/* A process that exits, or dies of a signal, with the light on leaves the projector black. */
+/* A process that exits, or dies of a signal (a fault too), with the light on leaves the
+ * projector black. */
 static void test_exit_and_signal_show_black(void **state)
 {
     (void)state;
-    const int sigs[] = {0 /* exit() */, SIGTERM, SIGINT, SIGHUP, SIGQUIT};
+    const int sigs[] = {0 /* exit() */, SIGTERM, SIGINT, SIGHUP, SIGQUIT, SIGABRT,
+                        SIGSEGV,        SIGBUS,  SIGFPE, SIGILL};
     for (size_t i = 0; i < sizeof sigs / sizeof sigs[0]; i++) {
         reset_fake();
         make_card();
@@ -777,6 +780,8 @@ static void test_exit_and_signal_show_black(void **state)
         if (pid == 0) {
             close(fds[0]);
             fk.history_pipe = fds[1];
+            struct rlimit no_core = {0, 0}; /* the faults leave no core file */
+            setrlimit(RLIMIT_CORE, &no_core);
             struct hal_light light = {0};
             struct hal_drm_config c = config(NULL);
             char err[512];

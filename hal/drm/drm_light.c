@@ -1,6 +1,7 @@
 /* The DRM light (drm_light.h). libdrm allocates its resource, connector and encoder objects in
  * init only (freed there); the buffers are the kernel's, mapped once to be filled. */
 #include "drm_light.h"
+#include "light_guard.h"
 
 #include <errno.h>
 #include <fcntl.h>
@@ -59,52 +60,8 @@ static int show_black_now(void)
     return rc < 0 ? (errno ? -errno : rc) : 0;
 }
 
-static const int guarded_signals[] = {SIGINT, SIGTERM, SIGHUP, SIGQUIT, SIGABRT};
-#define NGUARDED (sizeof guarded_signals / sizeof guarded_signals[0])
-static struct sigaction saved_action[NGUARDED];
-static volatile sig_atomic_t guarded[NGUARDED];
-
-static void on_fatal_signal(int sig)
-{
-    int e = errno;
-    (void)show_black_now();
-    for (size_t i = 0; i < NGUARDED; i++)
-        if (guarded_signals[i] == sig && guarded[i]) {
-            sigaction(sig, &saved_action[i], NULL);
-            guarded[i] = 0;
-        }
-    errno = e;
-    raise(sig); /* delivered on return, with the action the process had before */
-}
-
-static void guard_signals(void)
-{
-    for (size_t i = 0; i < NGUARDED; i++) {
-        struct sigaction now;
-        if (sigaction(guarded_signals[i], NULL, &now) != 0 || (now.sa_flags & SA_SIGINFO) ||
-            now.sa_handler != SIG_DFL)
-            continue; /* ignored or handled by the program (serve's): left alone */
-        struct sigaction sa;
-        memset(&sa, 0, sizeof sa);
-        sa.sa_handler = on_fatal_signal;
-        sigfillset(&sa.sa_mask);
-        if (sigaction(guarded_signals[i], &sa, &saved_action[i]) == 0)
-            guarded[i] = 1;
-    }
-}
-
-static void unguard_signals(void)
-{
-    for (size_t i = 0; i < NGUARDED; i++) {
-        if (!guarded[i])
-            continue;
-        struct sigaction now;
-        if (sigaction(guarded_signals[i], NULL, &now) == 0 && !(now.sa_flags & SA_SIGINFO) &&
-            now.sa_handler == on_fatal_signal)
-            sigaction(guarded_signals[i], &saved_action[i], NULL);
-        guarded[i] = 0;
-    }
-}
+/* on a signal that ends the process (light_guard.h): an ioctl, safe in a handler */
+static void black_on_signal(void) { (void)show_black_now(); }
 
 /* Black shown (unless it is), buffers freed, card closed. Safe when nothing is open. */
 static void release_all(void)
@@ -128,7 +85,7 @@ static int atexit_registered;
 static void close_at_exit(void)
 {
     if (dl.in_use) {
-        unguard_signals();
+        hal_light_unguard(black_on_signal);
         release_all();
     }
 }
@@ -433,7 +390,7 @@ static void light_close(const struct hal_light *light)
     (void)light;
     if (!dl.in_use)
         return;
-    unguard_signals();
+    hal_light_unguard(black_on_signal);
     release_all();
 }
 
@@ -506,7 +463,7 @@ int hal_drm_light_init(struct hal_light *light, const struct hal_drm_config *cfg
     dl.shown = BUF_BLACK;
     if (!atexit_registered && atexit(close_at_exit) == 0)
         atexit_registered = 1;
-    guard_signals();
+    hal_light_guard(black_on_signal);
     dl.in_use = 1;
     snprintf(dl.name, sizeof dl.name, "drm %s", dl.connector);
     snprintf(dl.describe, sizeof dl.describe, "%s on %s at %ux%u@%u", dl.connector, dl.card,

@@ -1,5 +1,6 @@
 /* The gpiod light (gpiod_light.h). libgpiod allocates its chip and line objects in init only. */
 #include "gpiod_light.h"
+#include "light_guard.h"
 
 #include <errno.h>
 #include <signal.h>
@@ -22,61 +23,13 @@ struct gpiod_light_data {
 
 static struct gpiod_light_data gl; /* one instance per process */
 
-/* A released output line keeps its level, so a process that dies with the beam on leaves it on.
- * While the lines are held, the signals that end a process by default switch the beam and LED
- * off first (an ioctl each), then end it as they would have; exit() closes through atexit. A
- * handler the program installs later (serve's) replaces ours and closes the light itself. */
-static const int guarded_signals[] = {SIGINT,  SIGTERM, SIGHUP, SIGQUIT, SIGABRT,
-                                     SIGSEGV, SIGBUS,  SIGFPE, SIGILL};
-#define NGUARDED (sizeof guarded_signals / sizeof guarded_signals[0])
-static struct sigaction saved_action[NGUARDED];
-static volatile sig_atomic_t guarded[NGUARDED];
-
-static void on_fatal_signal(int sig)
+/* A released output line keeps its level, so a process that dies with the beam on leaves it on:
+ * on a signal that ends the process the beam and LED go off first (light_guard.h; an ioctl per
+ * line); exit() closes through atexit. */
+static void off_on_signal(void)
 {
-    /* async-signal-safe: an ioctl per line (hal_gpio_set), sigaction, raise */
-    int e = errno;
     (void)hal_gpio_set(&gl.line[LINE_BEAM], 0);
     (void)hal_gpio_set(&gl.line[LINE_LED], 0);
-    for (size_t i = 0; i < NGUARDED; i++)
-        if (guarded_signals[i] == sig && guarded[i]) {
-            sigaction(sig, &saved_action[i], NULL);
-            guarded[i] = 0;
-        }
-    errno = e;
-    /* delivered on return, with the action the process had before; a fault (SIGSEGV, SIGBUS,
-     * SIGFPE, SIGILL) from an instruction also recurs when the instruction runs again */
-    raise(sig);
-}
-
-static void guard_signals(void)
-{
-    for (size_t i = 0; i < NGUARDED; i++) {
-        struct sigaction now;
-        if (sigaction(guarded_signals[i], NULL, &now) != 0 ||
-            (now.sa_flags & SA_SIGINFO) || now.sa_handler != SIG_DFL)
-            continue; /* ignored or handled by the program: left alone */
-        struct sigaction sa;
-        memset(&sa, 0, sizeof sa);
-        sa.sa_handler = on_fatal_signal;
-        sigfillset(&sa.sa_mask);
-        if (sigaction(guarded_signals[i], &sa, &saved_action[i]) == 0)
-            guarded[i] = 1;
-    }
-}
-
-static void unguard_signals(void)
-{
-    for (size_t i = 0; i < NGUARDED; i++) {
-        if (!guarded[i])
-            continue;
-        struct sigaction now;
-        /* put the old action back only where ours is still the one installed */
-        if (sigaction(guarded_signals[i], NULL, &now) == 0 && !(now.sa_flags & SA_SIGINFO) &&
-            now.sa_handler == on_fatal_signal)
-            sigaction(guarded_signals[i], &saved_action[i], NULL);
-        guarded[i] = 0;
-    }
 }
 
 static void release_all(void);
@@ -84,7 +37,7 @@ static int atexit_registered;
 static void close_at_exit(void)
 {
     if (gl.in_use) {
-        unguard_signals();
+        hal_light_unguard(off_on_signal);
         release_all();
         gl.in_use = 0;
     }
@@ -159,7 +112,7 @@ static void light_close(const struct hal_light *light)
     (void)light;
     if (!gl.in_use)
         return;
-    unguard_signals();
+    hal_light_unguard(off_on_signal);
     release_all();
     gl.in_use = 0;
 }
@@ -205,7 +158,7 @@ int hal_gpiod_light_init(struct hal_light *light, const struct hal_gpiod_config 
     }
     if (!atexit_registered && atexit(close_at_exit) == 0)
         atexit_registered = 1;
-    guard_signals();
+    hal_light_guard(off_on_signal);
     gl.in_use = 1;
     light->name = gl.chip_name;
     light->api = &gpiod_light_api;
