@@ -72,6 +72,9 @@ static const struct key keys[] = {
      0, "a gain factor"},
     {"capture_timeout_ms", V_U32, F(capture_timeout_ms), 1, 600000, 0, NULL, 0, "milliseconds"},
     {"bins", V_U32, F(bins), PC_BINS_MIN, PC_BINS_MAX, 0, NULL, 0, "annular bins"},
+    {"threads", V_U32, F(threads), 1, PC_MAX_THREADS, 0, NULL, 0,
+     "threads of the binning and the centre search, 1 (the one-thread reference) to "
+     STR(PC_MAX_THREADS)},
     {"modbus_tcp", V_ADDR_PORT, 0, 0, 0, 0, 0, NULL, 0,
      "off, or ADDR:PORT with a numeric IPv4 address or [IPv6] and a port 1 to 65535"},
     {"modbus_unit_id", V_U32, F(modbus_unit_id), 1, 247, 0, NULL, 0, "a Modbus unit id"},

@@ -40,6 +40,7 @@ struct fw_board {
     double analogue_gain;
     uint32_t capture_timeout_ms;
     uint32_t bins;
+    uint32_t threads;                    /* pipeline threads; 0: the machine's cores */
     int modbus_enabled;                  /* 0: modbus_tcp = off */
     char modbus_host[64];                /* numeric IPv4 or IPv6 address */
     uint32_t modbus_port;

@@ -73,6 +73,10 @@ static const struct opt measure_opts[] = {
     {"label", O_PATH, offsetof(struct fw_measure_args, label), NO_FLAG, 0, 0, 0, LABEL_EXPECT},
     {"cfa", O_PATH, offsetof(struct fw_measure_args, cfa_name), NO_FLAG, 0, 0, 0,
      "the sensor's colour filter order, " FW_CFA_EXPECT},
+    {"threads", O_U32, offsetof(struct fw_measure_args, threads),
+     offsetof(struct fw_measure_args, threads_given), 0, 1, PC_MAX_THREADS,
+     "threads of the binning and the centre search, 1 (the one-thread reference) to "
+     STR(PC_MAX_THREADS)},
 };
 
 static const struct opt simulate_opts[] = {

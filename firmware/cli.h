@@ -36,6 +36,8 @@ struct fw_measure_args {
     const char *label;       /* the sample's name; NULL: none */
     const char *cfa_name;    /* --cfa as given; NULL: mono */
     int cfa;                 /* pc_cfa from it (PC_CFA_MONO when not given) */
+    int threads_given;
+    uint32_t threads;        /* --threads: pipeline threads (not given: the machine's cores) */
     int help;                /* --help seen: print usage, nothing else parsed */
 };
 

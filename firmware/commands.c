@@ -12,6 +12,7 @@
 #include "light_latency.h"
 #include "fw_config.h"
 #include "measurement.h"
+#include "thread_pool.h"
 #include "pgm.h"
 #include "progress.h"
 #include "reference_file.h"
@@ -225,6 +226,15 @@ static int bracket_from_inputs(const struct fw_input_list *l, const char *flag,
     return 0;
 }
 
+/* The pipeline's threads (0: the machine's cores); a thread that cannot start leaves one, said
+ * on errs (the results are the same). */
+static void start_threads(uint32_t threads, FILE *errs)
+{
+    char err[FW_ERR_MAX];
+    if (fw_pool_start(threads, err, sizeof err))
+        fprintf(errs, "phasecam: %s; the pipeline runs on one thread\n", err);
+}
+
 int fw_cmd_measure(const struct fw_measure_args *a, FILE *out, FILE *errs)
 {
     char err[FW_ERR_MAX];
@@ -257,6 +267,7 @@ int fw_cmd_measure(const struct fw_measure_args *a, FILE *out, FILE *errs)
         snprintf(err, sizeof err, "settings: %s", msg);
         return fail(errs, FW_EXIT_USAGE, err);
     }
+    start_threads(a->threads_given ? a->threads : 0, errs);
     static pc_reference ref;
     memset(&ref, 0, sizeof ref);
     const struct fw_capture_plan no_hooks = {0};
@@ -404,6 +415,7 @@ int fw_cmd_run(const struct fw_run_args *a, FILE *out, FILE *errs)
     int rc = fw_board_load(a->board_path, &board, err, sizeof err);
     if (rc)
         return fail(errs, fw_exit_status(rc, FW_ORIGIN_INPUT), err);
+    start_threads(board.threads, errs);
 
     pc_settings s;
     fw_board_settings(&board, &s);
@@ -539,6 +551,7 @@ int fw_cmd_reference(const struct fw_reference_args *a, FILE *out, FILE *errs)
     int rc = fw_board_load(a->board_path, &board, err, sizeof err);
     if (rc)
         return fail(errs, fw_exit_status(rc, FW_ORIGIN_INPUT), err);
+    start_threads(board.threads, errs);
     pc_settings s;
     fw_board_settings(&board, &s);
     struct fw_backend_env env = {a->board_path, a->scene_path, 0, 0};

@@ -13,6 +13,7 @@
  * the lock, the loop encodes the front one, so a request never sees half a result. Every
  * buffer is static; the thread is created once. */
 #include "serve.h"
+#include "thread_pool.h"
 
 #include <errno.h>
 #include <math.h>
@@ -705,6 +706,8 @@ int fw_cmd_serve(const struct fw_serve_args *a, FILE *out, FILE *errs)
     int rc = fw_board_load(a->board_path, &board, err, sizeof err);
     if (rc)
         return fail(errs, fw_exit_status(rc, FW_ORIGIN_INPUT), err);
+    if (fw_pool_start(board.threads, err, sizeof err))
+        fprintf(errs, "phasecam: %s; the pipeline runs on one thread\n", err);
     struct mb_server_config cfg;
     if ((rc = server_config(a, &board, &cfg, err, sizeof err)))
         return fail(errs, fw_exit_status(rc, FW_ORIGIN_INPUT), err);

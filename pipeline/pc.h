@@ -136,6 +136,37 @@ typedef struct {
     uint16_t flags[PC_MAX_BINS];       /* PC_FLAG_FEW_PIXELS, PC_FLAG_SATURATED */
 } pc_profile;
 
+/* ---- threads: an executor the caller injects (the pipeline starts none) ----
+ * run(ctx, task, arg, parts) calls task(arg, part, parts) once for each part in [0, parts), on
+ * up to `threads` threads at once, and returns when every call has. The binning and the centre
+ * search split their rows into `threads` bands; band 0 sums into the caller's accumulators, band i
+ * into accumulators[i - 1] here, merged in band order. threads 1 (or run NULL): the one-thread
+ * loops, the bit-for-bit reference. More threads: counts and the centre's integer sums identical,
+ * the binning's double sums in another order (relative differences about 1e-15, tested at 1e-12). */
+#ifndef PC_MAX_THREADS
+#define PC_MAX_THREADS 4
+#endif
+typedef void (*pc_task)(void *arg, uint32_t part, uint32_t parts);
+typedef void (*pc_parallel_run)(void *ctx, pc_task task, void *arg, uint32_t parts);
+typedef struct {
+    pc_annuli annuli[PC_MAX_CHANNELS];       /* one band's binning sums */
+    pc_annulus_hist hist[PC_MAX_CHANNELS];   /* its robust histograms (cells alone used) */
+    double col[PC_MAX_BINS];                           /* its centre search's column projection */
+} pc_band_acc;
+typedef struct {
+    pc_parallel_run run;    /* NULL: one thread */
+    void *ctx;
+    uint32_t threads;       /* 1 .. PC_MAX_THREADS (more are used as PC_MAX_THREADS) */
+    pc_band_acc band[PC_MAX_THREADS - 1];  /* bins-sized; only the bins in use are touched */
+} pc_parallel;
+
+/* The bands' count for par (1 when par is NULL or has no run). */
+static inline uint32_t pc_parallel_parts(const pc_parallel *par)
+{
+    if (!par || !par->run || par->threads < 2) return 1;
+    return par->threads < PC_MAX_THREADS ? par->threads : PC_MAX_THREADS;
+}
+
 /* Working memory: a few bin-length arrays and per-bin histograms, whatever the frame size. */
 typedef struct {
     pc_profile profile;
@@ -153,6 +184,8 @@ typedef struct {
     pc_annulus_hist hist;             /* the robust binning's per-bin histograms (mono; colour: r) */
     pc_annulus_hist hist_gb[PC_MAX_CHANNELS - 1]; /* a Bayer frame's g and b histograms */
     uint32_t dark_hist[65536];        /* pc_dark_stats_u16's histogram of the dark's samples */
+    pc_parallel *parallel;            /* NULL: one thread; else the binning and the centre search
+                                         run on its executor (pc_measurement, pc_find_center) */
 } pc_workspace;
 
 /* ---- stages ---- */
@@ -226,6 +259,19 @@ void pc_bin_annuli_cfa_add(const pc_frame *frame, const pc_frame *dark, int cfa,
                            double cy_px, double outlier_sigma, double gain_dn_per_e,
                            double read_noise_dn, int robust, pc_annulus_hist *const *hist,
                            pc_annuli *const *out);
+
+/* pc_bin_annuli_add, pc_bin_annuli_robust_add and pc_bin_annuli_cfa_add on par's threads (the
+ * rows in bands, each into its own accumulators, merged in band order); par NULL or one thread:
+ * exactly the functions above. robust 0 in the mono case: pc_bin_annuli_add (hist unused). */
+void pc_bin_annuli_add_parallel(const pc_frame *frame, const pc_frame *dark, double cx_px,
+                                double cy_px, double outlier_sigma, double gain_dn_per_e,
+                                double read_noise_dn, int robust, pc_annulus_hist *hist,
+                                pc_annuli *out, pc_parallel *par);
+void pc_bin_annuli_cfa_add_parallel(const pc_frame *frame, const pc_frame *dark, int cfa,
+                                    double cx_px, double cy_px, double outlier_sigma,
+                                    double gain_dn_per_e, double read_noise_dn, int robust,
+                                    pc_annulus_hist *const *hist, pc_annuli *const *out,
+                                    pc_parallel *par);
 
 /* Profile of the annuli, per microsecond of exposure_us (> 0). */
 void pc_profile_from_annuli(const pc_annuli *a, double exposure_us, pc_profile *out);

@@ -488,3 +488,239 @@ void pc_bin_annuli_cfa_add(const pc_frame *frame, const pc_frame *dark, int cfa,
     for (uint32_t ch = 0; ch < PC_MAX_CHANNELS; ch++) out[ch]->frames++;
     cfa_for_rows(frame, dark, &cc, NULL, NULL, out);
 }
+
+/* ---- the rows in bands, on an executor the caller injects (pc_parallel) ----
+ * Band 0 sums into the caller's accumulators, band i > 0 into par->band[i - 1], each band's
+ * zeroed by its own thread; the main thread then adds bands 1, 2, ... in that order. Counts and
+ * histograms are integers (identical to one thread); the sums differ from one thread's by the
+ * order of summation alone. */
+
+/* The histogram's noise units as pc_bin_annuli_robust_add sets them up. */
+static void make_hist_ctx(const bin_ctx *c, double gain_dn_per_e, hist_ctx *h)
+{
+    *h = (hist_ctx){.s0sq = c->var_read, .s0 = sqrt(c->var_read),
+                    .g = gain_dn_per_e > 0 ? gain_dn_per_e : 1.0};
+    h->u_lo = -8.0;
+    h->inv_s0 = 1.0 / h->s0;
+    h->two_over_g = 2.0 / h->g;
+    const double u_hi = isfinite(c->sat) && c->sat > 0 ? u_of_v(c->sat, h) : INFINITY;
+    h->cell_u = (u_hi - h->u_lo) / (double)(PC_HIST_CELLS - 2);
+    h->inv_cell_u = 1.0 / h->cell_u;
+}
+
+/* Whether a pass reads row y: the binning every row; the mono histogram every HIST_ROW_STEP-th,
+ * the colour one row pairs 0-1, 4-5, ... (as for_rows and cfa_for_rows). */
+static int pass_reads_row(uint32_t y, int hist, int colour)
+{
+    if (!hist) return 1;
+    return colour ? !(y & 2u) : y % HIST_ROW_STEP == 0;
+}
+
+typedef struct {
+    const pc_frame *frame, *dark;
+    const bin_ctx *c;              /* mono; NULL for colour */
+    const cfa_ctx *cc;             /* colour; NULL for mono */
+    const hist_ctx *h;             /* NULL: the binning pass */
+    uint32_t bins;
+    uint32_t y_lo[PC_MAX_THREADS + 1];  /* band i: rows y_lo[i] .. y_lo[i + 1] - 1 */
+    pc_annulus_hist *hist0[PC_MAX_CHANNELS]; /* band 0's: the caller's */
+    pc_annuli *out0[PC_MAX_CHANNELS];
+    pc_parallel *par;
+} band_job;
+
+/* Rows split so that each band has about the same number of pixels inside the circle. */
+static void split_rows(band_job *j, uint32_t parts)
+{
+    const bin_ctx *c = j->c ? j->c : &j->cc->base;
+    const uint32_t w = j->frame->width, hgt = j->frame->height;
+    const int hist = j->h != NULL, colour = j->cc != NULL;
+    double total = 0;
+    for (uint32_t y = 0; y < hgt; y++) {
+        uint32_t x0, x1;
+        if (pass_reads_row(y, hist, colour) && row_span(c, y, w, &x0, &x1)) total += (double)(x1 - x0);
+    }
+    uint32_t part = 1;
+    double cum = 0;
+    j->y_lo[0] = 0;
+    for (uint32_t y = 0; y < hgt && part < parts; y++) {
+        uint32_t x0, x1;
+        if (pass_reads_row(y, hist, colour) && row_span(c, y, w, &x0, &x1)) cum += (double)(x1 - x0);
+        while (part < parts && cum >= total * (double)part / (double)parts) j->y_lo[part++] = y + 1;
+    }
+    while (part < parts) j->y_lo[part++] = hgt;
+    j->y_lo[parts] = hgt;
+}
+
+static void annuli_zero(pc_annuli *a, uint32_t bins)
+{
+    const size_t nd = (size_t)bins * sizeof(double), nu = (size_t)bins * sizeof(uint32_t);
+    memset(a->sum, 0, nd); memset(a->sum_sq, 0, nd); memset(a->sum_r2, 0, nd);
+    memset(a->sum_r4, 0, nd); memset(a->sum_v_r2, 0, nd);
+    memset(a->count, 0, nu); memset(a->saturated, 0, nu); memset(a->outliers, 0, nu);
+}
+
+static void annuli_merge(pc_annuli *out, const pc_annuli *b, uint32_t bins)
+{
+    for (uint32_t k = 0; k < bins; k++) {
+        out->sum[k] += b->sum[k];
+        out->sum_sq[k] += b->sum_sq[k];
+        out->sum_r2[k] += b->sum_r2[k];
+        out->sum_r4[k] += b->sum_r4[k];
+        out->sum_v_r2[k] += b->sum_v_r2[k];
+        out->count[k] += b->count[k];
+        out->saturated[k] += b->saturated[k];
+        out->outliers[k] += b->outliers[k];
+    }
+}
+
+static void hist_merge(pc_annulus_hist *out, const pc_annulus_hist *b, uint32_t bins)
+{
+    for (uint32_t k = 0; k < bins; k++)
+        for (uint32_t half = 0; half < 2; half++)
+            for (uint32_t i = 0; i < PC_HIST_CELLS; i++) out->cells[k][half][i] += b->cells[k][half][i];
+}
+
+/* One band of for_rows (mono) or cfa_for_rows (colour): rows [y0, y1). */
+static void for_rows_band(const band_job *j, uint32_t y0, uint32_t y1, pc_annulus_hist *const *hist,
+                          pc_annuli *const *out)
+{
+    const pc_frame *frame = j->frame;
+    const uint32_t w = frame->width, hgt = frame->height;
+    const int u16 = frame->format == PC_PIXFMT_U16, colour = j->cc != NULL;
+    const bin_ctx *c = colour ? &j->cc->base : j->c;
+    const void *fd = frame->data, *dd = j->dark ? j->dark->data : NULL;
+    const hist_ctx *h = j->h;
+    for (uint32_t y = y0; y < y1; y++) {
+        if (!pass_reads_row(y, h != NULL, colour)) continue;
+        uint32_t x0, x1;
+        if (!row_span(c, y, w, &x0, &x1)) continue;
+        if (colour) {
+            if (h && u16) cfa_hist_row_u16(fd, dd, frame->stride, y, x0, x1, j->cc, h, hist);
+            else if (h) cfa_hist_row_f32(fd, dd, frame->stride, y, x0, x1, j->cc, h, hist);
+            else if (u16) cfa_bin_row_u16(fd, dd, frame->stride, w, hgt, y, x0, x1, j->cc, out);
+            else cfa_bin_row_f32(fd, dd, frame->stride, w, hgt, y, x0, x1, j->cc, out);
+        } else {
+            if (h && u16) hist_row_u16(fd, dd, frame->stride, y, x0, x1, c, h, hist[0]);
+            else if (h) hist_row_f32(fd, dd, frame->stride, y, x0, x1, c, h, hist[0]);
+            else if (u16) bin_row_u16(fd, dd, frame->stride, w, hgt, y, x0, x1, c, out[0]);
+            else bin_row_f32(fd, dd, frame->stride, w, hgt, y, x0, x1, c, out[0]);
+        }
+    }
+}
+
+static void band_task(void *arg, uint32_t part, uint32_t parts)
+{
+    const band_job *j = arg;
+    (void)parts;
+    const uint32_t nch = j->cc ? PC_MAX_CHANNELS : 1;
+    pc_annulus_hist *hist[PC_MAX_CHANNELS] = {NULL, NULL, NULL};
+    pc_annuli *out[PC_MAX_CHANNELS] = {NULL, NULL, NULL};
+    for (uint32_t ch = 0; ch < nch; ch++) {
+        if (part == 0) {
+            hist[ch] = j->hist0[ch];
+            out[ch] = j->out0[ch];
+            continue;
+        }
+        pc_band_acc *acc = &j->par->band[part - 1];
+        if (j->h) {
+            hist[ch] = &acc->hist[ch];
+            memset(hist[ch]->cells, 0, (size_t)j->bins * sizeof hist[ch]->cells[0]);
+        } else {
+            out[ch] = &acc->annuli[ch];
+            annuli_zero(out[ch], j->bins);
+        }
+    }
+    for_rows_band(j, j->y_lo[part], j->y_lo[part + 1], hist, out);
+}
+
+/* One pass (j->h set: the histogram pass) over the bands, merged in band order. */
+static void run_bands(band_job *j, uint32_t parts)
+{
+    split_rows(j, parts);
+    j->par->run(j->par->ctx, band_task, j, parts);
+    const uint32_t nch = j->cc ? PC_MAX_CHANNELS : 1;
+    for (uint32_t part = 1; part < parts; part++)
+        for (uint32_t ch = 0; ch < nch; ch++) {
+            if (j->h) hist_merge(j->hist0[ch], &j->par->band[part - 1].hist[ch], j->bins);
+            else annuli_merge(j->out0[ch], &j->par->band[part - 1].annuli[ch], j->bins);
+        }
+}
+
+void pc_bin_annuli_add_parallel(const pc_frame *frame, const pc_frame *dark, double cx_px,
+                                double cy_px, double outlier_sigma, double gain_dn_per_e,
+                                double read_noise_dn, int robust, pc_annulus_hist *hist,
+                                pc_annuli *out, pc_parallel *par)
+{
+    const uint32_t parts = pc_parallel_parts(par);
+    if (parts < 2) {
+        if (robust)
+            pc_bin_annuli_robust_add(frame, dark, cx_px, cy_px, outlier_sigma, gain_dn_per_e,
+                                     read_noise_dn, hist, out);
+        else
+            pc_bin_annuli_add(frame, dark, cx_px, cy_px, outlier_sigma, gain_dn_per_e,
+                              read_noise_dn, out);
+        return;
+    }
+    double edge2[PC_MAX_BINS + 1];
+    bin_ctx c;
+    make_ctx(frame, cx_px, cy_px, outlier_sigma, gain_dn_per_e, read_noise_dn, out, edge2, &c);
+    hist_ctx h;
+    make_hist_ctx(&c, gain_dn_per_e, &h);
+    band_job j = {.frame = frame, .dark = dark, .c = &c, .bins = c.bins, .par = par};
+    j.hist0[0] = hist;
+    j.out0[0] = out;
+    if (robust) {
+        hist->windows = 0;
+        if (outlier_sigma > 0 && h.cell_u <= HIST_MAX_CELL_U) {
+            memset(hist->cells, 0, (size_t)c.bins * sizeof hist->cells[0]);
+            j.h = &h;
+            run_bands(&j, parts);
+            j.h = NULL;
+            windows_from_hist(hist, &c, &h, outlier_sigma);
+            c.win = hist;
+        }
+    }
+    out->frames++;
+    run_bands(&j, parts);
+}
+
+void pc_bin_annuli_cfa_add_parallel(const pc_frame *frame, const pc_frame *dark, int cfa,
+                                    double cx_px, double cy_px, double outlier_sigma,
+                                    double gain_dn_per_e, double read_noise_dn, int robust,
+                                    pc_annulus_hist *const *hist, pc_annuli *const *out,
+                                    pc_parallel *par)
+{
+    const uint32_t parts = pc_parallel_parts(par);
+    if (parts < 2) {
+        pc_bin_annuli_cfa_add(frame, dark, cfa, cx_px, cy_px, outlier_sigma, gain_dn_per_e,
+                              read_noise_dn, robust, hist, out);
+        return;
+    }
+    double edge2[PC_MAX_BINS + 1];
+    cfa_ctx cc;
+    memset(&cc, 0, sizeof cc);
+    make_ctx(frame, cx_px, cy_px, outlier_sigma, gain_dn_per_e, read_noise_dn, out[0], edge2,
+             &cc.base);
+    for (uint32_t i = 0; i < 4; i++) cc.cell_ch[i] = (uint8_t)pc_cfa_cell_channel(cfa, i);
+    hist_ctx h;
+    make_hist_ctx(&cc.base, gain_dn_per_e, &h);
+    band_job j = {.frame = frame, .dark = dark, .cc = &cc, .bins = cc.base.bins, .par = par};
+    for (uint32_t ch = 0; ch < PC_MAX_CHANNELS; ch++) {
+        j.hist0[ch] = hist[ch];
+        j.out0[ch] = out[ch];
+        hist[ch]->windows = 0;
+    }
+    if (robust && outlier_sigma > 0 && h.cell_u <= HIST_MAX_CELL_U) {
+        for (uint32_t ch = 0; ch < PC_MAX_CHANNELS; ch++)
+            memset(hist[ch]->cells, 0, (size_t)cc.base.bins * sizeof hist[ch]->cells[0]);
+        j.h = &h;
+        run_bands(&j, parts);
+        j.h = NULL;
+        for (uint32_t ch = 0; ch < PC_MAX_CHANNELS; ch++) {
+            windows_from_hist(hist[ch], &cc.base, &h, outlier_sigma);
+            cc.win[ch] = hist[ch];
+        }
+    }
+    for (uint32_t ch = 0; ch < PC_MAX_CHANNELS; ch++) out[ch]->frames++;
+    run_bands(&j, parts);
+}

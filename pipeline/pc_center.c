@@ -197,7 +197,7 @@ _Static_assert((PC_MAX_FRAME_SIDE + BAND_ROWS - 1) / BAND_ROWS <= PC_MAX_BINS,
                "band maxima must fit in the workspace's scratch_c");
 
 typedef void (*projection_fn)(const pc_frame *f, const pc_frame *d, double level, double *col,
-                              double *row, const double *band_max);
+                              double *row, const double *band_max, pc_parallel *par);
 
 /* Bright samples scattered over the frame (stuck pixels in clusters, dense defects) spoil the
  * centroid: find the spot as the densest block of the radius-2 eroded image's projections on x
@@ -212,7 +212,7 @@ static int locate_dense(const csrc *src, double level, pc_workspace *ws, project
     double *col = ws->scratch_a, *row = ws->scratch_b;
     memset(col, 0, nbx * sizeof col[0]);
     memset(row, 0, nby * sizeof row[0]);
-    if (fast) fast(f, src->d, level, col, row, band_max);
+    if (fast) fast(f, src->d, level, col, row, band_max, ws->parallel);
     else dense_projections(src, level, col, row);
     uint32_t bx = 0, by = 0;
     for (uint32_t i = 1; i < nbx; i++) if (col[i] > col[bx]) bx = i;
@@ -378,14 +378,19 @@ static void bright_row(const uint16_t *u, const uint16_t *c, const uint16_t *nx,
  * erosion), visiting only the bands that reach level. Sums of pixel centres x + 0.5 in
  * integers: the reference's double sums of half-integers are exact below 2^53, so the two agree
  * exactly for any region smaller than about 3e7 pixels. */
-static void bright_region_u16(const pc_frame *f, const pc_frame *d, double level,
-                              const double *band_max, region *out)
+typedef struct { int64_t n, nsat, sx, sxx, sy, syy; } bright_sums;
+
+/* bright_region_u16's integer sums over the interior rows of [y0, y1) (y0 a band's first row). */
+static void bright_rows_u16(const pc_frame *f, const pc_frame *d, double level,
+                            const double *band_max, uint32_t y0, uint32_t y1, bright_sums *bs)
 {
     const uint32_t w = f->width, h = f->height;
     const int32_t thr = int_threshold(level, -65536, 65536);
     const int32_t sat = int_threshold(f->saturation_dn, 0, 65536);
     int64_t n = 0, nsat = 0, sx = 0, sxx = 0, sy = 0, syy = 0;
-    for (uint32_t y = 1; y + 1 < h; y++) {
+    if (y0 < 1) y0 = 1;
+    if (y1 > h - 1) y1 = h - 1;
+    for (uint32_t y = y0; y < y1; y++) {
         if (!(band_max[y / BAND_ROWS] >= level)) { y = (y / BAND_ROWS + 1) * BAND_ROWS - 1; continue; }
         bright_row_sums rs;
         bright_row(row_u16(f, y - 1), row_u16(f, y), row_u16(f, y + 1),
@@ -395,6 +400,13 @@ static void bright_region_u16(const pc_frame *f, const pc_frame *d, double level
         sy += rs.n * (int64_t)y;
         syy += rs.n * (int64_t)y * y;
     }
+    *bs = (bright_sums){n, nsat, sx, sxx, sy, syy};
+}
+
+/* The bright region from its integer sums (bright_region_u16). */
+static void region_from_sums(const bright_sums *bs, uint32_t w, uint32_t h, region *out)
+{
+    const int64_t n = bs->n, nsat = bs->nsat, sx = bs->sx, sxx = bs->sxx, sy = bs->sy, syy = bs->syy;
     /* sum (x + 0.5) = sx + n/2, sum (x + 0.5)^2 = sxx + sx + n/4 */
     const double dn = (double)n;
     const double sxd = (double)sx + 0.5 * dn, syd = (double)sy + 0.5 * dn;
@@ -406,14 +418,24 @@ static void bright_region_u16(const pc_frame *f, const pc_frame *d, double level
     out->spread2 = n > 0 ? (sxxd / dn - out->cx * out->cx) + (syyd / dn - out->cy * out->cy) : INFINITY;
 }
 
+static void bright_region_u16(const pc_frame *f, const pc_frame *d, double level,
+                              const double *band_max, region *out)
+{
+    bright_sums bs;
+    bright_rows_u16(f, d, level, band_max, 0, f->height, &bs);
+    region_from_sums(&bs, f->width, f->height, out);
+}
+
 /* dense_projections for 16-bit samples: a radius-2 cross above level contains a radius-1 one,
  * so bands below the level hold none. */
-static void dense_projections_u16(const pc_frame *f, const pc_frame *d, double level, double *col,
-                                  double *row, const double *band_max)
+static void dense_rows_u16(const pc_frame *f, const pc_frame *d, double level, double *col,
+                           double *row, const double *band_max, uint32_t y0, uint32_t y1)
 {
     const uint32_t w = f->width, h = f->height;
     const uint16_t *r[5], *dr[5] = {NULL, NULL, NULL, NULL, NULL};
-    for (uint32_t y = 2; y + 2 < h; y++) {
+    if (y0 < 2) y0 = 2;
+    if (y1 > h - 2) y1 = h - 2;
+    for (uint32_t y = y0; y < y1; y++) {
         if (!(band_max[y / BAND_ROWS] >= level)) { y = (y / BAND_ROWS + 1) * BAND_ROWS - 1; continue; }
         for (int i = 0; i < 5; i++) {
             r[i] = row_u16(f, y - 2 + (uint32_t)i);
@@ -437,20 +459,18 @@ static void dense_projections_u16(const pc_frame *f, const pc_frame *d, double l
     }
 }
 
-/* search_scalar for 16-bit frames: pass 1 on the samples themselves, keeping each band's
- * largest eroded sample, then the later passes only where a band reaches the level. */
-static pc_status search_u16(const pc_frame *frame, const pc_frame *dark, pc_workspace *ws,
-                            spot_search *out)
+/* Pass 1 of search_u16 over the interior rows of [y0, y1): each band's largest eroded sample
+ * into band_max, the extremes and sums into es (integers). */
+static void erode_rows(const pc_frame *frame, const pc_frame *dark, double *band_max, uint32_t y0,
+                       uint32_t y1, erode_row_stats *es)
 {
-    const csrc mono = {frame, dark, 0, {1, 1, 1, 1}, {0, 0, 0, 0}};
     const uint32_t w = frame->width, h = frame->height;
-    double *band_max = ws->scratch_c;
-    const uint32_t bands = (h + BAND_ROWS - 1) / BAND_ROWS;
-    for (uint32_t b = 0; b < bands; b++) band_max[b] = -INFINITY;
     int32_t emax = INT32_MIN;
     int64_t esum = 0;
     uint64_t esq = 0;
-    for (uint32_t y = 1; y + 1 < h; y++) {
+    if (y0 < 1) y0 = 1;
+    if (y1 > h - 1) y1 = h - 1;
+    for (uint32_t y = y0; y < y1; y++) {
         erode_row_stats rs;
         if (dark)
             erode_row_dark(row_u16(frame, y - 1), row_u16(frame, y), row_u16(frame, y + 1),
@@ -462,12 +482,150 @@ static pc_status search_u16(const pc_frame *frame, const pc_frame *dark, pc_work
         esum += rs.sum;
         esq += rs.sq;
     }
+    es->max = emax; es->sum = esum; es->sq = esq;
+}
+
+/* ---- the fast path's full-frame passes on the caller's executor (pc_parallel) ----
+ * Bands of whole BAND_ROWS row bands (band_max and the row projection: each band its own
+ * entries), weighted by the rows each pass visits; every sum is an integer (the projections
+ * integers held in doubles), so any number of bands gives the one-thread result exactly. */
+typedef enum { STAGE_ERODE, STAGE_BRIGHT, STAGE_DENSE } center_stage;
+
+typedef struct {
+    _Alignas(64) erode_row_stats es; /* each thread's own cache line */
+    bright_sums bs;
+} center_part;
+
+typedef struct {
+    const pc_frame *f, *d;
+    center_stage stage;
+    double level;
+    double *band_max;
+    double *col0, *row;      /* STAGE_DENSE: band 0's column projection, the row projection */
+    uint32_t ncol;
+    pc_parallel *par;
+    uint32_t y_lo[PC_MAX_THREADS + 1];
+    center_part part[PC_MAX_THREADS];
+} center_job;
+
+static void center_split(center_job *j, uint32_t parts)
+{
+    const uint32_t h = j->f->height, bands = (h + BAND_ROWS - 1) / BAND_ROWS;
+    double total = 0, cum = 0;
+    for (uint32_t b = 0; b < bands; b++)
+        total += j->stage == STAGE_ERODE || j->band_max[b] >= j->level ? 1.0 : 0.0;
+    uint32_t part = 1;
+    j->y_lo[0] = 0;
+    for (uint32_t b = 0; b < bands && part < parts; b++) {
+        cum += j->stage == STAGE_ERODE || j->band_max[b] >= j->level ? 1.0 : 0.0;
+        while (part < parts && cum >= total * (double)part / (double)parts)
+            j->y_lo[part++] = (b + 1) * BAND_ROWS < h ? (b + 1) * BAND_ROWS : h;
+    }
+    while (part < parts) j->y_lo[part++] = h;
+    j->y_lo[parts] = h;
+}
+
+static void center_task(void *arg, uint32_t part, uint32_t parts)
+{
+    center_job *j = arg;
+    (void)parts;
+    const uint32_t y0 = j->y_lo[part], y1 = j->y_lo[part + 1];
+    center_part *p = &j->part[part];
+    if (j->stage == STAGE_ERODE) {
+        erode_rows(j->f, j->d, j->band_max, y0, y1, &p->es);
+    } else if (j->stage == STAGE_BRIGHT) {
+        bright_rows_u16(j->f, j->d, j->level, j->band_max, y0, y1, &p->bs);
+    } else {
+        double *col = part ? j->par->band[part - 1].col : j->col0;
+        if (part) memset(col, 0, j->ncol * sizeof col[0]);
+        dense_rows_u16(j->f, j->d, j->level, col, j->row, j->band_max, y0, y1);
+    }
+}
+
+/* One stage over the bands; parts from pc_parallel_parts (2 or more). */
+static void center_run(center_job *j, uint32_t parts)
+{
+    center_split(j, parts);
+    j->par->run(j->par->ctx, center_task, j, parts);
+}
+
+static void dense_projections_u16(const pc_frame *f, const pc_frame *d, double level, double *col,
+                                  double *row, const double *band_max, pc_parallel *par)
+{
+    const uint32_t parts = pc_parallel_parts(par);
+    if (parts < 2) {
+        dense_rows_u16(f, d, level, col, row, band_max, 0, f->height);
+        return;
+    }
+    center_job j = {.f = f, .d = d, .stage = STAGE_DENSE, .level = level,
+                    .band_max = (double *)(uintptr_t)band_max, .col0 = col, .row = row,
+                    .ncol = (f->width + DENSE_BLOCK_PX - 1) / DENSE_BLOCK_PX, .par = par};
+    center_run(&j, parts);
+    for (uint32_t part = 1; part < parts; part++)
+        for (uint32_t i = 0; i < j.ncol; i++) col[i] += par->band[part - 1].col[i];
+}
+
+/* search_u16's pass 1 over par's bands: the sums as erode_rows over the frame gives them. */
+static void erode_rows_parallel(const pc_frame *frame, const pc_frame *dark, double *band_max,
+                                pc_parallel *par, erode_row_stats *es)
+{
+    const uint32_t parts = pc_parallel_parts(par);
+    if (parts < 2) {
+        erode_rows(frame, dark, band_max, 0, frame->height, es);
+        return;
+    }
+    center_job j = {.f = frame, .d = dark, .stage = STAGE_ERODE, .band_max = band_max, .par = par};
+    center_run(&j, parts);
+    *es = j.part[0].es;
+    for (uint32_t part = 1; part < parts; part++) {
+        const erode_row_stats *e = &j.part[part].es;
+        if (e->max > es->max) es->max = e->max;
+        es->sum += e->sum;
+        es->sq += e->sq;
+    }
+}
+
+static void bright_region_u16_parallel(const pc_frame *f, const pc_frame *d, double level,
+                                       const double *band_max, pc_parallel *par, region *out)
+{
+    const uint32_t parts = pc_parallel_parts(par);
+    if (parts < 2) {
+        bright_region_u16(f, d, level, band_max, out);
+        return;
+    }
+    center_job j = {.f = f, .d = d, .stage = STAGE_BRIGHT, .level = level,
+                    .band_max = (double *)(uintptr_t)band_max, .par = par};
+    center_run(&j, parts);
+    bright_sums bs = j.part[0].bs;
+    for (uint32_t part = 1; part < parts; part++) {
+        const bright_sums *b = &j.part[part].bs;
+        bs.n += b->n; bs.nsat += b->nsat; bs.sx += b->sx; bs.sxx += b->sxx;
+        bs.sy += b->sy; bs.syy += b->syy;
+    }
+    region_from_sums(&bs, f->width, f->height, out);
+}
+
+/* search_scalar for 16-bit frames: pass 1 on the samples themselves, keeping each band's
+ * largest eroded sample, then the later passes only where a band reaches the level. */
+static pc_status search_u16(const pc_frame *frame, const pc_frame *dark, pc_workspace *ws,
+                            spot_search *out)
+{
+    const csrc mono = {frame, dark, 0, {1, 1, 1, 1}, {0, 0, 0, 0}};
+    const uint32_t w = frame->width, h = frame->height;
+    double *band_max = ws->scratch_c;
+    const uint32_t bands = (h + BAND_ROWS - 1) / BAND_ROWS;
+    for (uint32_t b = 0; b < bands; b++) band_max[b] = -INFINITY;
+    erode_row_stats es;
+    erode_rows_parallel(frame, dark, band_max, ws->parallel, &es);
+    const int32_t emax = es.max;
+    const int64_t esum = es.sum;
+    const uint64_t esq = es.sq;
     double en = (double)(w - 2) * (double)(h - 2);
     pc_status st = level_from(emax == INT32_MIN ? -INFINITY : (double)emax, (double)esum,
                               (double)esq, en, &out->level);
     if (st != PC_OK) return st;
     out->emax = (double)emax;
-    bright_region_u16(frame, dark, out->level, band_max, &out->rg);
+    bright_region_u16_parallel(frame, dark, out->level, band_max, ws->parallel, &out->rg);
     if (!compact(&out->rg, w, h) &&
         !(locate_dense(&mono, out->level, ws, dense_projections_u16, band_max, &out->rg) &&
           compact(&out->rg, w, h)))

@@ -203,14 +203,14 @@ pc_status pc_measurement_add_pair(pc_measurement *m, const pc_frame *f, const pc
         pc_annulus_hist *const hist[PC_MAX_CHANNELS] = {&m->ws->hist, &m->ws->hist_gb[0],
                                                         &m->ws->hist_gb[1]};
         pc_annuli *const out[PC_MAX_CHANNELS] = {&m->annuli[0][e], &m->annuli[1][e], &m->annuli[2][e]};
-        pc_bin_annuli_cfa_add(f, d, s->cfa, m->center.x_px, m->center.y_px, s->outlier_sigma,
-                              s->gain_dn_per_e, m->read_noise_dn, s->robust_annuli, hist, out);
-    } else if (s->robust_annuli && s->outlier_sigma > 0)
-        pc_bin_annuli_robust_add(f, d, m->center.x_px, m->center.y_px, s->outlier_sigma,
-                                 s->gain_dn_per_e, m->read_noise_dn, &m->ws->hist, a);
-    else
-        pc_bin_annuli_add(f, d, m->center.x_px, m->center.y_px, s->outlier_sigma,
-                          s->gain_dn_per_e, m->read_noise_dn, a);
+        pc_bin_annuli_cfa_add_parallel(f, d, s->cfa, m->center.x_px, m->center.y_px,
+                                       s->outlier_sigma, s->gain_dn_per_e, m->read_noise_dn,
+                                       s->robust_annuli, hist, out, m->ws->parallel);
+    } else
+        pc_bin_annuli_add_parallel(f, d, m->center.x_px, m->center.y_px, s->outlier_sigma,
+                                   s->gain_dn_per_e, m->read_noise_dn,
+                                   s->robust_annuli && s->outlier_sigma > 0, &m->ws->hist, a,
+                                   m->ws->parallel);
     if (e + 1 == m->bracket.n_exposures) { /* the shortest exposure: the direct spot */
         if (m->aperture_px <= 0) m->aperture_px = aperture_from(m, f, d, s);
         if (m->aperture_px > 0) {
