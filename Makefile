@@ -153,7 +153,8 @@ check-includes: $(INC_STAMPS)
 	echo "check-includes: pipeline/, hal/ and proto/ reach only their allowed headers ($$n probes), no ../ includes"
 
 deps:
-	@missing=""; for p in $(DEB_PACKAGES); do dpkg-query -W -f='$${Status}' $$p 2>/dev/null | grep -q "install ok installed" || missing="$$missing $$p"; done; \
+	@installed=" $$(dpkg-query -W -f='$${Package}=$${db:Status-Abbrev}\n' $(DEB_PACKAGES) 2>/dev/null | sed -n 's/=ii *$$//p' | tr '\n' ' ')"; \
+	missing=""; for p in $(DEB_PACKAGES); do case "$$installed" in *" $$p "*) ;; *) missing="$$missing $$p";; esac; done; \
 	if [ -n "$$missing" ]; then echo "deps: installing$$missing"; \
 	  if [ "$$(id -u)" = 0 ]; then SUDO=; else SUDO=sudo; fi; \
 	  $$SUDO apt-get update -qq && DEBIAN_FRONTEND=noninteractive $$SUDO apt-get install -y -qq $$missing >/dev/null || { echo "deps: apt-get failed for$$missing"; exit 1; }; \

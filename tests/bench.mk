@@ -46,3 +46,8 @@ $(BUILD)/tests/bench_instr: $(BUILD)/tests/bench_instr.o $(LIBPIPELINE)
 BENCH_PROGRAMS += $(BUILD)/tests/bench_measure
 $(BUILD)/tests/bench_measure: $(BUILD)/tests/bench_measure.o $(ALL_LIBS)
 	$(LINK) $(LDFLAGS) -o $@ $< $(ALL_LIBS) $(LDLIBS)
+
+# the binning and the centre search on 1 and 2 threads (tests/bench_threads.c)
+BENCH_PROGRAMS += $(BUILD)/tests/bench_threads
+$(BUILD)/tests/bench_threads: $(BUILD)/tests/bench_threads.o $(ALL_LIBS)
+	$(LINK) $(LDFLAGS) -o $@ $< $(ALL_LIBS) $(LDLIBS)

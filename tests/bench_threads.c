@@ -1,0 +1,113 @@
+/* make bench, threads: the binning (the robust binning `measure` uses, and the neighbour test
+ * alone) and the centre search on 1 and on 2 threads (firmware's pool, thread_pool.c), on a
+ * 4056x3040 16-bit pair built here (a saturated spot, a halo, shot and read noise), 256 bins.
+ * Each stage's runs interleave the thread counts, RUNS of each; the table gives wall-clock
+ * medians, the speed-up (1-thread median over 2-thread median) and the process's CPU time per
+ * run beside it (on a shared machine wall time is what the other processes leave). */
+#include <math.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+#include <time.h>
+#include "bench_util.h"
+#include "pc.h"
+#include "thread_pool.h"
+
+#define W 4056
+#define H 3040
+#define CX 2011.4
+#define CY 1533.8
+#define RUNS 9
+static uint16_t frame[W * H], dark[W * H];
+static pc_annuli annuli;
+static pc_workspace ws;
+static pc_parallel par;
+
+static double cpu_s(void)
+{
+    struct timespec t;
+    clock_gettime(CLOCK_PROCESS_CPUTIME_ID, &t);
+    return (double)t.tv_sec + 1e-9 * (double)t.tv_nsec;
+}
+
+static uint64_t rng = 0x853c49e6748fea9bull;
+static double urand(void)
+{
+    rng ^= rng << 13;
+    rng ^= rng >> 7;
+    rng ^= rng << 17;
+    return (double)(rng >> 11) * (1.0 / 9007199254740992.0);
+}
+
+static void render(void)
+{
+    for (uint32_t y = 0; y < H; y++)
+        for (uint32_t x = 0; x < W; x++) {
+            double dx = x + 0.5 - CX, dy = y + 0.5 - CY, r2 = dx * dx + dy * dy;
+            double v = r2 < 12.0 * 12.0 ? 70000 : 20000.0 / (1.0 + r2 / (40.0 * 40.0));
+            /* noise: a sum of uniforms, sd sqrt(v + 16) */
+            double n = (urand() + urand() + urand() - 1.5) * 2.0 * sqrt(v + 16.0);
+            v += 256 + n;
+            frame[(size_t)y * W + x] = (uint16_t)(v < 0 ? 0 : v > 65535 ? 65535 : v);
+            dark[(size_t)y * W + x] = (uint16_t)(256 + (urand() - 0.5) * 8);
+        }
+}
+
+typedef enum { BIN_ROBUST, BIN_PLAIN, CENTER, STAGES } stage;
+static const char *const stage_name[STAGES] = {"binning, robust (measure's)", "binning, neighbour test",
+                                               "centre search"};
+
+static void run_stage(stage s, uint32_t threads, const pc_frame *f, const pc_frame *d)
+{
+    par.threads = threads;
+    pc_parallel *p = threads > 1 ? &par : NULL;
+    if (s == CENTER) {
+        pc_settings set;
+        pc_settings_default(&set);
+        pc_center c;
+        ws.parallel = p;
+        if (pc_find_center(f, d, &set, &ws, &c) != PC_OK || fabs(c.x_px - CX) > 0.5) {
+            fprintf(stderr, "bench_threads: the centre search missed the spot\n");
+            exit(1);
+        }
+        ws.parallel = NULL;
+        return;
+    }
+    pc_annuli_reset(&annuli, 1500, 256);
+    pc_bin_annuli_add_parallel(f, d, CX, CY, 5, 1, 3, s == BIN_ROBUST, &ws.hist, &annuli, p);
+}
+
+int main(void)
+{
+    bu_line_buffered();
+    char err[256];
+    if (fw_pool_start(2, err, sizeof err)) {
+        fprintf(stderr, "bench_threads: %s\n", err);
+        return 1;
+    }
+    par.run = fw_pool_run;
+    render();
+    const pc_frame f = {frame, PC_PIXFMT_U16, W, H, W, 65535}, d = {dark, PC_PIXFMT_U16, W, H, W, 65535};
+    printf("threads: %dx%d 16-bit pair, 256 bins, %d interleaved runs each, wall-clock medians "
+           "(CPU time per run beside them)\n", W, H, RUNS);
+    printf("| stage | 1 thread, ms | 2 threads, ms | speed-up | CPU 1 thread, ms | CPU 2 threads, ms |\n");
+    printf("|---|---|---|---|---|---|\n");
+    for (stage s = 0; s < STAGES; s++) {
+        double t[2][RUNS], c[2][RUNS];
+        run_stage(s, 1, &f, &d); /* warm: the accumulators' pages */
+        run_stage(s, 2, &f, &d);
+        for (int r = 0; r < RUNS; r++)
+            for (int k = 0; k < 2; k++) {
+                const uint32_t threads = (r & 1) ? 2u - (uint32_t)k : 1u + (uint32_t)k;
+                const double c0 = cpu_s(), t0 = bu_now_s();
+                run_stage(s, threads, &f, &d);
+                t[threads - 1][r] = bu_now_s() - t0;
+                c[threads - 1][r] = cpu_s() - c0;
+            }
+        const double m1 = bu_median(t[0], RUNS), m2 = bu_median(t[1], RUNS);
+        printf("| %s | %.1f | %.1f | %.2f | %.1f | %.1f |\n", stage_name[s], 1e3 * m1, 1e3 * m2,
+               m1 / m2, 1e3 * bu_median(c[0], RUNS), 1e3 * bu_median(c[1], RUNS));
+    }
+    fw_pool_stop();
+    return 0;
+}
