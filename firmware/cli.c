@@ -450,7 +450,7 @@ static const char usage_measure[] =
     "                 [--center X,Y] [--bins N] [--csv OUT] [--json OUT] [--svg OUT]\n"
     "                 [--st-per-mm S] [--reference W.pgm[:US]]... [--reference-in REF.txt]\n"
     "                 [--reference-out REF.txt] [--tabphase OUT.xml] [--beta-csv OUT]\n"
-    "                 [--label TEXT] [--cfa mono|RGGB|BGGR|GRBG|GBRG]\n"
+    "                 [--label TEXT] [--cfa mono|RGGB|BGGR|GRBG|GBRG] [--threads N]\n"
     "  Measures p(theta) from frames (light on) and darks (light off) of the same size: binary\n"
     "  PGM, 8- or 16-bit greyscale PNG or camera raw (DNG; JPEG is not linear and is refused).\n"
     "  A sample at maxval (PNG: 2^sBIT - 1; raw: the white level) counts as saturated.\n"
@@ -460,7 +460,9 @@ static const char usage_measure[] =
     "  clear-water frames (extinction, glare, absolute scattering). --label names the sample in\n"
     "  the plot and the JSON. Prints a table; writes the files asked for. --cfa ORDER (default\n"
     "  mono) measures a colour sensor's raw Bayer frame per channel r, g, b (the 2x2 cell's colours\n"
-    "  row by row from pixel 0,0): the CSV gets a channel column, the JSON a channels object.\n";
+    "  row by row from pixel 0,0): the CSV gets a channel column, the JSON a channels object.\n"
+    "  --threads N (default: the machine's cores, at most " STR(PC_MAX_THREADS) ") runs the binning and\n"
+    "  the centre search on N threads; 1 is the one-thread reference path.\n";
 
 static const char usage_simulate[] =
     "phasecam simulate --scene S --out DIR [--seed N] [--exposure-us US]\n"
