@@ -132,13 +132,18 @@ static int refine_step(const csrc *src, double r_in, double r_out, pc_workspace 
 /* The bright region's centroid, size and spread over a disc (radius INFINITY: the frame). */
 typedef struct { double cx, cy, n, nsat, spread2; } region;
 
-static void bright_region(const csrc *src, double level, int radius2, double cx, double cy,
-                          double radius, region *out)
+typedef struct { double sx, sy, sxx, syy, n, nsat; } region_sums;
+
+/* bright_region's sums over the rows [row0, row1) alone. */
+static void bright_region_rows(const csrc *src, double level, int radius2, double cx, double cy,
+                               double radius, uint32_t row0, uint32_t row1, region_sums *rs)
 {
     const pc_frame *f = src->f;
     const uint32_t edge = radius2 ? 2 : 1, w = f->width, h = f->height;
     double sx = 0, sy = 0, sxx = 0, syy = 0, n = 0, nsat = 0;
     double y_lo = isfinite(radius) ? floor(cy - radius) : 0, y_hi = isfinite(radius) ? ceil(cy + radius) : (double)h;
+    if (y_lo < (double)row0) y_lo = (double)row0;
+    if (y_hi > (double)row1) y_hi = (double)row1;
     double x_lo = isfinite(radius) ? floor(cx - radius) : 0, x_hi = isfinite(radius) ? ceil(cx + radius) : (double)w;
     if (y_lo < (double)edge) y_lo = (double)edge;
     if (x_lo < (double)edge) x_lo = (double)edge;
@@ -154,11 +159,25 @@ static void bright_region(const csrc *src, double level, int radius2, double cx,
             sx += px; sy += py; sxx += px * px; syy += py * py; n += 1;
             if (is_sat(f, x, y)) nsat += 1;
         }
+    *rs = (region_sums){sx, sy, sxx, syy, n, nsat};
+}
+
+static void region_from(const region_sums *rs, double cx, double cy, region *out)
+{
+    const double sx = rs->sx, sy = rs->sy, sxx = rs->sxx, syy = rs->syy, n = rs->n, nsat = rs->nsat;
     out->n = n;
     out->nsat = nsat;
     out->cx = n > 0 ? sx / n : cx;
     out->cy = n > 0 ? sy / n : cy;
     out->spread2 = n > 0 ? (sxx / n - out->cx * out->cx) + (syy / n - out->cy * out->cy) : INFINITY;
+}
+
+static void bright_region(const csrc *src, double level, int radius2, double cx, double cy,
+                          double radius, region *out)
+{
+    region_sums rs;
+    bright_region_rows(src, level, radius2, cx, cy, radius, 0, src->f->height, &rs);
+    region_from(&rs, cx, cy, out);
 }
 
 /* a disc of n pixels has spread^2 = n / (2 pi); a scattered set is much wider */
@@ -243,18 +262,32 @@ static pc_status level_from(double emax, double esum, double esq, double en, dou
 }
 
 /* The reference search: every sample through pc_sample_sub, any format. */
-static pc_status search_scalar(const csrc *src, pc_workspace *ws, spot_search *out)
+typedef struct { double emax, esum, esq, en; } eroded_sums;
+
+/* Pass 1 of search_scalar over the interior rows of [y0, y1). */
+static void eroded_rows(const csrc *src, uint32_t y0, uint32_t y1, eroded_sums *es)
 {
     const uint32_t w = src->f->width, h = src->f->height;
-    /* pass 1: brightest eroded sample, and the noise floor (median-free: the mean and spread) */
     double emax = -INFINITY, esum = 0, esq = 0, en = 0;
-    for (uint32_t y = 1; y + 1 < h; y++)
+    if (y0 < 1) y0 = 1;
+    if (y1 > h - 1) y1 = h - 1;
+    for (uint32_t y = y0; y < y1; y++)
         for (uint32_t x = 1; x + 1 < w; x++) {
             double e = eroded(src, x, y);
             if (!isfinite(e)) continue;
             if (e > emax) emax = e;
             esum += e; esq += e * e; en += 1;
         }
+    *es = (eroded_sums){emax, esum, esq, en};
+}
+
+static pc_status search_scalar(const csrc *src, pc_workspace *ws, spot_search *out)
+{
+    const uint32_t w = src->f->width, h = src->f->height;
+    /* pass 1: brightest eroded sample, and the noise floor (median-free: the mean and spread) */
+    eroded_sums es;
+    eroded_rows(src, 0, h, &es);
+    const double emax = es.emax, esum = es.esum, esq = es.esq, en = es.en;
     pc_status st = level_from(emax, esum, esq, en, &out->level);
     if (st != PC_OK) return st;
     out->emax = emax;
@@ -489,15 +522,20 @@ static void erode_rows(const pc_frame *frame, const pc_frame *dark, double *band
  * Bands of whole BAND_ROWS row bands (band_max and the row projection: each band its own
  * entries), weighted by the rows each pass visits; every sum is an integer (the projections
  * integers held in doubles), so any number of bands gives the one-thread result exactly. */
-typedef enum { STAGE_ERODE, STAGE_BRIGHT, STAGE_DENSE } center_stage;
+typedef enum {
+    STAGE_ERODE, STAGE_BRIGHT, STAGE_DENSE, STAGE_SCALAR_ERODE, STAGE_SCALAR_BRIGHT
+} center_stage;
 
 typedef struct {
     _Alignas(64) erode_row_stats es; /* each thread's own cache line */
     bright_sums bs;
+    eroded_sums ss;                  /* the scalar path's */
+    region_sums rs;
 } center_part;
 
 typedef struct {
     const pc_frame *f, *d;
+    const csrc *src;         /* the scalar stages' frame */
     center_stage stage;
     double level;
     double *band_max;
@@ -512,12 +550,13 @@ static void center_split(center_job *j, uint32_t parts)
 {
     const uint32_t h = j->f->height, bands = (h + BAND_ROWS - 1) / BAND_ROWS;
     double total = 0, cum = 0;
+    const int uniform = j->stage != STAGE_BRIGHT && j->stage != STAGE_DENSE;
     for (uint32_t b = 0; b < bands; b++)
-        total += j->stage == STAGE_ERODE || j->band_max[b] >= j->level ? 1.0 : 0.0;
+        total += uniform || j->band_max[b] >= j->level ? 1.0 : 0.0;
     uint32_t part = 1;
     j->y_lo[0] = 0;
     for (uint32_t b = 0; b < bands && part < parts; b++) {
-        cum += j->stage == STAGE_ERODE || j->band_max[b] >= j->level ? 1.0 : 0.0;
+        cum += uniform || j->band_max[b] >= j->level ? 1.0 : 0.0;
         while (part < parts && cum >= total * (double)part / (double)parts)
             j->y_lo[part++] = (b + 1) * BAND_ROWS < h ? (b + 1) * BAND_ROWS : h;
     }
@@ -535,6 +574,11 @@ static void center_task(void *arg, uint32_t part, uint32_t parts)
         erode_rows(j->f, j->d, j->band_max, y0, y1, &p->es);
     } else if (j->stage == STAGE_BRIGHT) {
         bright_rows_u16(j->f, j->d, j->level, j->band_max, y0, y1, &p->bs);
+    } else if (j->stage == STAGE_SCALAR_ERODE) {
+        eroded_rows(j->src, y0, y1, &p->ss);
+    } else if (j->stage == STAGE_SCALAR_BRIGHT) {
+        bright_region_rows(j->src, j->level, 0, 0.5 * (double)j->f->width,
+                           0.5 * (double)j->f->height, INFINITY, y0, y1, &p->rs);
     } else {
         double *col = part ? j->par->band[part - 1].col : j->col0;
         if (part) memset(col, 0, j->ncol * sizeof col[0]);
@@ -603,6 +647,45 @@ static void bright_region_u16_parallel(const pc_frame *f, const pc_frame *d, dou
         bs.sy += b->sy; bs.syy += b->syy;
     }
     region_from_sums(&bs, f->width, f->height, out);
+}
+
+/* search_scalar (a colour or a float frame) with its two full-frame passes over par's bands. The
+ * bright region's sums are of half-integers and their squares, exact in any order: identical to
+ * one thread's. Pass 1's sums of the eroded samples are doubles merged in band order: the level
+ * may differ from one thread's in its last bits (about 1e-16 relative), the region the same
+ * unless a sample lies within that of the level. The dense search (stuck clusters) stays on one
+ * thread. */
+static pc_status search_scalar_parallel(const csrc *src, pc_workspace *ws, spot_search *out)
+{
+    const uint32_t parts = pc_parallel_parts(ws->parallel);
+    if (parts < 2) return search_scalar(src, ws, out);
+    const uint32_t w = src->f->width, h = src->f->height;
+    center_job j = {.f = src->f, .d = src->d, .src = src, .stage = STAGE_SCALAR_ERODE,
+                    .par = ws->parallel};
+    center_run(&j, parts);
+    eroded_sums es = j.part[0].ss;
+    for (uint32_t part = 1; part < parts; part++) {
+        const eroded_sums *e = &j.part[part].ss;
+        if (e->emax > es.emax) es.emax = e->emax;
+        es.esum += e->esum; es.esq += e->esq; es.en += e->en;
+    }
+    pc_status st = level_from(es.emax, es.esum, es.esq, es.en, &out->level);
+    if (st != PC_OK) return st;
+    out->emax = es.emax;
+    j.stage = STAGE_SCALAR_BRIGHT;
+    j.level = out->level;
+    center_run(&j, parts);
+    region_sums rs = j.part[0].rs;
+    for (uint32_t part = 1; part < parts; part++) {
+        const region_sums *r = &j.part[part].rs;
+        rs.sx += r->sx; rs.sy += r->sy; rs.sxx += r->sxx; rs.syy += r->syy;
+        rs.n += r->n; rs.nsat += r->nsat;
+    }
+    region_from(&rs, 0.5 * (double)w, 0.5 * (double)h, &out->rg);
+    if (!compact(&out->rg, w, h) &&
+        !(locate_dense(src, out->level, ws, NULL, NULL, &out->rg) && compact(&out->rg, w, h)))
+        return PC_ERR_NO_BEAM;
+    return PC_OK;
 }
 
 /* search_scalar for 16-bit frames: pass 1 on the samples themselves, keeping each band's
@@ -695,7 +778,7 @@ static pc_status find_center(const csrc *src, const pc_settings *s, pc_workspace
     spot_search sp;
     pc_status st = fast && !src->colour && frame->format == PC_PIXFMT_U16
                        ? search_u16(frame, src->d, ws, &sp)
-                       : search_scalar(src, ws, &sp);
+                       : fast ? search_scalar_parallel(src, ws, &sp) : search_scalar(src, ws, &sp);
     if (st != PC_OK) return st;
     return center_from_spot(src, s, ws, &sp, out);
 }

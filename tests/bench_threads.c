@@ -53,24 +53,35 @@ static void render(void)
         }
 }
 
-typedef enum { BIN_ROBUST, BIN_PLAIN, CENTER, STAGES } stage;
-static const char *const stage_name[STAGES] = {"binning, robust (measure's)", "binning, neighbour test",
-                                               "centre search"};
+typedef enum { BIN_ROBUST, BIN_PLAIN, BIN_CFA, CENTER, CENTER_CFA, STAGES } stage;
+static const char *const stage_name[STAGES] = {
+    "binning, robust (measure's)", "binning, neighbour test", "binning, colour (RGGB, robust)",
+    "centre search (16-bit mono)", "centre search (colour: the generic path)"};
+static pc_annuli cfa_annuli[PC_MAX_CHANNELS];
 
 static void run_stage(stage s, uint32_t threads, const pc_frame *f, const pc_frame *d)
 {
     par.threads = threads;
     pc_parallel *p = threads > 1 ? &par : NULL;
-    if (s == CENTER) {
+    if (s == CENTER || s == CENTER_CFA) {
         pc_settings set;
         pc_settings_default(&set);
+        set.cfa = s == CENTER_CFA ? PC_CFA_RGGB : PC_CFA_MONO;
+        const double scale[PC_MAX_CHANNELS] = {1, 1, 1};
         pc_center c;
         ws.parallel = p;
-        if (pc_find_center(f, d, &set, &ws, &c) != PC_OK || fabs(c.x_px - CX) > 0.5) {
+        if (pc_find_center_cfa(f, d, &set, scale, &ws, &c) != PC_OK || fabs(c.x_px - CX) > 0.5) {
             fprintf(stderr, "bench_threads: the centre search missed the spot\n");
             exit(1);
         }
         ws.parallel = NULL;
+        return;
+    }
+    if (s == BIN_CFA) {
+        pc_annulus_hist *const h[PC_MAX_CHANNELS] = {&ws.hist, &ws.hist_gb[0], &ws.hist_gb[1]};
+        pc_annuli *const a[PC_MAX_CHANNELS] = {&cfa_annuli[0], &cfa_annuli[1], &cfa_annuli[2]};
+        for (int ch = 0; ch < PC_MAX_CHANNELS; ch++) pc_annuli_reset(a[ch], 1500, 256);
+        pc_bin_annuli_cfa_add_parallel(f, d, PC_CFA_RGGB, CX, CY, 5, 1, 3, 1, h, a, p);
         return;
     }
     pc_annuli_reset(&annuli, 1500, 256);

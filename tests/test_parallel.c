@@ -251,6 +251,33 @@ static void center(void **state)
             }
 }
 
+/* The scalar path's centre (a Bayer frame through pc_find_center_cfa, a float frame): the same
+ * on every thread count (the frames here put no sample within rounding of the level). */
+static void center_scalar(void **state)
+{
+    (void)state;
+    pc_settings s;
+    pc_settings_default(&s);
+    const double scale[PC_MAX_CHANNELS] = {1.0, 0.8, 1.3};
+    for (int f32 = 0; f32 < 2; f32++)
+        for (int colour = 0; colour < 2; colour++)
+            for (uint32_t t = 2; t <= PC_MAX_THREADS; t++) {
+                render(250.3 + 40 * colour, 300.2 - 50 * f32, 0, 21u + (uint32_t)f32);
+                const pc_frame f = frame_of(f32, 0), d = frame_of(f32, 1);
+                s.cfa = colour ? PC_CFA_GRBG : PC_CFA_MONO;
+                pc_center a, b;
+                ws.parallel = NULL;
+                assert_int_equal(pc_find_center_cfa(&f, &d, &s, scale, &ws, &a), PC_OK);
+                use_threads(t);
+                ws.parallel = &par;
+                assert_int_equal(pc_find_center_cfa(&f, &d, &s, scale, &ws, &b), PC_OK);
+                ws.parallel = NULL;
+                same_center(&a, &b);
+                assert_true(fabs(a.x_px - (250.3 + 40 * colour)) < 0.5);
+                assert_true(fabs(a.y_px - (300.2 - 50 * f32)) < 0.5);
+            }
+}
+
 /* The whole single-frame measurement, robust binning on (the default) and off. */
 static void measure(void **state)
 {
@@ -370,6 +397,7 @@ int main(void)
         cmocka_unit_test(pool_parts),  cmocka_unit_test(bin_u16),
         cmocka_unit_test(bin_f32),     cmocka_unit_test(robust_has_windows),
         cmocka_unit_test(bin_cfa),     cmocka_unit_test(center),
+        cmocka_unit_test(center_scalar),
         cmocka_unit_test(measure),     cmocka_unit_test(sim_same_frames),
     };
     return cmocka_run_group_tests(tests, setup, teardown);
