@@ -195,7 +195,7 @@ struct sim_ms_stats {
 int sim_bench_ms_stats(struct sim_bench *b, int ch, struct sim_ms_stats *out);
 
 /* Progress of the Monte Carlo (a terminal's progress line): fn(ctx, photons done, of total)
- * every 65536 photons and at the end of each run. One per process; fn NULL: none. */
+ * every 8 x 65536 photons (a wave of chunks) and at the end of each run. One per process; fn NULL: none. */
 typedef void (*sim_photon_progress_fn)(void *ctx, uint64_t done, uint64_t total);
 void sim_set_photon_progress(sim_photon_progress_fn fn, void *ctx);
 

@@ -358,14 +358,10 @@ void sim_ms_run(struct sim_ms *m, const struct sim_ms_geometry *geo)
                 m->order_w2[k] += m->chunk_order_w2[slot][k];
             }
         }
-        /* as one thread told it: at each chunk's end but the last, then at the end */
-        for (uint32_t slot = 0; slot < n && photon_progress; slot++) {
-            const uint64_t done = (c0 + slot + 1) * SIM_MS_CHUNK;
-            if (done < m->photons) photon_progress(photon_progress_ctx, done, m->photons);
-        }
+        const uint64_t done = (c0 + n) * SIM_MS_CHUNK;
+        if (photon_progress)
+            photon_progress(photon_progress_ctx, done < m->photons ? done : m->photons, m->photons);
     }
-    if (photon_progress)
-        photon_progress(photon_progress_ctx, m->photons, m->photons);
     /* per bin: the mean over photons and its standard error, in e-/us */
     const double n = (double)m->photons, p0 = geo->power_e_per_us;
     for (uint32_t k = 0; k < m->n_bins; k++) {
