@@ -336,7 +336,6 @@ int fw_cmd_simulate(const struct fw_simulate_args *a, FILE *out, FILE *errs)
     board.camera = FW_CAMERA_SIM;
     board.light = FW_LIGHT_SIM;
     board.clock = FW_CLOCK_SIM;
-    start_threads(0, errs);
     struct fw_backend_env env = {"phasecam simulate", a->scene_path, a->seed_given, a->seed};
     struct fw_session ses;
     int rc = fw_devices_open(&board, &env, &ses, err, sizeof err);

@@ -8,7 +8,6 @@
 #include <string.h>
 #include <unistd.h>
 #include "measurement.h"
-#include "sim/sim.h"
 
 static pthread_mutex_t lock = PTHREAD_MUTEX_INITIALIZER;
 static pthread_mutex_t run_lock = PTHREAD_MUTEX_INITIALIZER; /* one run at a time */
@@ -85,7 +84,6 @@ void fw_pool_stop(void)
     stopping = 0;
     pthread_mutex_unlock(&lock);
     fw_workspace()->parallel = NULL;
-    sim_set_executor(NULL, NULL);
     pthread_mutex_unlock(&run_lock);
 }
 
@@ -120,6 +118,5 @@ int fw_pool_start(uint32_t threads, char *err, size_t err_len)
     parallel.ctx = NULL;
     parallel.threads = threads;
     fw_workspace()->parallel = &parallel;
-    sim_set_executor(fw_pool_run, NULL);
     return 0;
 }

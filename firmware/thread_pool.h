@@ -11,8 +11,8 @@
 uint32_t fw_threads_default(void);
 
 /* Starts the pool for `threads` (1 .. PC_MAX_THREADS; 0: fw_threads_default) threads in all,
- * the caller's included, and points the firmware's workspace and the simulator
- * (sim_set_executor) at it (threads 1: no pool, the one-thread reference path). Called again with another count, the pool is stopped and
+ * the caller's included, and points the firmware's workspace at it (threads 1: no pool, the
+ * one-thread reference path). Called again with another count, the pool is stopped and
  * restarted. 0, or -errno with err saying which thread could not be started (then one thread). */
 int fw_pool_start(uint32_t threads, char *err, size_t err_len);
 

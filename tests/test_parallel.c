@@ -5,9 +5,7 @@
  * (integers), the centre identical (its sums are integers), and each binning sum within 1e-12
  * of the reference relative to the sum of its terms' magnitudes (the bands change the order of
  * summation alone: about 1e-16 per term of rounding). The whole measurement's p within 1e-9
- * relative (the fits amplify the sums' last bits, nothing else). And the simulator (its noise
- * and Monte Carlo on the same pool, in chunks seeded by index): frames byte for byte the same on
- * 1, 2 and 4 threads. Run under TSan in CI. */
+ * relative (the fits amplify the sums' last bits, nothing else). Run under TSan in CI. */
 #include <stdarg.h>
 #include <stddef.h>
 #include <stdint.h>
@@ -17,9 +15,7 @@
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
-#include "hal.h"
 #include "pc.h"
-#include "sim/sim.h"
 #include "thread_pool.h"
 
 #define W 640
@@ -330,67 +326,6 @@ static void pool_parts(void **state)
     assert_int_equal(fw_pool_threads(), PC_MAX_THREADS);
 }
 
-
-/* ---- the simulator on 1, 2 and 4 threads ---- */
-#define SW 256
-#define SH 192
-static uint16_t sim_frames[3][3][SW * SH]; /* [threads case][frame: lit, lit, dark] */
-static double sim_ms_bins[3][4096];
-
-static void sim_capture(uint32_t threads, uint32_t slot)
-{
-    char err[256];
-    assert_int_equal(fw_pool_start(threads, err, sizeof err), 0);
-    struct sim_scene s;
-    sim_scene_default(&s);
-    s.width_px = SW;
-    s.height_px = SH;
-    s.beam_x_px = 128.4;
-    s.beam_y_px = 95.3;
-    s.ss_per_mm = 0.01;
-    s.st_per_mm = 0.011;
-    s.effects |= 1u << SIM_FX_MULTIPLE_SCATTERING;
-    s.ms_photons = 11 * 65536 + 1234; /* two waves of chunks, the last chunk short */
-    s.seed = 99;
-    struct sim_bench *b = NULL;
-    assert_int_equal(sim_bench_create(&s, &b, err, sizeof err), 0);
-    struct hal_camera cam;
-    struct hal_light light;
-    assert_int_equal(sim_camera_init(&cam, b), 0);
-    assert_int_equal(sim_light_init(&light, b), 0);
-    assert_int_equal(hal_camera_configure(&cam, SW, SH, HAL_PIXFMT_MONO16), 0);
-    assert_int_equal(hal_light_set(&light, 1), 0);
-    for (int k = 0; k < 2; k++)
-        assert_int_equal(hal_camera_capture(&cam, sim_frames[slot][k], sizeof sim_frames[0][0], 0, NULL), 0);
-    assert_int_equal(hal_light_set(&light, 0), 0);
-    assert_int_equal(hal_camera_capture(&cam, sim_frames[slot][2], sizeof sim_frames[0][0], 0, NULL), 0);
-    struct sim_ms_stats ms;
-    assert_int_equal(sim_bench_ms_stats(b, 0, &ms), 0);
-    assert_true(ms.n_bins > 10 && ms.n_bins <= 4096);
-    memcpy(sim_ms_bins[slot], ms.bin_e_per_us, ms.n_bins * sizeof ms.bin_e_per_us[0]);
-    sim_bench_destroy(b);
-}
-
-static void sim_same_frames(void **state)
-{
-    (void)state;
-    sim_capture(1, 0);
-    sim_capture(2, 1);
-    sim_capture(4, 2);
-    char err[256];
-    assert_int_equal(fw_pool_start(PC_MAX_THREADS, err, sizeof err), 0);
-    for (int slot = 1; slot < 3; slot++) {
-        assert_memory_equal(sim_frames[0], sim_frames[slot], sizeof sim_frames[0]);
-        assert_memory_equal(sim_ms_bins[0], sim_ms_bins[slot], sizeof sim_ms_bins[0]);
-    }
-    /* the noise is there: two lit frames differ, and so do the chunks of one */
-    assert_true(memcmp(sim_frames[0][0], sim_frames[0][1], sizeof sim_frames[0][0]) != 0);
-    assert_true(memcmp(sim_frames[0][0], sim_frames[0][0] + 16 * SW, 16 * SW * sizeof(uint16_t)) != 0);
-    double ms_total = 0;
-    for (int k = 0; k < 4096; k++) ms_total += sim_ms_bins[0][k];
-    assert_true(ms_total > 0);
-}
-
 int main(void)
 {
     const struct CMUnitTest tests[] = {
@@ -398,7 +333,7 @@ int main(void)
         cmocka_unit_test(bin_f32),     cmocka_unit_test(robust_has_windows),
         cmocka_unit_test(bin_cfa),     cmocka_unit_test(center),
         cmocka_unit_test(center_scalar),
-        cmocka_unit_test(measure),     cmocka_unit_test(sim_same_frames),
+        cmocka_unit_test(measure),
     };
     return cmocka_run_group_tests(tests, setup, teardown);
 }

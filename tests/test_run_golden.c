@@ -7,12 +7,8 @@
  * derivative's log-curvature, ms_dominated bins: RMS log error of p against HG 0.9 over the
  * valid bins 3.8 % before, 2.0 % after); and when the bias-variance window became the default
  * (RMS 2.35 % against HG 0.9 before and after, by this golden's own valid bins); and when the
- * clear-water scene took its own noise seed (it drew the sample's noise: RMS 1.88 %); and when
- * the simulator's noise and Monte Carlo were cut into chunks seeded by index, for threads (issue
- * 13: another draw of the same noise; RMS of log p against HG 0.9, its scale removed, 1.67 %
- * before and 1.58 % after, pull std 1.70 and 1.59). Recorded with threads = 1; the default
- * (the machine's cores) differs in the binning sums' order alone, far inside the tolerance. It
- * guards every later change that should not move a number.
+ * clear-water scene took its own noise seed (it drew the sample's noise: RMS 1.88 %). It guards every later change that should not move a
+ * number.
  * Tolerance: the files print 9 significant digits; 1e-7 relative (plus 1e-12 absolute for the
  * zeros of invalid bins) leaves room for libm's last-bit differences on another architecture
  * (the qemu cross run) and nothing else: on x86-64 the files are byte for byte the same. */

@@ -195,18 +195,8 @@ struct sim_ms_stats {
 int sim_bench_ms_stats(struct sim_bench *b, int ch, struct sim_ms_stats *out);
 
 /* Progress of the Monte Carlo (a terminal's progress line): fn(ctx, photons done, of total)
- * every 8 x 65536 photons (a wave of chunks) and at the end of each run. One per process; fn NULL: none. */
+ * every 65536 photons and at the end of each run. One per process; fn NULL: none. */
 typedef void (*sim_photon_progress_fn)(void *ctx, uint64_t done, uint64_t total);
 void sim_set_photon_progress(sim_photon_progress_fn fn, void *ctx);
-
-/* An executor for the simulator's noise generation and Monte Carlo (firmware's thread pool):
- * run(ctx, task, arg, parts) calls task(arg, part, parts) for each part in [0, parts), at once on
- * several threads, and returns when all are done. Both are cut into fixed chunks, each drawing
- * from its own stream (the frame's or the run's seed and the chunk's index), the Monte Carlo's
- * chunks summed in chunk order: a frame is the same, byte for byte, on any number of threads.
- * One per process; run NULL (the default): the chunks one after another on the caller's thread. */
-typedef void (*sim_task_fn)(void *arg, uint32_t part, uint32_t parts);
-typedef void (*sim_run_fn)(void *ctx, sim_task_fn task, void *arg, uint32_t parts);
-void sim_set_executor(sim_run_fn run, void *ctx);
 
 #endif

@@ -409,87 +409,56 @@ int sim_bench_expected_e(struct sim_bench *b, int light_on, double *out, size_t 
     return 0;
 }
 
-/* One frame's render, shared by its chunks (read only once set). */
-typedef struct {
-    const struct sim_bench *b;
-    void *buf;
-    hal_pixfmt fmt;
-    int optics, shot, read, quant, clip, simple;
-    double sigma_e, dn_per_e, offset_dn, max_dn;
-    struct e_stages k;
-    uint32_t planes, chunks_per_plane;
-    uint64_t frame_seed;
-} render_job;
-
-/* Rows [SIM_NOISE_ROWS c, SIM_NOISE_ROWS (c + 1)) of one plane, noise from the chunk's own stream. */
-static void render_chunk(void *arg, uint32_t part, uint32_t parts)
-{
-    const render_job *r = arg;
-    (void)parts;
-    const struct sim_bench *b = r->b;
-    const struct sim_scene *s = &b->scene;
-    const size_t npx = (size_t)s->width_px * s->height_px;
-    const uint32_t p = part / r->chunks_per_plane, c = part % r->chunks_per_plane;
-    const uint32_t j0 = c * SIM_NOISE_ROWS;
-    const uint32_t j1 = j0 + SIM_NOISE_ROWS < s->height_px ? j0 + SIM_NOISE_ROWS : s->height_px;
-    const struct e_stages *k = &r->k;
-    const float *fpn = b->fpn_dn;
-    uint16_t *out16 = (uint16_t *)r->buf + p * npx;
-    float *out32 = r->buf;
-    struct sim_rng rng;
-    sim_rng_seed(&rng, sim_rng_derive(r->frame_seed, part));
-    for (uint32_t j = j0; j < j1; j++)
-        for (uint32_t i = 0; i < s->width_px; i++) {
-            size_t idx = (size_t)j * s->width_px + i;
-            double e;
-            if (r->simple)
-                e = r->optics ? k->t_us * k->light[0] * k->map[0][idx] : 0.0;
-            else
-                e = mean_e(b, k, idx, r->planes == 3 ? p : mosaic_ch(b, i, j));
-            if (r->shot)
-                e = sim_rng_poisson(&rng, e);
-            if (r->read)
-                e += r->sigma_e * sim_rng_normal(&rng);
-            double dn = e * r->dn_per_e + r->offset_dn;
-            if (fpn)
-                dn += fpn[idx]; /* a dark offset in DN, the same in every frame */
-            if (r->quant)
-                dn = floor(dn + 0.5);
-            if (r->clip)
-                dn = dn < 0.0 ? 0.0 : (dn > r->max_dn ? r->max_dn : dn);
-            if (r->fmt == HAL_PIXFMT_F32)
-                out32[idx] = (float)dn;
-            else
-                out16[idx] = (uint16_t)dn; /* MONO16 needs quantisation and clipping: dn is a valid sample */
-        }
-}
-
 /* The sensor stages in their order: electrons (optics with vignetting and mosaic, PRNU, dark
  * current, hot and dead pixels, shot noise, read noise), DN (gain, black level, fixed
- * pattern), quantisation, clipping. Each runs only when the scene lists it. The noise comes
- * in chunks of SIM_NOISE_ROWS rows per plane, each from its own stream: the frame's seed (one
- * draw of the bench's stream per frame) and the chunk's index (sim_exec: any thread count). */
+ * pattern), quantisation, clipping. Each runs only when the scene lists it. */
 static void render(struct sim_bench *b, void *buf, hal_pixfmt fmt)
 {
     const struct sim_scene *s = &b->scene;
+    const size_t npx = (size_t)s->width_px * s->height_px;
     /* a frame sees the light as it is at the middle of its exposure */
     const int seen = light_seen_at(b, b->clock_ns + (uint64_t)b->exposure_us * 500u);
-    render_job r = {.b = b, .buf = buf, .fmt = fmt, .optics = optics_on(b, seen)};
-    r.shot = sim_scene_has(s, SIM_FX_SHOT_NOISE);
-    r.read = sim_scene_has(s, SIM_FX_READ_NOISE);
-    const int black = sim_scene_has(s, SIM_FX_BLACK_LEVEL);
-    r.quant = sim_scene_has(s, SIM_FX_QUANTISATION);
-    r.clip = sim_scene_has(s, SIM_FX_CLIPPING);
-    r.sigma_e = s->read_noise_e;
-    r.dn_per_e = s->gain_dn_per_e * b->analogue_gain; /* analogue gain scales DN per e- */
-    r.offset_dn = black ? s->black_level_dn : 0.0;
-    r.max_dn = ldexp(1.0, (int)s->bit_depth) - 1.0;
-    e_stages_of(b, r.optics, seen, &r.k);
-    r.simple = !r.k.prnu && !r.k.dark && !r.k.defects && b->n_ch == 1;
-    r.planes = fmt == HAL_PIXFMT_RGB16_PLANAR ? 3u : 1u;
-    r.chunks_per_plane = (s->height_px + SIM_NOISE_ROWS - 1) / SIM_NOISE_ROWS;
-    r.frame_seed = sim_rng_next(&b->rng);
-    sim_exec(render_chunk, &r, r.planes * r.chunks_per_plane);
+    const int optics = optics_on(b, seen);
+    const int shot = sim_scene_has(s, SIM_FX_SHOT_NOISE), read = sim_scene_has(s, SIM_FX_READ_NOISE);
+    const int black = sim_scene_has(s, SIM_FX_BLACK_LEVEL), quant = sim_scene_has(s, SIM_FX_QUANTISATION);
+    const int clip = sim_scene_has(s, SIM_FX_CLIPPING);
+    const double sigma_e = s->read_noise_e;
+    const double dn_per_e = s->gain_dn_per_e * b->analogue_gain; /* analogue gain scales DN per e- */
+    const double offset_dn = black ? s->black_level_dn : 0.0;
+    const double max_dn = ldexp(1.0, (int)s->bit_depth) - 1.0;
+    struct e_stages k;
+    e_stages_of(b, optics, seen, &k);
+    const int simple = !k.prnu && !k.dark && !k.defects && b->n_ch == 1;
+    const float *fpn = b->fpn_dn;
+    const uint32_t planes = fmt == HAL_PIXFMT_RGB16_PLANAR ? 3u : 1u;
+    for (uint32_t p = 0; p < planes; p++) {
+        uint16_t *out16 = (uint16_t *)buf + p * npx;
+        float *out32 = buf;
+        for (uint32_t j = 0; j < s->height_px; j++)
+            for (uint32_t i = 0; i < s->width_px; i++) {
+                size_t idx = (size_t)j * s->width_px + i;
+                double e;
+                if (simple)
+                    e = optics ? k.t_us * k.light[0] * k.map[0][idx] : 0.0;
+                else
+                    e = mean_e(b, &k, idx, planes == 3 ? p : mosaic_ch(b, i, j));
+                if (shot)
+                    e = sim_rng_poisson(&b->rng, e);
+                if (read)
+                    e += sigma_e * sim_rng_normal(&b->rng);
+                double dn = e * dn_per_e + offset_dn;
+                if (fpn)
+                    dn += fpn[idx]; /* a dark offset in DN, the same in every frame */
+                if (quant)
+                    dn = floor(dn + 0.5);
+                if (clip)
+                    dn = dn < 0.0 ? 0.0 : (dn > max_dn ? max_dn : dn);
+                if (fmt == HAL_PIXFMT_F32)
+                    out32[idx] = (float)dn;
+                else
+                    out16[idx] = (uint16_t)dn; /* MONO16 needs quantisation and clipping: dn is a valid sample */
+            }
+    }
     count_stages(b, ALWAYS_STAGES);
 }
 

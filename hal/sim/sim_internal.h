@@ -134,14 +134,6 @@ struct sim_ms_geometry {
     double power_e_per_us;       /* the beam's power: the tally's unit */
 };
 
-/* The Monte Carlo's chunks: SIM_MS_CHUNK photons from one stream each, SIM_MS_WAVE at a time. */
-#define SIM_MS_CHUNK 65536u
-#define SIM_MS_WAVE 8u
-/* The noise's chunks: SIM_NOISE_ROWS rows of a plane from one stream each. */
-#define SIM_NOISE_ROWS 16u
-/* Runs task over parts on the executor sim_set_executor gave (none: in turn, here). */
-void sim_exec(sim_task_fn task, void *arg, uint32_t parts);
-
 struct sim_ms {
     uint64_t photons, seed;
     uint32_t min_order, max_order;
@@ -149,13 +141,8 @@ struct sim_ms {
     double bin_mm;
     double *sum_w, *sum_w2;         /* per bin: sum over photons of weight, of weight^2 */
     double order_w[SIM_MS_ORDERS], order_w2[SIM_MS_ORDERS];
-    uint32_t ev_cap, *ev_bin;       /* one photon's tallies before they are summed in (per chunk
-                                       of a wave: SIM_MS_WAVE x ev_cap) */
+    uint32_t ev_cap, *ev_bin;       /* one photon's tallies before they are summed in */
     double *ev_w;
-    /* SIM_MS_WAVE chunks of SIM_MS_CHUNK photons run at once, each into its own tallies (n_bins
-     * each, then its orders'), added into sum_w and the rest in chunk order */
-    double *chunk_w, *chunk_w2;
-    double chunk_order_w[SIM_MS_WAVE][SIM_MS_ORDERS], chunk_order_w2[SIM_MS_WAVE][SIM_MS_ORDERS];
     double *bin_e, *bin_err;        /* results at unit power: fraction of P0 per bin */
     struct sim_phase_sampler sampler;
     int done;

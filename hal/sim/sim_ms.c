@@ -21,24 +21,6 @@ void sim_set_photon_progress(sim_photon_progress_fn fn, void *ctx)
     photon_progress_ctx = ctx;
 }
 
-static sim_run_fn exec_run;
-static void *exec_ctx;
-
-void sim_set_executor(sim_run_fn run, void *ctx)
-{
-    exec_run = run;
-    exec_ctx = ctx;
-}
-
-void sim_exec(sim_task_fn task, void *arg, uint32_t parts)
-{
-    if (exec_run) {
-        exec_run(exec_ctx, task, arg, parts);
-        return;
-    }
-    for (uint32_t part = 0; part < parts; part++) task(arg, part, parts);
-}
-
 /* ---- phase-function sampling ---- */
 
 #define SIM_CDF_SUB 16        /* fine nodes per table interval */
@@ -154,12 +136,9 @@ int sim_ms_alloc(struct sim_ms *m, const struct sim_scene *s, const pc_phase *ph
     m->sum_w2 = calloc(m->n_bins, sizeof *m->sum_w2);
     m->bin_e = calloc(m->n_bins, sizeof *m->bin_e);
     m->bin_err = calloc(m->n_bins, sizeof *m->bin_err);
-    m->ev_bin = malloc(SIM_MS_WAVE * m->ev_cap * sizeof *m->ev_bin);
-    m->ev_w = malloc(SIM_MS_WAVE * m->ev_cap * sizeof *m->ev_w);
-    m->chunk_w = malloc(SIM_MS_WAVE * (size_t)m->n_bins * sizeof *m->chunk_w);
-    m->chunk_w2 = malloc(SIM_MS_WAVE * (size_t)m->n_bins * sizeof *m->chunk_w2);
+    m->ev_bin = malloc(m->ev_cap * sizeof *m->ev_bin);
+    m->ev_w = malloc(m->ev_cap * sizeof *m->ev_w);
     if (!m->sum_w || !m->sum_w2 || !m->bin_e || !m->bin_err || !m->ev_bin || !m->ev_w ||
-        !m->chunk_w || !m->chunk_w2 ||
         sim_sampler_init(&m->sampler, ph) != 0) {
         sim_ms_free(m);
         return -ENOMEM;
@@ -175,33 +154,26 @@ void sim_ms_free(struct sim_ms *m)
     free(m->bin_err);
     free(m->ev_bin);
     free(m->ev_w);
-    free(m->chunk_w);
-    free(m->chunk_w2);
-    m->sum_w = m->sum_w2 = m->bin_e = m->bin_err = m->ev_w = m->chunk_w = m->chunk_w2 = NULL;
+    m->sum_w = m->sum_w2 = m->bin_e = m->bin_err = m->ev_w = NULL;
     m->ev_bin = NULL;
     sim_sampler_free(&m->sampler);
 }
 
 /* One photon's tallies, same bins merged, go in as one sample per bin (so the spread of the
  * photons gives each bin's error even when a photon lands there twice). */
-typedef struct {
-    uint32_t *ev_bin;
-    double *ev_w, *sum_w, *sum_w2, *order_w, *order_w2;
-} ms_tally;
-
-static void flush_events(const ms_tally *t, uint32_t n)
+static void flush_events(struct sim_ms *m, uint32_t n)
 {
     for (uint32_t i = 0; i < n; i++) {
-        if (t->ev_w[i] == 0.0)
+        if (m->ev_w[i] == 0.0)
             continue;
-        double w = t->ev_w[i];
+        double w = m->ev_w[i];
         for (uint32_t j = i + 1; j < n; j++)
-            if (t->ev_bin[j] == t->ev_bin[i]) {
-                w += t->ev_w[j];
-                t->ev_w[j] = 0.0;
+            if (m->ev_bin[j] == m->ev_bin[i]) {
+                w += m->ev_w[j];
+                m->ev_w[j] = 0.0;
             }
-        t->sum_w[t->ev_bin[i]] += w;
-        t->sum_w2[t->ev_bin[i]] += w * w;
+        m->sum_w[m->ev_bin[i]] += w;
+        m->sum_w2[m->ev_bin[i]] += w * w;
     }
 }
 
@@ -234,31 +206,29 @@ static void turn(double *u, double mu, struct sim_rng *r)
     u[2] = n[2] * len;
 }
 
-typedef struct {
-    struct sim_ms *m;
-    const struct sim_ms_geometry *geo;
-    uint64_t first_chunk;
-} ms_wave;
-
-/* Chunk `chunk` of the photons, from its own stream, into the wave's tallies `slot`. */
-static void ms_chunk(struct sim_ms *m, const struct sim_ms_geometry *geo, uint64_t chunk, uint32_t slot)
+void sim_ms_run(struct sim_ms *m, const struct sim_ms_geometry *geo)
 {
-    const ms_tally t = {m->ev_bin + (size_t)slot * m->ev_cap, m->ev_w + (size_t)slot * m->ev_cap,
-                        m->chunk_w + (size_t)slot * m->n_bins, m->chunk_w2 + (size_t)slot * m->n_bins,
-                        m->chunk_order_w[slot], m->chunk_order_w2[slot]};
-    memset(t.sum_w, 0, m->n_bins * sizeof *t.sum_w);
-    memset(t.sum_w2, 0, m->n_bins * sizeof *t.sum_w2);
-    memset(t.order_w, 0, SIM_MS_ORDERS * sizeof *t.order_w);
-    memset(t.order_w2, 0, SIM_MS_ORDERS * sizeof *t.order_w2);
+    if (m->done)
+        return;
+    m->done = 1;
+    memset(m->sum_w, 0, m->n_bins * sizeof *m->sum_w);
+    memset(m->sum_w2, 0, m->n_bins * sizeof *m->sum_w2);
+    memset(m->order_w, 0, sizeof m->order_w);
+    memset(m->order_w2, 0, sizeof m->order_w2);
     const double z_mm = geo->depth_mm, st = geo->st_per_mm;
+    memset(m->bin_e, 0, m->n_bins * sizeof *m->bin_e);
+    memset(m->bin_err, 0, m->n_bins * sizeof *m->bin_err);
+    if (!(geo->ss_per_mm > 0.0) || m->photons == 0)
+        return;
     const double albedo = geo->ss_per_mm / st, inv_bin = 1.0 / m->bin_mm;
     const double stau = sin(geo->tilt_rad), ctau = cos(geo->tilt_rad);
     const double gk = geo->glass_mm > 0.0 ? geo->n_ratio : 0.0, gt = geo->glass_mm;
     struct sim_rng rng;
-    sim_rng_seed(&rng, sim_rng_derive(m->seed, chunk));
+    sim_rng_seed(&rng, m->seed);
     double po[SIM_MS_ORDERS];
-    const uint64_t ph_end = (chunk + 1) * SIM_MS_CHUNK < m->photons ? (chunk + 1) * SIM_MS_CHUNK : m->photons;
-    for (uint64_t ph = chunk * SIM_MS_CHUNK; ph < ph_end; ph++) {
+    for (uint64_t ph = 0; ph < m->photons; ph++) {
+        if (photon_progress && (ph & 0xffffu) == 0 && ph > 0)
+            photon_progress(photon_progress_ctx, ph, m->photons);
         /* the beam meets the screen at the origin; it enters the top at -Z tan(tau) along the azimuth */
         double p[3] = {-z_mm * stau / ctau * geo->az_x, -z_mm * stau / ctau * geo->az_y, z_mm};
         double u[3] = {stau * geo->az_x, stau * geo->az_y, -ctau};
@@ -285,11 +255,11 @@ static void ms_chunk(struct sim_ms *m, const struct sim_ms_geometry *geo, uint64
                     double rb = sqrt(x * x + y * y) * inv_bin;
                     if (rb < (double)m->n_bins) {
                         if (nev == m->ev_cap) {
-                            flush_events(&t, nev);
+                            flush_events(m, nev);
                             nev = 0;
                         }
-                        t.ev_bin[nev] = (uint32_t)rb;
-                        t.ev_w[nev] = we;
+                        m->ev_bin[nev] = (uint32_t)rb;
+                        m->ev_w[nev] = we;
                         nev++;
                     }
                 }
@@ -312,56 +282,14 @@ static void ms_chunk(struct sim_ms *m, const struct sim_ms_geometry *geo, uint64
             }
             turn(u, sim_sampler_cos(&m->sampler, &rng), &rng);
         }
-        flush_events(&t, nev);
+        flush_events(m, nev);
         for (uint32_t k = 1; k <= top_order; k++) {
-            t.order_w[k] += po[k];
-            t.order_w2[k] += po[k] * po[k];
+            m->order_w[k] += po[k];
+            m->order_w2[k] += po[k] * po[k];
         }
     }
-}
-
-static void ms_task(void *arg, uint32_t part, uint32_t parts)
-{
-    const ms_wave *wv = arg;
-    (void)parts;
-    ms_chunk(wv->m, wv->geo, wv->first_chunk + part, part);
-}
-
-void sim_ms_run(struct sim_ms *m, const struct sim_ms_geometry *geo)
-{
-    if (m->done)
-        return;
-    m->done = 1;
-    memset(m->sum_w, 0, m->n_bins * sizeof *m->sum_w);
-    memset(m->sum_w2, 0, m->n_bins * sizeof *m->sum_w2);
-    memset(m->order_w, 0, sizeof m->order_w);
-    memset(m->order_w2, 0, sizeof m->order_w2);
-    memset(m->bin_e, 0, m->n_bins * sizeof *m->bin_e);
-    memset(m->bin_err, 0, m->n_bins * sizeof *m->bin_err);
-    if (!(geo->ss_per_mm > 0.0) || m->photons == 0)
-        return;
-    /* waves of chunks, each chunk's tallies added in chunk order: the same sums on any executor */
-    const uint64_t chunks = (m->photons + SIM_MS_CHUNK - 1) / SIM_MS_CHUNK;
-    for (uint64_t c0 = 0; c0 < chunks; c0 += SIM_MS_WAVE) {
-        const uint32_t n = chunks - c0 < SIM_MS_WAVE ? (uint32_t)(chunks - c0) : SIM_MS_WAVE;
-        ms_wave wv = {m, geo, c0};
-        sim_exec(ms_task, &wv, n);
-        for (uint32_t slot = 0; slot < n; slot++) {
-            const double *cw = m->chunk_w + (size_t)slot * m->n_bins;
-            const double *cw2 = m->chunk_w2 + (size_t)slot * m->n_bins;
-            for (uint32_t k = 0; k < m->n_bins; k++) {
-                m->sum_w[k] += cw[k];
-                m->sum_w2[k] += cw2[k];
-            }
-            for (uint32_t k = 0; k < SIM_MS_ORDERS; k++) {
-                m->order_w[k] += m->chunk_order_w[slot][k];
-                m->order_w2[k] += m->chunk_order_w2[slot][k];
-            }
-        }
-        const uint64_t done = (c0 + n) * SIM_MS_CHUNK;
-        if (photon_progress)
-            photon_progress(photon_progress_ctx, done < m->photons ? done : m->photons, m->photons);
-    }
+    if (photon_progress)
+        photon_progress(photon_progress_ctx, m->photons, m->photons);
     /* per bin: the mean over photons and its standard error, in e-/us */
     const double n = (double)m->photons, p0 = geo->power_e_per_us;
     for (uint32_t k = 0; k < m->n_bins; k++) {
