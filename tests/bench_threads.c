@@ -3,7 +3,11 @@
  * 4056x3040 16-bit pair built here (a saturated spot, a halo, shot and read noise), 256 bins.
  * Each stage's runs interleave the thread counts, RUNS of each; the table gives wall-clock
  * medians, the speed-up (1-thread median over 2-thread median) and the process's CPU time per
- * run beside it (on a shared machine wall time is what the other processes leave). */
+ * run beside it (on a shared machine wall time is what the other processes leave: a session
+ * whose neighbours are busy may get one core for both threads). So the last column gives the
+ * speed-up two free cores would give by the CPU times alone: the 1-thread CPU time over the
+ * 2-thread run's critical path (its longest band, by the thread's own CPU clock, plus what ran
+ * outside the bands: splitting and merging); memory bandwidth is not in it. */
 #include <math.h>
 #include <stdio.h>
 #include <stdlib.h>
@@ -23,11 +27,40 @@ static pc_annuli annuli;
 static pc_workspace ws;
 static pc_parallel par;
 
-static double cpu_s(void)
+static double clock_s(clockid_t id)
 {
     struct timespec t;
-    clock_gettime(CLOCK_PROCESS_CPUTIME_ID, &t);
+    clock_gettime(id, &t);
     return (double)t.tv_sec + 1e-9 * (double)t.tv_nsec;
+}
+static double cpu_s(void) { return clock_s(CLOCK_PROCESS_CPUTIME_ID); }
+
+/* The pool's run with each band's CPU time (its thread's clock): the longest and the sum. */
+typedef struct {
+    pc_task task;
+    void *arg;
+    double part_s[PC_MAX_THREADS];
+} timed_run;
+static double band_max_s, band_sum_s; /* summed over the runs of one stage */
+
+static void timed_task(void *arg, uint32_t part, uint32_t parts)
+{
+    timed_run *t = arg;
+    const double t0 = clock_s(CLOCK_THREAD_CPUTIME_ID);
+    t->task(t->arg, part, parts);
+    t->part_s[part] = clock_s(CLOCK_THREAD_CPUTIME_ID) - t0;
+}
+
+static void run_timed(void *ctx, pc_task task, void *arg, uint32_t parts)
+{
+    timed_run t = {task, arg, {0}};
+    fw_pool_run(ctx, timed_task, &t, parts);
+    double mx = 0;
+    for (uint32_t i = 0; i < parts; i++) {
+        band_sum_s += t.part_s[i];
+        mx = t.part_s[i] > mx ? t.part_s[i] : mx;
+    }
+    band_max_s += mx;
 }
 
 static uint64_t rng = 0x853c49e6748fea9bull;
@@ -96,28 +129,32 @@ int main(void)
         fprintf(stderr, "bench_threads: %s\n", err);
         return 1;
     }
-    par.run = fw_pool_run;
+    par.run = run_timed;
     render();
     const pc_frame f = {frame, PC_PIXFMT_U16, W, H, W, 65535}, d = {dark, PC_PIXFMT_U16, W, H, W, 65535};
     printf("threads: %dx%d 16-bit pair, 256 bins, %d interleaved runs each, wall-clock medians "
            "(CPU time per run beside them)\n", W, H, RUNS);
-    printf("| stage | 1 thread, ms | 2 threads, ms | speed-up | CPU 1 thread, ms | CPU 2 threads, ms |\n");
-    printf("|---|---|---|---|---|---|\n");
+    printf("| stage | 1 thread, ms | 2 threads, ms | speed-up | CPU 1 thread, ms | CPU 2 threads, ms | "
+           "speed-up on 2 free cores, by CPU time |\n");
+    printf("|---|---|---|---|---|---|---|\n");
     for (stage s = 0; s < STAGES; s++) {
-        double t[2][RUNS], c[2][RUNS];
+        double t[2][RUNS], c[2][RUNS], path[RUNS];
         run_stage(s, 1, &f, &d); /* warm: the accumulators' pages */
         run_stage(s, 2, &f, &d);
         for (int r = 0; r < RUNS; r++)
             for (int k = 0; k < 2; k++) {
                 const uint32_t threads = (r & 1) ? 2u - (uint32_t)k : 1u + (uint32_t)k;
+                band_max_s = band_sum_s = 0;
                 const double c0 = cpu_s(), t0 = bu_now_s();
                 run_stage(s, threads, &f, &d);
                 t[threads - 1][r] = bu_now_s() - t0;
                 c[threads - 1][r] = cpu_s() - c0;
+                if (threads == 2) path[r] = c[1][r] - band_sum_s + band_max_s;
             }
         const double m1 = bu_median(t[0], RUNS), m2 = bu_median(t[1], RUNS);
-        printf("| %s | %.1f | %.1f | %.2f | %.1f | %.1f |\n", stage_name[s], 1e3 * m1, 1e3 * m2,
-               m1 / m2, 1e3 * bu_median(c[0], RUNS), 1e3 * bu_median(c[1], RUNS));
+        const double c1 = bu_median(c[0], RUNS);
+        printf("| %s | %.1f | %.1f | %.2f | %.1f | %.1f | %.2f |\n", stage_name[s], 1e3 * m1,
+               1e3 * m2, m1 / m2, 1e3 * c1, 1e3 * bu_median(c[1], RUNS), c1 / bu_median(path, RUNS));
     }
     fw_pool_stop();
     return 0;
