@@ -73,6 +73,10 @@ static const struct opt measure_opts[] = {
     {"label", O_PATH, offsetof(struct fw_measure_args, label), NO_FLAG, 0, 0, 0, LABEL_EXPECT},
     {"cfa", O_PATH, offsetof(struct fw_measure_args, cfa_name), NO_FLAG, 0, 0, 0,
      "the sensor's colour filter order, " FW_CFA_EXPECT},
+    {"threads", O_U32, offsetof(struct fw_measure_args, threads),
+     offsetof(struct fw_measure_args, threads_given), 0, 1, PC_MAX_THREADS,
+     "threads of the binning and the centre search, 1 (the one-thread reference) to "
+     STR(PC_MAX_THREADS)},
 };
 
 static const struct opt simulate_opts[] = {
@@ -446,7 +450,7 @@ static const char usage_measure[] =
     "                 [--center X,Y] [--bins N] [--csv OUT] [--json OUT] [--svg OUT]\n"
     "                 [--st-per-mm S] [--reference W.pgm[:US]]... [--reference-in REF.txt]\n"
     "                 [--reference-out REF.txt] [--tabphase OUT.xml] [--beta-csv OUT]\n"
-    "                 [--label TEXT] [--cfa mono|RGGB|BGGR|GRBG|GBRG]\n"
+    "                 [--label TEXT] [--cfa mono|RGGB|BGGR|GRBG|GBRG] [--threads N]\n"
     "  Measures p(theta) from frames (light on) and darks (light off) of the same size: binary\n"
     "  PGM, 8- or 16-bit greyscale PNG or camera raw (DNG; JPEG is not linear and is refused).\n"
     "  A sample at maxval (PNG: 2^sBIT - 1; raw: the white level) counts as saturated.\n"
@@ -457,7 +461,9 @@ static const char usage_measure[] =
     "  the plot and the JSON. Prints a table; writes the files asked for. --cfa ORDER measures a\n"
     "  colour sensor's raw Bayer frame per channel r, g, b (the 2x2 cell's colours row by row from\n"
     "  pixel 0,0): the CSV gets a channel column, the JSON a channels object. Default: a camera\n"
-    "  raw file's own CFA pattern (DNG), mono for PGM and PNG; --cfa mono forces mono.\n";
+    "  raw file's own CFA pattern (DNG), mono for PGM and PNG; --cfa mono forces mono.\n"
+    "  --threads N (default: the machine's cores, at most " STR(PC_MAX_THREADS) ") runs the binning and\n"
+    "  the centre search on N threads; 1 is the one-thread reference path.\n";
 
 static const char usage_simulate[] =
     "phasecam simulate --scene S --out DIR [--seed N] [--exposure-us US]\n"

@@ -160,13 +160,18 @@ static int refine_step(const csrc *src, double r_in, double r_out, pc_workspace 
 /* The bright region's centroid, size and spread over a disc (radius INFINITY: the frame). */
 typedef struct { double cx, cy, n, nsat, spread2; } region;
 
-static void bright_region(const csrc *src, double level, int radius2, double cx, double cy,
-                          double radius, region *out)
+typedef struct { double sx, sy, sxx, syy, n, nsat; } region_sums;
+
+/* bright_region's sums over the rows [row0, row1) alone. */
+static void bright_region_rows(const csrc *src, double level, int radius2, double cx, double cy,
+                               double radius, uint32_t row0, uint32_t row1, region_sums *rs)
 {
     const pc_frame *f = src->f;
     const uint32_t edge = radius2 ? 2 : 1, w = f->width, h = f->height;
     double sx = 0, sy = 0, sxx = 0, syy = 0, n = 0, nsat = 0;
     double y_lo = isfinite(radius) ? floor(cy - radius) : 0, y_hi = isfinite(radius) ? ceil(cy + radius) : (double)h;
+    if (y_lo < (double)row0) y_lo = (double)row0;
+    if (y_hi > (double)row1) y_hi = (double)row1;
     double x_lo = isfinite(radius) ? floor(cx - radius) : 0, x_hi = isfinite(radius) ? ceil(cx + radius) : (double)w;
     if (y_lo < (double)edge) y_lo = (double)edge;
     if (x_lo < (double)edge) x_lo = (double)edge;
@@ -182,11 +187,25 @@ static void bright_region(const csrc *src, double level, int radius2, double cx,
             sx += px; sy += py; sxx += px * px; syy += py * py; n += 1;
             if (is_sat(src, x, y)) nsat += 1;
         }
+    *rs = (region_sums){sx, sy, sxx, syy, n, nsat};
+}
+
+static void region_from(const region_sums *rs, double cx, double cy, region *out)
+{
+    const double sx = rs->sx, sy = rs->sy, sxx = rs->sxx, syy = rs->syy, n = rs->n, nsat = rs->nsat;
     out->n = n;
     out->nsat = nsat;
     out->cx = n > 0 ? sx / n : cx;
     out->cy = n > 0 ? sy / n : cy;
     out->spread2 = n > 0 ? (sxx / n - out->cx * out->cx) + (syy / n - out->cy * out->cy) : INFINITY;
+}
+
+static void bright_region(const csrc *src, double level, int radius2, double cx, double cy,
+                          double radius, region *out)
+{
+    region_sums rs;
+    bright_region_rows(src, level, radius2, cx, cy, radius, 0, src->f->height, &rs);
+    region_from(&rs, cx, cy, out);
 }
 
 /* a disc of n pixels has spread^2 = n / (2 pi); a scattered set is much wider */
@@ -225,7 +244,7 @@ _Static_assert((PC_MAX_FRAME_SIDE + BAND_ROWS - 1) / BAND_ROWS <= PC_MAX_BINS,
                "band maxima must fit in the workspace's scratch_c");
 
 typedef void (*projection_fn)(const pc_frame *f, const pc_frame *d, double level, double *col,
-                              double *row, const double *band_max);
+                              double *row, const double *band_max, pc_parallel *par);
 
 /* Bright samples scattered over the frame (stuck pixels in clusters, dense defects) spoil the
  * centroid: find the spot as the densest block of the radius-2 eroded image's projections on x
@@ -240,7 +259,7 @@ static int locate_dense(const csrc *src, double level, pc_workspace *ws, project
     double *col = ws->scratch_a, *row = ws->scratch_b;
     memset(col, 0, nbx * sizeof col[0]);
     memset(row, 0, nby * sizeof row[0]);
-    if (fast) fast(f, src->d, level, col, row, band_max);
+    if (fast) fast(f, src->d, level, col, row, band_max, ws->parallel);
     else dense_projections(src, level, col, row);
     uint32_t bx = 0, by = 0;
     for (uint32_t i = 1; i < nbx; i++) if (col[i] > col[bx]) bx = i;
@@ -271,18 +290,32 @@ static pc_status level_from(double emax, double esum, double esq, double en, dou
 }
 
 /* The reference search: every sample through pc_sample_sub, any format. */
-static pc_status search_scalar(const csrc *src, pc_workspace *ws, spot_search *out)
+typedef struct { double emax, esum, esq, en; } eroded_sums;
+
+/* Pass 1 of search_scalar over the interior rows of [y0, y1). */
+static void eroded_rows(const csrc *src, uint32_t y0, uint32_t y1, eroded_sums *es)
 {
     const uint32_t w = src->f->width, h = src->f->height;
-    /* pass 1: brightest eroded sample, and the noise floor (median-free: the mean and spread) */
     double emax = -INFINITY, esum = 0, esq = 0, en = 0;
-    for (uint32_t y = 1; y + 1 < h; y++)
+    if (y0 < 1) y0 = 1;
+    if (y1 > h - 1) y1 = h - 1;
+    for (uint32_t y = y0; y < y1; y++)
         for (uint32_t x = 1; x + 1 < w; x++) {
             double e = eroded(src, x, y);
             if (!isfinite(e)) continue;
             if (e > emax) emax = e;
             esum += e; esq += e * e; en += 1;
         }
+    *es = (eroded_sums){emax, esum, esq, en};
+}
+
+static pc_status search_scalar(const csrc *src, pc_workspace *ws, spot_search *out)
+{
+    const uint32_t w = src->f->width, h = src->f->height;
+    /* pass 1: brightest eroded sample, and the noise floor (median-free: the mean and spread) */
+    eroded_sums es;
+    eroded_rows(src, 0, h, &es);
+    const double emax = es.emax, esum = es.esum, esq = es.esq, en = es.en;
     pc_status st = level_from(emax, esum, esq, en, &out->level);
     if (st != PC_OK) return st;
     out->emax = emax;
@@ -406,14 +439,19 @@ static void bright_row(const uint16_t *u, const uint16_t *c, const uint16_t *nx,
  * erosion), visiting only the bands that reach level. Sums of pixel centres x + 0.5 in
  * integers: the reference's double sums of half-integers are exact below 2^53, so the two agree
  * exactly for any region smaller than about 3e7 pixels. */
-static void bright_region_u16(const pc_frame *f, const pc_frame *d, double level,
-                              const double *band_max, region *out)
+typedef struct { int64_t n, nsat, sx, sxx, sy, syy; } bright_sums;
+
+/* bright_region_u16's integer sums over the interior rows of [y0, y1) (y0 a band's first row). */
+static void bright_rows_u16(const pc_frame *f, const pc_frame *d, double level,
+                            const double *band_max, uint32_t y0, uint32_t y1, bright_sums *bs)
 {
     const uint32_t w = f->width, h = f->height;
     const int32_t thr = int_threshold(level, -65536, 65536);
     const int32_t sat = int_threshold(f->saturation_dn, 0, 65536);
     int64_t n = 0, nsat = 0, sx = 0, sxx = 0, sy = 0, syy = 0;
-    for (uint32_t y = 1; y + 1 < h; y++) {
+    if (y0 < 1) y0 = 1;
+    if (y1 > h - 1) y1 = h - 1;
+    for (uint32_t y = y0; y < y1; y++) {
         if (!(band_max[y / BAND_ROWS] >= level)) { y = (y / BAND_ROWS + 1) * BAND_ROWS - 1; continue; }
         bright_row_sums rs;
         bright_row(row_u16(f, y - 1), row_u16(f, y), row_u16(f, y + 1),
@@ -423,6 +461,13 @@ static void bright_region_u16(const pc_frame *f, const pc_frame *d, double level
         sy += rs.n * (int64_t)y;
         syy += rs.n * (int64_t)y * y;
     }
+    *bs = (bright_sums){n, nsat, sx, sxx, sy, syy};
+}
+
+/* The bright region from its integer sums (bright_region_u16). */
+static void region_from_sums(const bright_sums *bs, uint32_t w, uint32_t h, region *out)
+{
+    const int64_t n = bs->n, nsat = bs->nsat, sx = bs->sx, sxx = bs->sxx, sy = bs->sy, syy = bs->syy;
     /* sum (x + 0.5) = sx + n/2, sum (x + 0.5)^2 = sxx + sx + n/4 */
     const double dn = (double)n;
     const double sxd = (double)sx + 0.5 * dn, syd = (double)sy + 0.5 * dn;
@@ -434,14 +479,24 @@ static void bright_region_u16(const pc_frame *f, const pc_frame *d, double level
     out->spread2 = n > 0 ? (sxxd / dn - out->cx * out->cx) + (syyd / dn - out->cy * out->cy) : INFINITY;
 }
 
+static void bright_region_u16(const pc_frame *f, const pc_frame *d, double level,
+                              const double *band_max, region *out)
+{
+    bright_sums bs;
+    bright_rows_u16(f, d, level, band_max, 0, f->height, &bs);
+    region_from_sums(&bs, f->width, f->height, out);
+}
+
 /* dense_projections for 16-bit samples: a radius-2 cross above level contains a radius-1 one,
  * so bands below the level hold none. */
-static void dense_projections_u16(const pc_frame *f, const pc_frame *d, double level, double *col,
-                                  double *row, const double *band_max)
+static void dense_rows_u16(const pc_frame *f, const pc_frame *d, double level, double *col,
+                           double *row, const double *band_max, uint32_t y0, uint32_t y1)
 {
     const uint32_t w = f->width, h = f->height;
     const uint16_t *r[5], *dr[5] = {NULL, NULL, NULL, NULL, NULL};
-    for (uint32_t y = 2; y + 2 < h; y++) {
+    if (y0 < 2) y0 = 2;
+    if (y1 > h - 2) y1 = h - 2;
+    for (uint32_t y = y0; y < y1; y++) {
         if (!(band_max[y / BAND_ROWS] >= level)) { y = (y / BAND_ROWS + 1) * BAND_ROWS - 1; continue; }
         for (int i = 0; i < 5; i++) {
             r[i] = row_u16(f, y - 2 + (uint32_t)i);
@@ -465,20 +520,18 @@ static void dense_projections_u16(const pc_frame *f, const pc_frame *d, double l
     }
 }
 
-/* search_scalar for 16-bit frames: pass 1 on the samples themselves, keeping each band's
- * largest eroded sample, then the later passes only where a band reaches the level. */
-static pc_status search_u16(const pc_frame *frame, const pc_frame *dark, pc_workspace *ws,
-                            spot_search *out)
+/* Pass 1 of search_u16 over the interior rows of [y0, y1): each band's largest eroded sample
+ * into band_max, the extremes and sums into es (integers). */
+static void erode_rows(const pc_frame *frame, const pc_frame *dark, double *band_max, uint32_t y0,
+                       uint32_t y1, erode_row_stats *es)
 {
-    const csrc mono = {frame, dark, 0, {1, 1, 1, 1}, {0, 0, 0, 0}, 0, {0}, {0}, 0, 0};
     const uint32_t w = frame->width, h = frame->height;
-    double *band_max = ws->scratch_c;
-    const uint32_t bands = (h + BAND_ROWS - 1) / BAND_ROWS;
-    for (uint32_t b = 0; b < bands; b++) band_max[b] = -INFINITY;
     int32_t emax = INT32_MIN;
     int64_t esum = 0;
     uint64_t esq = 0;
-    for (uint32_t y = 1; y + 1 < h; y++) {
+    if (y0 < 1) y0 = 1;
+    if (y1 > h - 1) y1 = h - 1;
+    for (uint32_t y = y0; y < y1; y++) {
         erode_row_stats rs;
         if (dark)
             erode_row_dark(row_u16(frame, y - 1), row_u16(frame, y), row_u16(frame, y + 1),
@@ -490,12 +543,200 @@ static pc_status search_u16(const pc_frame *frame, const pc_frame *dark, pc_work
         esum += rs.sum;
         esq += rs.sq;
     }
+    es->max = emax; es->sum = esum; es->sq = esq;
+}
+
+/* ---- the fast path's full-frame passes on the caller's executor (pc_parallel) ----
+ * Bands of whole BAND_ROWS row bands (band_max and the row projection: each band its own
+ * entries), weighted by the rows each pass visits; every sum is an integer (the projections
+ * integers held in doubles), so any number of bands gives the one-thread result exactly. */
+typedef enum {
+    STAGE_ERODE, STAGE_BRIGHT, STAGE_DENSE, STAGE_SCALAR_ERODE, STAGE_SCALAR_BRIGHT
+} center_stage;
+
+typedef struct {
+    _Alignas(64) erode_row_stats es; /* each thread's own cache line */
+    bright_sums bs;
+    eroded_sums ss;                  /* the scalar path's */
+    region_sums rs;
+} center_part;
+
+typedef struct {
+    const pc_frame *f, *d;
+    const csrc *src;         /* the scalar stages' frame */
+    center_stage stage;
+    double level;
+    double *band_max;
+    double *col0, *row;      /* STAGE_DENSE: band 0's column projection, the row projection */
+    uint32_t ncol;
+    pc_parallel *par;
+    uint32_t y_lo[PC_MAX_THREADS + 1];
+    center_part part[PC_MAX_THREADS];
+} center_job;
+
+static void center_split(center_job *j, uint32_t parts)
+{
+    const uint32_t h = j->f->height, bands = (h + BAND_ROWS - 1) / BAND_ROWS;
+    double total = 0, cum = 0;
+    const int uniform = j->stage != STAGE_BRIGHT && j->stage != STAGE_DENSE;
+    for (uint32_t b = 0; b < bands; b++)
+        total += uniform || j->band_max[b] >= j->level ? 1.0 : 0.0;
+    uint32_t part = 1;
+    j->y_lo[0] = 0;
+    for (uint32_t b = 0; b < bands && part < parts; b++) {
+        cum += uniform || j->band_max[b] >= j->level ? 1.0 : 0.0;
+        while (part < parts && cum >= total * (double)part / (double)parts)
+            j->y_lo[part++] = (b + 1) * BAND_ROWS < h ? (b + 1) * BAND_ROWS : h;
+    }
+    while (part < parts) j->y_lo[part++] = h;
+    j->y_lo[parts] = h;
+}
+
+static void center_task(void *arg, uint32_t part, uint32_t parts)
+{
+    center_job *j = arg;
+    (void)parts;
+    const uint32_t y0 = j->y_lo[part], y1 = j->y_lo[part + 1];
+    center_part *p = &j->part[part];
+    if (j->stage == STAGE_ERODE) {
+        erode_rows(j->f, j->d, j->band_max, y0, y1, &p->es);
+    } else if (j->stage == STAGE_BRIGHT) {
+        bright_rows_u16(j->f, j->d, j->level, j->band_max, y0, y1, &p->bs);
+    } else if (j->stage == STAGE_SCALAR_ERODE) {
+        eroded_rows(j->src, y0, y1, &p->ss);
+    } else if (j->stage == STAGE_SCALAR_BRIGHT) {
+        bright_region_rows(j->src, j->level, 0, 0.5 * (double)j->f->width,
+                           0.5 * (double)j->f->height, INFINITY, y0, y1, &p->rs);
+    } else {
+        double *col = part ? j->par->band[part - 1].col : j->col0;
+        if (part) memset(col, 0, j->ncol * sizeof col[0]);
+        dense_rows_u16(j->f, j->d, j->level, col, j->row, j->band_max, y0, y1);
+    }
+}
+
+/* One stage over the bands; parts from pc_parallel_parts (2 or more). */
+static void center_run(center_job *j, uint32_t parts)
+{
+    center_split(j, parts);
+    j->par->run(j->par->ctx, center_task, j, parts);
+}
+
+static void dense_projections_u16(const pc_frame *f, const pc_frame *d, double level, double *col,
+                                  double *row, const double *band_max, pc_parallel *par)
+{
+    const uint32_t parts = pc_parallel_parts(par);
+    if (parts < 2) {
+        dense_rows_u16(f, d, level, col, row, band_max, 0, f->height);
+        return;
+    }
+    center_job j = {.f = f, .d = d, .stage = STAGE_DENSE, .level = level,
+                    .band_max = (double *)(uintptr_t)band_max, .col0 = col, .row = row,
+                    .ncol = (f->width + DENSE_BLOCK_PX - 1) / DENSE_BLOCK_PX, .par = par};
+    center_run(&j, parts);
+    for (uint32_t part = 1; part < parts; part++)
+        for (uint32_t i = 0; i < j.ncol; i++) col[i] += par->band[part - 1].col[i];
+}
+
+/* search_u16's pass 1 over par's bands: the sums as erode_rows over the frame gives them. */
+static void erode_rows_parallel(const pc_frame *frame, const pc_frame *dark, double *band_max,
+                                pc_parallel *par, erode_row_stats *es)
+{
+    const uint32_t parts = pc_parallel_parts(par);
+    if (parts < 2) {
+        erode_rows(frame, dark, band_max, 0, frame->height, es);
+        return;
+    }
+    center_job j = {.f = frame, .d = dark, .stage = STAGE_ERODE, .band_max = band_max, .par = par};
+    center_run(&j, parts);
+    *es = j.part[0].es;
+    for (uint32_t part = 1; part < parts; part++) {
+        const erode_row_stats *e = &j.part[part].es;
+        if (e->max > es->max) es->max = e->max;
+        es->sum += e->sum;
+        es->sq += e->sq;
+    }
+}
+
+static void bright_region_u16_parallel(const pc_frame *f, const pc_frame *d, double level,
+                                       const double *band_max, pc_parallel *par, region *out)
+{
+    const uint32_t parts = pc_parallel_parts(par);
+    if (parts < 2) {
+        bright_region_u16(f, d, level, band_max, out);
+        return;
+    }
+    center_job j = {.f = f, .d = d, .stage = STAGE_BRIGHT, .level = level,
+                    .band_max = (double *)(uintptr_t)band_max, .par = par};
+    center_run(&j, parts);
+    bright_sums bs = j.part[0].bs;
+    for (uint32_t part = 1; part < parts; part++) {
+        const bright_sums *b = &j.part[part].bs;
+        bs.n += b->n; bs.nsat += b->nsat; bs.sx += b->sx; bs.sxx += b->sxx;
+        bs.sy += b->sy; bs.syy += b->syy;
+    }
+    region_from_sums(&bs, f->width, f->height, out);
+}
+
+/* search_scalar (a colour or a float frame) with its two full-frame passes over par's bands. The
+ * bright region's sums are of half-integers and their squares, exact in any order: identical to
+ * one thread's. Pass 1's sums of the eroded samples are doubles merged in band order: the level
+ * may differ from one thread's in its last bits (about 1e-16 relative), the region the same
+ * unless a sample lies within that of the level. The dense search (stuck clusters) stays on one
+ * thread. */
+static pc_status search_scalar_parallel(const csrc *src, pc_workspace *ws, spot_search *out)
+{
+    const uint32_t parts = pc_parallel_parts(ws->parallel);
+    if (parts < 2) return search_scalar(src, ws, out);
+    const uint32_t w = src->f->width, h = src->f->height;
+    center_job j = {.f = src->f, .d = src->d, .src = src, .stage = STAGE_SCALAR_ERODE,
+                    .par = ws->parallel};
+    center_run(&j, parts);
+    eroded_sums es = j.part[0].ss;
+    for (uint32_t part = 1; part < parts; part++) {
+        const eroded_sums *e = &j.part[part].ss;
+        if (e->emax > es.emax) es.emax = e->emax;
+        es.esum += e->esum; es.esq += e->esq; es.en += e->en;
+    }
+    pc_status st = level_from(es.emax, es.esum, es.esq, es.en, &out->level);
+    if (st != PC_OK) return st;
+    out->emax = es.emax;
+    j.stage = STAGE_SCALAR_BRIGHT;
+    j.level = out->level;
+    center_run(&j, parts);
+    region_sums rs = j.part[0].rs;
+    for (uint32_t part = 1; part < parts; part++) {
+        const region_sums *r = &j.part[part].rs;
+        rs.sx += r->sx; rs.sy += r->sy; rs.sxx += r->sxx; rs.syy += r->syy;
+        rs.n += r->n; rs.nsat += r->nsat;
+    }
+    region_from(&rs, 0.5 * (double)w, 0.5 * (double)h, &out->rg);
+    if (!compact(&out->rg, w, h) &&
+        !(locate_dense(src, out->level, ws, NULL, NULL, &out->rg) && compact(&out->rg, w, h)))
+        return PC_ERR_NO_BEAM;
+    return PC_OK;
+}
+
+/* search_scalar for 16-bit frames: pass 1 on the samples themselves, keeping each band's
+ * largest eroded sample, then the later passes only where a band reaches the level. */
+static pc_status search_u16(const pc_frame *frame, const pc_frame *dark, pc_workspace *ws,
+                            spot_search *out)
+{
+    const csrc mono = {frame, dark, 0, {1, 1, 1, 1}, {0, 0, 0, 0}, 0, {0}, {0}, 0, 0};
+    const uint32_t w = frame->width, h = frame->height;
+    double *band_max = ws->scratch_c;
+    const uint32_t bands = (h + BAND_ROWS - 1) / BAND_ROWS;
+    for (uint32_t b = 0; b < bands; b++) band_max[b] = -INFINITY;
+    erode_row_stats es;
+    erode_rows_parallel(frame, dark, band_max, ws->parallel, &es);
+    const int32_t emax = es.max;
+    const int64_t esum = es.sum;
+    const uint64_t esq = es.sq;
     double en = (double)(w - 2) * (double)(h - 2);
     pc_status st = level_from(emax == INT32_MIN ? -INFINITY : (double)emax, (double)esum,
                               (double)esq, en, &out->level);
     if (st != PC_OK) return st;
     out->emax = (double)emax;
-    bright_region_u16(frame, dark, out->level, band_max, &out->rg);
+    bright_region_u16_parallel(frame, dark, out->level, band_max, ws->parallel, &out->rg);
     if (!compact(&out->rg, w, h) &&
         !(locate_dense(&mono, out->level, ws, dense_projections_u16, band_max, &out->rg) &&
           compact(&out->rg, w, h)))
@@ -567,7 +808,7 @@ static pc_status find_center(const csrc *src, const pc_settings *s, pc_workspace
     spot_search sp;
     pc_status st = fast && !src->colour && !src->lit && frame->format == PC_PIXFMT_U16
                        ? search_u16(frame, src->d, ws, &sp)
-                       : search_scalar(src, ws, &sp);
+                       : fast ? search_scalar_parallel(src, ws, &sp) : search_scalar(src, ws, &sp);
     if (st != PC_OK) return st;
     return center_from_spot(src, s, ws, &sp, out);
 }
