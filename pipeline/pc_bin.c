@@ -571,6 +571,20 @@ void pc_bin_annuli_add(const pc_frame *frame, const pc_frame *dark, double cx_px
  * no saturation level, such as a float render, gets none). */
 #define HIST_MAX_CELL_U 32.0
 
+/* The histogram's noise units for a frame's bin_ctx, and the 16-bit pass's tables. */
+static void make_hist_ctx(const bin_ctx *c, double gain_dn_per_e, hist_ctx *h)
+{
+    *h = (hist_ctx){.s0sq = c->var_read, .s0 = sqrt(c->var_read),
+                    .g = gain_dn_per_e > 0 ? gain_dn_per_e : 1.0};
+    h->u_lo = -8.0;
+    h->inv_s0 = 1.0 / h->s0;
+    h->two_over_g = 2.0 / h->g;
+    const double u_hi = isfinite(c->sat) && c->sat > 0 ? u_of_v(c->sat, h) : INFINITY;
+    h->cell_u = (u_hi - h->u_lo) / (double)(PC_HIST_CELLS - 2);
+    h->inv_cell_u = 1.0 / h->cell_u;
+    hist_prepare_u16(h, c);
+}
+
 void pc_bin_annuli_robust_add(const pc_frame *frame, const pc_frame *dark, double cx_px,
                               double cy_px, double outlier_sigma, double gain_dn_per_e,
                               double read_noise_dn, pc_annulus_hist *hist, pc_annuli *out)
@@ -578,15 +592,8 @@ void pc_bin_annuli_robust_add(const pc_frame *frame, const pc_frame *dark, doubl
     double edge2[PC_MAX_BINS + 1];
     bin_ctx c;
     make_ctx(frame, cx_px, cy_px, outlier_sigma, gain_dn_per_e, read_noise_dn, out, edge2, &c);
-    hist_ctx h = {.s0sq = c.var_read, .s0 = sqrt(c.var_read),
-                  .g = gain_dn_per_e > 0 ? gain_dn_per_e : 1.0};
-    h.u_lo = -8.0;
-    h.inv_s0 = 1.0 / h.s0;
-    h.two_over_g = 2.0 / h.g;
-    const double u_hi = isfinite(c.sat) && c.sat > 0 ? u_of_v(c.sat, &h) : INFINITY;
-    h.cell_u = (u_hi - h.u_lo) / (double)(PC_HIST_CELLS - 2);
-    h.inv_cell_u = 1.0 / h.cell_u;
-    hist_prepare_u16(&h, &c);
+    hist_ctx h;
+    make_hist_ctx(&c, gain_dn_per_e, &h);
     hist->windows = 0;
     if (outlier_sigma > 0 && h.cell_u <= HIST_MAX_CELL_U) {
         memset(hist->cells, 0, (size_t)c.bins * sizeof hist->cells[0]);
@@ -747,14 +754,8 @@ void pc_bin_annuli_cfa_add(const pc_frame *frame, const pc_frame *dark, int cfa,
     make_ctx(frame, cx_px, cy_px, outlier_sigma, gain_dn_per_e, read_noise_dn, out[0], edge2,
              &cc.base);
     for (uint32_t i = 0; i < 4; i++) cc.cell_ch[i] = (uint8_t)pc_cfa_cell_channel(cfa, i);
-    hist_ctx h = {.s0sq = cc.base.var_read, .s0 = sqrt(cc.base.var_read),
-                  .g = gain_dn_per_e > 0 ? gain_dn_per_e : 1.0};
-    h.u_lo = -8.0;
-    h.inv_s0 = 1.0 / h.s0;
-    h.two_over_g = 2.0 / h.g;
-    const double u_hi = isfinite(cc.base.sat) && cc.base.sat > 0 ? u_of_v(cc.base.sat, &h) : INFINITY;
-    h.cell_u = (u_hi - h.u_lo) / (double)(PC_HIST_CELLS - 2);
-    h.inv_cell_u = 1.0 / h.cell_u;
+    hist_ctx h;
+    make_hist_ctx(&cc.base, gain_dn_per_e, &h);
     for (uint32_t ch = 0; ch < PC_MAX_CHANNELS; ch++) hist[ch]->windows = 0;
     if (robust && outlier_sigma > 0 && h.cell_u <= HIST_MAX_CELL_U) {
         for (uint32_t ch = 0; ch < PC_MAX_CHANNELS; ch++)
@@ -774,19 +775,6 @@ void pc_bin_annuli_cfa_add(const pc_frame *frame, const pc_frame *dark, int cfa,
  * zeroed by its own thread; the main thread then adds bands 1, 2, ... in that order. Counts and
  * histograms are integers (identical to one thread); the sums differ from one thread's by the
  * order of summation alone. */
-
-/* The histogram's noise units as pc_bin_annuli_robust_add sets them up. */
-static void make_hist_ctx(const bin_ctx *c, double gain_dn_per_e, hist_ctx *h)
-{
-    *h = (hist_ctx){.s0sq = c->var_read, .s0 = sqrt(c->var_read),
-                    .g = gain_dn_per_e > 0 ? gain_dn_per_e : 1.0};
-    h->u_lo = -8.0;
-    h->inv_s0 = 1.0 / h->s0;
-    h->two_over_g = 2.0 / h->g;
-    const double u_hi = isfinite(c->sat) && c->sat > 0 ? u_of_v(c->sat, h) : INFINITY;
-    h->cell_u = (u_hi - h->u_lo) / (double)(PC_HIST_CELLS - 2);
-    h->inv_cell_u = 1.0 / h->cell_u;
-}
 
 /* Whether a pass reads row y: the binning every row; the mono histogram every HIST_ROW_STEP-th,
  * the colour one row pairs 0-1, 4-5, ... (as for_rows and cfa_for_rows). */
