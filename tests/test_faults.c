@@ -181,8 +181,9 @@ static int teardown_server(void **state)
 static void test_run(void **state) { run_case(*state); }
 static void test_serve(void **state) { serve_case(*state); }
 
-/* The disk refuses the set (files capped at 20 kB: RLIMIT_FSIZE, inherited by the server; the
- * tabphase export is 52 kB): the result is still published, error_code says storage, the log
+/* The disk refuses the set (files capped at 32 kB: RLIMIT_FSIZE, inherited by the server; the
+ * tabphase export is 52 kB, the SVG 17.6 or 23.7 kB as the two-term fit is drawn or not, see
+ * test_result_sets): the result is still published, error_code says storage, the log
  * says why, nothing of the set stays; and the next measurement is published too. */
 static void test_serve_storage_failure(void **state)
 {
@@ -192,7 +193,7 @@ static void test_serve_storage_failure(void **state)
     struct rlimit was, cap;
     assert_int_equal(getrlimit(RLIMIT_FSIZE, &was), 0);
     cap = was;
-    cap.rlim_cur = 20000;
+    cap.rlim_cur = 32000;
     void (*xfsz)(int) = signal(SIGXFSZ, SIG_IGN);
     assert_int_equal(setrlimit(RLIMIT_FSIZE, &cap), 0);
     char board[512], scene[512];

@@ -624,16 +624,22 @@ static void test_spot_saturated_run(void **state)
 }
 
 /* ---- the guard rails (issue 10): what a fit or an input cannot support ---- */
-/* fit_at_bound: HG -0.5 in the forward cone of 8.5 degrees is nearly flat and the fit runs to
- * its lower search bound, -0.95: a limit, said so on the terminal. */
+/* fit_at_bound: a table medium rising from 1 at 0 deg to 3 at 9 deg (log-linear, then down to
+ * 0.01 by 20 deg): in the forward cone of 8.5 degrees it rises threefold, and no HG does more
+ * than about 1 % there (g = -0.95, the lower search bound), so the fit runs to -0.95: a limit,
+ * said so on the terminal. (HG -0.5, used before, is flat within 1 % in the cone: the fit fell on
+ * either side by the noise's slope, at the bound in 7 of 16 seeds, g about 0.8 in the others;
+ * this table: at the bound in 16 of 16.) */
 static void test_fit_at_bound_measure(void **state)
 {
     (void)state;
+    const char *rise = "theta_deg,p\n0,1\n9,3\n20,0.01\n180,0.01\n";
+    assert_non_null(tu_write_file(dir, "rise.csv", rise, strlen(rise)));
     scene back = MILK;
-    back.medium = "hg -0.5";
+    back.medium = "table rise.csv";
     write_scene("back", &back);
     assert_int_equal(measure("back", bracket_us, 2, NULL, ""), 0);
-    print_message("  hg -0.5: g %.4f\n", json_num("\"hg_fit\"", "g"));
+    print_message("  rising table: g %.4f\n", json_num("\"hg_fit\"", "g"));
     expect_flag("fit_at_bound");
     assert_true(json_num("\"hg_fit\"", "at_bound") == 1);
     assert_non_null(strstr(out_txt, "at the search bound: a limit, not a measurement"));
@@ -643,10 +649,13 @@ static void test_fit_at_bound_measure(void **state)
     assert_true(json_num("\"hg_fit\"", "at_bound") == 0);
 }
 
-/* fit_poor: a colour sensor read as mono (the simulator's bayer effect, RGGB, channel powers
- * 0.5 : 1 : 0.6 as a white LED gives): each 2x2 cell mixes three levels, the annular means
- * wander and neither HG (chi2_red about 8) nor a determined two-term HG follows the bins, far
- * beyond 1 + 5 sqrt(2 / n_eff) with about 4 independent bins. The same medium in mono: not. */
+/* fit_poor: a table medium with lobes every 4 degrees (3, 1, 3, 1, ... from 0 to 10 deg,
+ * log-linear): neither HG nor a determined two-term HG follows the bins, far beyond
+ * 1 + 5 sqrt(2 / n_eff): fit_poor in 10 of 10 seeds. A colour sensor read as mono (the
+ * simulator's bayer effect, RGGB, channel powers 0.5 : 1 : 0.6 as a white LED gives) was the
+ * trigger before, but its outlier rejection leaves chi2_red 1.7 to 6.7 over 12 seeds (fit_poor
+ * in 5): it is kept for what it shows every time, looks_like_mosaic, and --cfa RGGB measuring
+ * each channel on its own without either flag. The same medium in mono: neither flag. */
 static void test_fit_poor_measure(void **state)
 {
     (void)state;
@@ -664,11 +673,18 @@ static void test_fit_poor_measure(void **state)
              "effects = single_scattering direct_spot shot_noise read_noise black_level quantisation "
              "clipping bayer\n");
     assert_non_null(tu_write_file(dir, "bayer.scene", text, strlen(text)));
-    assert_int_equal(measure("bayer", bracket_us, 2, NULL, ""), 0);
-    print_message("  RGGB read as mono: chi2_red %.3g (two-term %.3g, determined %.0f) over about %.0f "
+    const char *lobes = "theta_deg,p\n0,3\n2,1\n4,3\n6,1\n8,3\n10,1\n20,0.01\n180,0.01\n";
+    assert_non_null(tu_write_file(dir, "lobes.csv", lobes, strlen(lobes)));
+    scene wavy = MILK;
+    wavy.medium = "table lobes.csv";
+    write_scene("wavy", &wavy);
+    assert_int_equal(measure("wavy", bracket_us, 2, NULL, ""), 0);
+    print_message("  lobes: chi2_red %.3g (two-term %.3g, determined %.0f) over about %.0f "
                   "independent bins\n", json_num("\"hg_fit\"", "chi2_red"), json_num("\"tthg_fit\"", "chi2_red"),
                   json_num("\"tthg_fit\"", "determined"), json_num("\"independent_bins\"", "independent_bins"));
     expect_flag("fit_poor");
+    assert_int_equal(measure("bayer", bracket_us, 2, NULL, ""), 0);
+    print_message("  RGGB read as mono: chi2_red %.3g\n", json_num("\"hg_fit\"", "chi2_red"));
     /* issue 11: the mistake is named (looks_like_mosaic, a line naming --cfa), and --cfa RGGB
      * measures each channel on its own: no flag, a fit within the noise */
     expect_flag("looks_like_mosaic");

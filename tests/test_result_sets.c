@@ -322,7 +322,10 @@ static void test_full_disk_fails_the_whole_set(void **state)
     struct rlimit was, cap;
     assert_int_equal(getrlimit(RLIMIT_FSIZE, &was), 0);
     cap = was;
-    cap.rlim_cur = 20000; /* result.csv and .json fit, the tabphase (52 kB) does not */
+    /* result.csv (3 kB), .json (13 kB) and .svg fit, the tabphase (52 kB) does not; the SVG is
+     * 17.6 kB, or 23.7 kB when the draw lets the two-term fit be determined and drawn (5 of 9
+     * seeds): 20000, used before, fell between the two */
+    cap.rlim_cur = 32000;
     void (*xfsz)(int) = signal(SIGXFSZ, SIG_IGN);
     /* errs would be capped too: the messages go to a pipe-free memory stream */
     static char out_buf[1 << 16], err_buf[1 << 12];
