@@ -182,24 +182,42 @@ static void test_orders_per_channel(void **state)
 }
 
 /* Hot and dead pixels (0.1 % each) in a colour frame: each channel rejects its own, with the
- * same-colour neighbours, and stays within the clean frame's bound. */
+ * same-colour neighbours, and stays within the clean frame's bound, its RMS pooled (root mean
+ * square) over DEFECT_SEEDS seeds as the bound's own are. One realisation cannot be held to it:
+ * over seeds 1 to 10 (GBRG, defects) channel b's RMS is 0.030 +- 0.011 (0.013 to 0.054, the
+ * last ten degrees' noise), the clean frames' 0.028 +- 0.014, against a bound of about 0.036;
+ * pooled over the ten, 0.032 with defects and 0.031 without (r 0.024 and 0.021, g 0.013 and
+ * 0.011). Seed 5 alone, the test's one frame until the simulator's noise came in chunks (issue
+ * 13), was 0.020 in the old draw and 0.038 in the new. Over seeds 5 to 12 b pools to 0.0350
+ * against 0.0356: channel b sits at issue 11's bound (the mono baseline's own b pools to
+ * 0.0129 over 8 seeds and 0.0158 over 12, one seed at 0.033), a margin of 2 %, so a later draw
+ * that crosses it is this and not a regression by itself. */
+#define DEFECT_SEEDS 8
 static void test_defects_per_channel(void **state)
 {
     (void)state;
-    tu_outcome o;
-    struct fw_channels c;
-    edit_hot = 1;
-    measure(SIM_BAYER_GBRG, 5, -1, PC_CFA_GBRG, &o, &c);
-    edit_hot = 0;
+    double sq[PC_MAX_CHANNELS] = {0};
+    for (uint64_t seed = 5; seed < 5 + DEFECT_SEEDS; seed++) {
+        tu_outcome o;
+        struct fw_channels c;
+        edit_hot = 1;
+        measure(SIM_BAYER_GBRG, seed, -1, PC_CFA_GBRG, &o, &c);
+        edit_hot = 0;
+        for (int ch = 0; ch < PC_MAX_CHANNELS; ch++) {
+            const pc_result *r = c.r[ch];
+            const double rms = channel_rms(r, ch);
+            sq[ch] += rms * rms;
+            printf("defects, seed %u, channel %s: rms %.4f, %u outliers of %u pixels, g %.4f +- %.4f\n",
+                   (unsigned)seed, pc_channel_name((uint32_t)ch), rms, r->pixels_outlier,
+                   r->pixels_used, r->fit.g, r->fit.g_err);
+            assert_true(r->pixels_outlier > 100);
+            assert_true(fabs(r->fit.g - truth_g[ch]) < 5.0 * r->fit.g_err);
+        }
+    }
     for (int ch = 0; ch < PC_MAX_CHANNELS; ch++) {
-        const pc_result *r = c.r[ch];
-        const double rms = channel_rms(r, ch), bound = 1.3 * mono_rms[ch] / sqrt(share_of(ch));
-        printf("defects, channel %s: rms %.4f (bound %.4f), %u outliers of %u pixels, g %.4f +- %.4f\n",
-               pc_channel_name((uint32_t)ch), rms, bound, r->pixels_outlier, r->pixels_used,
-               r->fit.g, r->fit.g_err);
-        assert_true(r->pixels_outlier > 100);
+        const double rms = sqrt(sq[ch] / DEFECT_SEEDS), bound = 1.3 * mono_rms[ch] / sqrt(share_of(ch));
+        printf("defects, channel %s: pooled rms %.4f (bound %.4f)\n", pc_channel_name((uint32_t)ch), rms, bound);
         assert_true(rms <= bound);
-        assert_true(fabs(r->fit.g - truth_g[ch]) < 5.0 * r->fit.g_err);
     }
 }
 
