@@ -743,6 +743,18 @@ static void cfa_for_rows(const pc_frame *frame, const pc_frame *dark, const cfa_
     }
 }
 
+/* A colour frame's contexts: the mono one (edges, noise, saturation) and each cell's channel. */
+static void make_cfa_ctx(const pc_frame *frame, int cfa, double cx_px, double cy_px,
+                         double outlier_sigma, double gain_dn_per_e, double read_noise_dn,
+                         pc_annuli *out0, double *edge2, cfa_ctx *cc, hist_ctx *h)
+{
+    memset(cc, 0, sizeof *cc);
+    make_ctx(frame, cx_px, cy_px, outlier_sigma, gain_dn_per_e, read_noise_dn, out0, edge2,
+             &cc->base);
+    for (uint32_t i = 0; i < 4; i++) cc->cell_ch[i] = (uint8_t)pc_cfa_cell_channel(cfa, i);
+    make_hist_ctx(&cc->base, gain_dn_per_e, h);
+}
+
 void pc_bin_annuli_cfa_add(const pc_frame *frame, const pc_frame *dark, int cfa, double cx_px,
                            double cy_px, double outlier_sigma, double gain_dn_per_e,
                            double read_noise_dn, int robust, pc_annulus_hist *const *hist,
@@ -750,12 +762,9 @@ void pc_bin_annuli_cfa_add(const pc_frame *frame, const pc_frame *dark, int cfa,
 {
     double edge2[PC_MAX_BINS + 1];
     cfa_ctx cc;
-    memset(&cc, 0, sizeof cc);
-    make_ctx(frame, cx_px, cy_px, outlier_sigma, gain_dn_per_e, read_noise_dn, out[0], edge2,
-             &cc.base);
-    for (uint32_t i = 0; i < 4; i++) cc.cell_ch[i] = (uint8_t)pc_cfa_cell_channel(cfa, i);
     hist_ctx h;
-    make_hist_ctx(&cc.base, gain_dn_per_e, &h);
+    make_cfa_ctx(frame, cfa, cx_px, cy_px, outlier_sigma, gain_dn_per_e, read_noise_dn, out[0],
+                 edge2, &cc, &h);
     for (uint32_t ch = 0; ch < PC_MAX_CHANNELS; ch++) hist[ch]->windows = 0;
     if (robust && outlier_sigma > 0 && h.cell_u <= HIST_MAX_CELL_U) {
         for (uint32_t ch = 0; ch < PC_MAX_CHANNELS; ch++)
@@ -966,12 +975,9 @@ void pc_bin_annuli_cfa_add_parallel(const pc_frame *frame, const pc_frame *dark,
     }
     double edge2[PC_MAX_BINS + 1];
     cfa_ctx cc;
-    memset(&cc, 0, sizeof cc);
-    make_ctx(frame, cx_px, cy_px, outlier_sigma, gain_dn_per_e, read_noise_dn, out[0], edge2,
-             &cc.base);
-    for (uint32_t i = 0; i < 4; i++) cc.cell_ch[i] = (uint8_t)pc_cfa_cell_channel(cfa, i);
     hist_ctx h;
-    make_hist_ctx(&cc.base, gain_dn_per_e, &h);
+    make_cfa_ctx(frame, cfa, cx_px, cy_px, outlier_sigma, gain_dn_per_e, read_noise_dn, out[0],
+                 edge2, &cc, &h);
     band_job j = {.frame = frame, .dark = dark, .cc = &cc, .bins = cc.base.bins, .par = par};
     for (uint32_t ch = 0; ch < PC_MAX_CHANNELS; ch++) {
         j.hist0[ch] = hist[ch];

@@ -13,6 +13,7 @@
 #include <stdlib.h>
 #include <string.h>
 #include <time.h>
+#include "test_noise.h"
 #include "bench_util.h"
 #include "pc.h"
 #include "thread_pool.h"
@@ -64,13 +65,7 @@ static void run_timed(void *ctx, pc_task task, void *arg, uint32_t parts)
 }
 
 static uint64_t rng = 0x853c49e6748fea9bull;
-static double urand(void)
-{
-    rng ^= rng << 13;
-    rng ^= rng >> 7;
-    rng ^= rng << 17;
-    return (double)(rng >> 11) * (1.0 / 9007199254740992.0);
-}
+static double urand(void) { return tn_uniform(&rng); }
 
 static void render(void)
 {

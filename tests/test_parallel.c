@@ -15,6 +15,7 @@
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
+#include "test_noise.h"
 #include "pc.h"
 #include "thread_pool.h"
 
@@ -30,18 +31,8 @@ static pc_measurement meas;
 static pc_result res_ref, res_par;
 
 static uint64_t rng_state = 0x9e3779b97f4a7c15ull;
-static double urand(void)
-{
-    rng_state ^= rng_state << 13;
-    rng_state ^= rng_state >> 7;
-    rng_state ^= rng_state << 17;
-    return (double)(rng_state >> 11) * (1.0 / 9007199254740992.0);
-}
-static double nrand(void)
-{
-    double u = urand() + 1e-300, v = urand();
-    return sqrt(-2 * log(u)) * cos(2 * M_PI * v);
-}
+static double urand(void) { return tn_uniform(&rng_state); }
+static double nrand(void) { return tn_normal(&rng_state); }
 
 /* A saturated spot of radius 6 at (cx, cy), a halo A / (1 + (r / 15)^2), shot-like noise, hot and
  * dead pixels; stuck: 3x3 clusters of saturated pixels spread over the frame as well. */

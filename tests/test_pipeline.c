@@ -10,6 +10,7 @@
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
+#include "test_noise.h"
 #include "pc.h"
 #include "pc_limits.h"
 #include "testutil.h"
@@ -34,18 +35,8 @@ static pc_frame frame_f32(float *b, uint32_t w, uint32_t h, double sat)
 
 /* xorshift for test noise, independent of the simulator's generator */
 static uint64_t rng_state = 88172645463325252ull;
-static double urand(void)
-{
-    rng_state ^= rng_state << 13;
-    rng_state ^= rng_state >> 7;
-    rng_state ^= rng_state << 17;
-    return (double)(rng_state >> 11) * (1.0 / 9007199254740992.0);
-}
-static double nrand(void)
-{
-    double u = urand() + 1e-300, v = urand();
-    return sqrt(-2 * log(u)) * cos(2 * M_PI * v);
-}
+static double urand(void) { return tn_uniform(&rng_state); }
+static double nrand(void) { return tn_normal(&rng_state); }
 
 /* disc coverage of a pixel by 32x32 sub-samples; halo A / (r + 1) */
 static void render_spot_halo(float *b, uint32_t w, uint32_t h, double cx, double cy, double a,
