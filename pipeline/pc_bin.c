@@ -109,7 +109,6 @@ DEFINE_BIN_ROW(bin_row_f32, float)
 typedef struct {
     double s0, s0sq, g, u_lo, cell_u, inv_cell_u, inv_s0, two_over_g;
     int32_t cell_v[PC_HIST_CELLS + 1]; /* 16-bit path: cell j holds the integer v in [cell_v[j], cell_v[j + 1]) */
-    double half2[2 * PC_MAX_BINS + 1]; /* 16-bit path: half-bin j is [half2[j], half2[j + 1]) in r^2 */
 } hist_ctx;
 
 static inline double u_of_v(double v, const hist_ctx *h)
@@ -334,15 +333,9 @@ static uint32_t cell_of_v(double v, const hist_ctx *h)
 }
 
 /* cell_v: the smallest integer sample of each cell by bisection on cell_of_v (which rises with
- * v), so the 16-bit histogram pass needs no sqrt per pixel; half2: the half-bins' edges, each
- * bin split where r^2 + r^2 >= edge2[k] + edge2[k + 1] as in the reference. */
-static void hist_prepare_u16(hist_ctx *h, const bin_ctx *c)
+ * v), so the 16-bit histogram pass needs no sqrt per pixel. */
+static void hist_prepare_u16(hist_ctx *h)
 {
-    for (uint32_t k = 0; k < c->bins; k++) {
-        h->half2[2 * k] = c->edge2[k];
-        h->half2[2 * k + 1] = (c->edge2[k] + c->edge2[k + 1]) * 0.5;
-    }
-    h->half2[2 * c->bins] = c->edge2[c->bins];
     h->cell_v[0] = INT32_MIN;
     h->cell_v[PC_HIST_CELLS] = INT32_MAX;
     for (uint32_t j = 1; j < PC_HIST_CELLS; j++) {
@@ -355,6 +348,13 @@ static void hist_prepare_u16(hist_ctx *h, const bin_ctx *c)
         }
         h->cell_v[j] = hi;
     }
+}
+
+/* Half-bin j's inner edge in r^2: each bin split where r^2 + r^2 >= edge2[k] + edge2[k + 1], as
+ * in the reference. */
+static inline double half_edge2(const bin_ctx *c, uint32_t j)
+{
+    return (j & 1u) ? (c->edge2[j >> 1] + c->edge2[(j >> 1) + 1]) * 0.5 : c->edge2[j >> 1];
 }
 
 /* The histogram pass: the row in runs of one half-bin (j: bin j / 2, its outer half j & 1), the
@@ -383,10 +383,10 @@ static PC_ALWAYS_INLINE void hist_row_u16_run(const uint16_t *f, const uint16_t 
                 if (dx < 0) continue;
                 break;
             }
-            while (j > 0 && r2 < h->half2[j]) j--;
-            while (j + 1 < halves && r2 >= h->half2[j + 1]) j++;
-            lo2 = h->half2[j];
-            hi2 = h->half2[j + 1];
+            while (j > 0 && r2 < half_edge2(c, j)) j--;
+            while (j + 1 < halves && r2 >= half_edge2(c, j + 1)) j++;
+            lo2 = half_edge2(c, j);
+            hi2 = half_edge2(c, j + 1);
             cells = o->cells[j >> 1][j & 1u];
         }
         const int32_t raw = row[x], v = raw - (with_dark ? (int32_t)drow[x] : 0);
@@ -582,7 +582,7 @@ static void make_hist_ctx(const bin_ctx *c, double gain_dn_per_e, hist_ctx *h)
     const double u_hi = isfinite(c->sat) && c->sat > 0 ? u_of_v(c->sat, h) : INFINITY;
     h->cell_u = (u_hi - h->u_lo) / (double)(PC_HIST_CELLS - 2);
     h->inv_cell_u = 1.0 / h->cell_u;
-    hist_prepare_u16(h, c);
+    hist_prepare_u16(h);
 }
 
 void pc_bin_annuli_robust_add(const pc_frame *frame, const pc_frame *dark, double cx_px,
