@@ -19,13 +19,6 @@ static pc_annuli annuli;
 static pc_workspace ws;
 static volatile int64_t sink;
 
-/* The baseline: every sample of both buffers read once, frame minus dark summed. */
-static int64_t plain_sum(const uint16_t *f, const uint16_t *d, size_t n)
-{
-    int64_t s = 0;
-    for (size_t i = 0; i < n; i++) s += (int32_t)f[i] - (int32_t)d[i];
-    return s;
-}
 
 static int write_raw(const char *dir, const char *name, const uint16_t *b, size_t n)
 {
@@ -89,7 +82,7 @@ int main(int argc, char **argv)
         for (int r = 0; r < RUNS; r++) {
             bu_progress("bench_bin: %u bins, run %d of %d", bins, r + 1, RUNS);
             double t0 = bu_now_s();
-            sink = plain_sum(frame, dark, n);
+            sink = bf_plain_sum(frame, dark, n);
             double t1 = bu_now_s();
             pc_bin_annuli(&f, &d, BF_CX, BF_CY, BF_R_MAX, bins, 6.0, 1.0, 2.5, &annuli);
             double t2 = bu_now_s();

@@ -5,6 +5,7 @@
 #ifndef BENCH_FRAME_H
 #define BENCH_FRAME_H
 #include <math.h>
+#include <stddef.h>
 #include <stdint.h>
 
 #define BF_W 2028
@@ -41,5 +42,13 @@ static inline void bf_render(uint16_t *frame, uint16_t *dark)
             frame[(size_t)y * BF_W + x] = (uint16_t)lround(v + BF_DARK_DN);
             dark[(size_t)y * BF_W + x] = BF_DARK_DN;
         }
+}
+
+/* The benches' baseline: every sample of both buffers read once, frame minus dark summed. */
+static inline int64_t bf_plain_sum(const uint16_t *f, const uint16_t *d, size_t n)
+{
+    int64_t s = 0;
+    for (size_t i = 0; i < n; i++) s += (int32_t)f[i] - (int32_t)d[i];
+    return s;
 }
 #endif

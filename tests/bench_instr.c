@@ -13,12 +13,6 @@ static pc_annuli annuli;
 static pc_workspace ws;
 static volatile int64_t sink;
 
-static int64_t plain_sum(const uint16_t *f, const uint16_t *d, size_t n)
-{
-    int64_t s = 0;
-    for (size_t i = 0; i < n; i++) s += (int32_t)f[i] - (int32_t)d[i];
-    return s;
-}
 
 #define STAGE(name, code) do { CALLGRIND_TOGGLE_COLLECT; code; CALLGRIND_TOGGLE_COLLECT; \
                                CALLGRIND_DUMP_STATS_AT(name); } while (0)
@@ -34,7 +28,7 @@ int main(void)
     pc_center c1, c2;
     pc_status st1 = PC_OK, st2 = PC_OK;
     double mean = 0, spread = 0;
-    STAGE("plain_sum", sink = plain_sum(frame, dark, (size_t)BF_W * BF_H));
+    STAGE("plain_sum", sink = bf_plain_sum(frame, dark, (size_t)BF_W * BF_H));
     STAGE("dark_stats_reference", pc_dark_stats(&d, &mean, &spread));
     STAGE("dark_stats_u16", pc_dark_stats_u16(&d, &ws, &mean, &spread));
     STAGE("find_center_reference", st1 = pc_find_center_reference(&f, &d, &s, &ws, &c1));

@@ -565,13 +565,12 @@ static void test_modbus_channels(void **state)
     assert_true(st >= 0 && (st & MB_STATUS_DONE));
     static const double g_truth[3] = {0.85, 0.90, 0.93};
     for (uint16_t ch = 0; ch < 3; ch++) {
-        if (ch) assert_int_equal(mh_write1(fd, 67, ch), 0);
-        assert_int_equal(mh_read(fd, 4, 122, 2, v), 0);
+        double g = NAN;
+        assert_int_equal(mh_channel_g(fd, ch, v, &g), 0);
         assert_int_equal(v[0], 3);
         assert_int_equal(v[1], ch);
-        assert_int_equal(mh_read(fd, 4, 106, 2, v), 0);
-        printf("modbus channel %u: hg_g %.4f\n", ch, mh_f32(v));
-        assert_true(fabs(mh_f32(v) - g_truth[ch]) < 0.01);
+        printf("modbus channel %u: hg_g %.4f\n", ch, g);
+        assert_true(fabs(g - g_truth[ch]) < 0.01);
     }
     assert_int_equal(mh_write1(fd, 67, 3), 3); /* 0 to 2 */
     close(fd);

@@ -427,6 +427,22 @@ static int read_rows(const char *set_dir, char *ch_out, double *theta, double *p
     return n;
 }
 
+/* phasecam run of one channel's medium alone on a mono board into out = dir/PREFIX_LETTER: its
+ * 96 rows. */
+static void run_medium_alone(const char *board, const char *scene, const char *prefix, char letter,
+                             char *out, size_t out_len, char *ch, double *theta, double *p,
+                             int *valid, char *header, size_t header_len)
+{
+    static char outs[65536], errs[4096];
+    snprintf(out, out_len, "%s/%s_%c", dir, prefix, letter);
+    char *const run[] = {"phasecam", "run", "--board", (char *)board, "--scene", (char *)scene,
+                         "--out", out, NULL};
+    int code = tu_fw_main_out(run, outs, errs, sizeof outs);
+    if (code)
+        fail_msg("mono run of %c's medium: %d %s", letter, code, errs);
+    assert_int_equal(read_rows(out, ch, theta, p, valid, 200, header, header_len), 96);
+}
+
 /* Henyey-Greenstein p(theta), per steradian: the scenes' media (hg G). */
 static double hg(double g, double theta_deg)
 {
@@ -573,15 +589,8 @@ static void test_light_colors_sequence(void **state)
         char mono_ch[200], mono_header[128];
         double mono_theta[200], mono_p[200];
         int mono_valid[200];
-        snprintf(out_mono, sizeof out_mono, "%s/alone_%c", dir, letters[c]);
-        char *const mono_run[] = {"phasecam", "run", "--board", board_mono, "--scene", alone[c],
-                                  "--out", out_mono, NULL};
-        code = tu_fw_main_out(mono_run, outs, errs, sizeof outs);
-        if (code)
-            fail_msg("mono run of %c's medium: %d %s", letters[c], code, errs);
-        int nm = read_rows(out_mono, mono_ch, mono_theta, mono_p, mono_valid, 200, mono_header,
-                           sizeof mono_header);
-        assert_int_equal(nm, 96);
+        run_medium_alone(board_mono, alone[c], "alone", letters[c], out_mono, sizeof out_mono,
+                         mono_ch, mono_theta, mono_p, mono_valid, mono_header, sizeof mono_header);
         assert_string_equal(mono_header, "theta_deg,p,p_err,valid,resolution_deg\n");
         if (c == 0)
             for (int k = 0; k < 96; k++)
@@ -672,14 +681,8 @@ static void test_bayer_light_colors_sequence(void **state)
         char mono_ch[200], mono_header[128], name[2] = {letters[c], 0};
         double mono_theta[200], mono_p[200];
         int mono_valid[200];
-        snprintf(out_mono, sizeof out_mono, "%s/balone_%c", dir, letters[c]);
-        char *const mono_run[] = {"phasecam", "run", "--board", board_mono, "--scene", alone[c],
-                                  "--out", out_mono, NULL};
-        code = tu_fw_main_out(mono_run, outs, errs, sizeof outs);
-        if (code)
-            fail_msg("mono run of %c's medium: %d %s", letters[c], code, errs);
-        assert_int_equal(read_rows(out_mono, mono_ch, mono_theta, mono_p, mono_valid, 200,
-                                   mono_header, sizeof mono_header), 96);
+        run_medium_alone(board_mono, alone[c], "balone", letters[c], out_mono, sizeof out_mono,
+                         mono_ch, mono_theta, mono_p, mono_valid, mono_header, sizeof mono_header);
         const double truth = seq_media[c][0], bound = 1.3 / sqrt(share[c]);
         double rms_seq = rms_against_hg(theta, p, valid, 96 * c, 96 * (c + 1), truth);
         double rms_mono = rms_against_hg(mono_theta, mono_p, mono_valid, 0, 96, truth);
@@ -869,12 +872,10 @@ static void test_modbus_light_colors(void **state)
         assert_int_equal(mh_write1(fd, 67, 0), 0);
         measure_over_modbus(&srv, fd, round + 1);
         for (uint16_t ch = 0; ch < 3; ch++) {
-            if (ch) assert_int_equal(mh_write1(fd, 67, ch), 0);
-            assert_int_equal(mh_read(fd, 4, 122, 2, v), 0);
+            double g = NAN;
+            assert_int_equal(mh_channel_g(fd, ch, v, &g), 0);
             assert_int_equal(v[0], 3);
             assert_int_equal(v[1], ch);
-            assert_int_equal(mh_read(fd, 4, 106, 2, v), 0);
-            double g = mh_f32(v);
             if (!(fabs(g - g_truth[ch]) < 0.01))
                 fail_msg("measure %d, channel %u: hg_g %g, expected %g", round + 1, ch, g,
                          g_truth[ch]);

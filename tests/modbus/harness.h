@@ -449,6 +449,19 @@ MH_FN int mh_command(int fd, uint16_t code, uint16_t seq)
 
 /* Polls status (input 10) until one of the bits in mask is set; the status, or -1 after
  * timeout_ms (of the server's CPU time: mh_deadline_ms). */
+/* Channel ch of a colour result: result_channel (holding 67) set to it, then the channels
+ * count and the channel selected (inputs 122-123) into count_sel, its HG g (inputs 106-107).
+ * 0, or -1 when a request fails. */
+MH_FN int mh_channel_g(int fd, uint16_t ch, uint16_t count_sel[2], double *g)
+{
+    uint16_t v[2];
+    if (mh_write1(fd, 67, ch) != 0 || mh_read(fd, 4, 122, 2, count_sel) != 0 ||
+        mh_read(fd, 4, 106, 2, v) != 0)
+        return -1;
+    *g = mh_f32(v);
+    return 0;
+}
+
 MH_FN int mh_wait_status(int fd, uint16_t mask, unsigned timeout_ms)
 {
     struct mh_deadline end = mh_deadline_ms(timeout_ms);
